@@ -281,3 +281,78 @@ def test_two_processes_follow_setpoints_and_a_killed_emulator_is_detected():
     finally:
         vehicle.close()
     assert vehicle.process is None
+
+
+def _malformed_datagrams(rng: np.random.Generator, good_frame: bytes) -> list[bytes]:
+    """What a noisy or hostile link delivers: random bytes, a MAVLink 2 start byte followed by junk, a good
+    frame cut short, the same frame with its CRC corrupted, and a header claiming an unknown message id."""
+    bad_crc = bytearray(good_frame)
+    bad_crc[-1] ^= 0xFF
+    unknown_id = bytearray(good_frame)
+    unknown_id[7:10] = (0xFFFFFE).to_bytes(3, "little")  # msgid 16777214: no such message
+    return [
+        rng.integers(0, 256, 64, dtype=np.uint8).tobytes(),
+        b"\xfd" + rng.integers(0, 256, 40, dtype=np.uint8).tobytes(),
+        good_frame[: len(good_frame) // 2],
+        bytes(bad_crc),
+        bytes(unknown_id),
+        b"",
+    ]
+
+
+def test_malformed_frames_are_rejected_and_the_link_keeps_flying():
+    """Garbage between the emulator's good frames: the parser drops it (counted in ``rejected``), the next
+    good frames still arrive, and the vehicle keeps following its setpoint without a fault."""
+    from pymavlink.dialects.v20 import common as mavlink
+
+    vehicle = lockstep()
+    vehicle.reset(Pose(np.array([0.0, 0.0, 1.0])))
+    emulator_out = vehicle.emulator.link.mav.file  # the byte queue the vehicle's link reads
+    encoder = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    good = encoder.heartbeat_encode(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, 0, 0, 0).pack(
+        encoder
+    )
+    rng = np.random.default_rng(3)
+    target = Pose(np.array([0.2, -0.1, 1.1]))
+    for _ in range(round(4.0 / DT)):
+        for datagram in _malformed_datagrams(rng, good):
+            emulator_out.write(datagram)
+        vehicle.step(DT, VehicleInputs(setpoint=target))
+        assert vehicle.link_ok, vehicle.fault
+    assert vehicle.link.rejected > 0
+    assert np.linalg.norm(vehicle.state.pose.position - target.position) < 0.01
+
+
+def test_malformed_datagrams_on_the_udp_socket_are_rejected_without_raising():
+    """The same garbage as UDP datagrams to a listening SocketLink on 127.0.0.1: poll() returns only the good
+    messages, counts the bad frames, and never raises."""
+    import socket
+
+    from pymavlink.dialects.v20 import common as mavlink
+
+    from hil.mavlink import SocketLink
+
+    link = SocketLink("udpin:127.0.0.1:0", 255, 190)
+    sender = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        encoder = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+        good = encoder.heartbeat_encode(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, 0, 0, 0)
+        frame = good.pack(encoder)
+        rng = np.random.default_rng(4)
+        address = ("127.0.0.1", link.local_port)
+        sent_good = 0
+        for _ in range(20):
+            for datagram in _malformed_datagrams(rng, frame):
+                sender.sendto(datagram, address)
+            sender.sendto(frame, address)
+            sent_good += 1
+        received: list = []
+        deadline = time.monotonic() + 2.0
+        while time.monotonic() < deadline and len(received) < sent_good:  # bounded: loopback is fast
+            received += link.poll()
+            time.sleep(0.01)
+        assert [m.get_type() for m in received].count("HEARTBEAT") == sent_good
+        assert link.rejected > 0
+    finally:
+        sender.close()
+        link.close()
