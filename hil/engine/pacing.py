@@ -38,8 +38,9 @@ class AsFastAsPossible:
     def policy(self) -> str:
         return "none"
 
-    def wait_until(self, t_ns: int, record: bool = True) -> None:
-        """Return at once."""
+    def wait_until(self, t_ns: int, record: bool = True) -> int | None:
+        """Return at once (no lateness: None)."""
+        return None
 
     def deadline_wall_ns(self, t_ns: int) -> int | None:
         return None
@@ -97,8 +98,9 @@ class RealTime:
         """The perf_counter_ns time at which sim time t_ns is due."""
         return self._t0 + round(t_ns / self.rtf)
 
-    def wait_until(self, t_ns: int, record: bool = True) -> None:
-        """Sleep, then spin, until the deadline of t_ns; record the lateness of the wake-up."""
+    def wait_until(self, t_ns: int, record: bool = True) -> int:
+        """Sleep, then spin, until the deadline of t_ns; record and return the lateness of the wake-up
+        (ns)."""
         deadline = self.deadline_wall_ns(t_ns)
         remaining = deadline - time.perf_counter_ns()
         if remaining > self.spin_ns:
@@ -108,6 +110,7 @@ class RealTime:
             now = time.perf_counter_ns()
         if record:
             self._lateness.append(now - deadline)
+        return now - deadline
 
     def lateness_us(self) -> dict[str, float] | None:
         """Wake-up lateness p50, p99, max in microseconds over the instants of the run."""

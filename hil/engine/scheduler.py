@@ -24,6 +24,7 @@ from hil.engine.clock import NS_PER_S
 from hil.engine.component import Component
 from hil.engine.pacing import AsFastAsPossible, RealTime
 from hil.engine.system import Connection, System
+from hil.engine.timing import ComponentTiming, TimingObserver, TimingRecorder
 
 Observer = Callable[[int, str, Mapping[str, Any]], None]
 Progress = Callable[[int, int], None]
@@ -73,6 +74,7 @@ class RunResult:
     policy: str = "none"
     skipped: dict[str, int] = field(default_factory=dict)
     extra: dict[str, Any] = field(default_factory=dict)
+    timing: list[ComponentTiming] = field(default_factory=list)
 
     @property
     def sim_time_s(self) -> float:
@@ -103,6 +105,9 @@ class RunResult:
             "lateness_us": self.lateness_us,
             "policy": self.policy,
             "skipped": dict(self.skipped),
+            "timing": {
+                t.component: {k: v for k, v in t.to_dict().items() if k != "component"} for t in self.timing
+            },
         }
 
 
@@ -113,7 +118,12 @@ class _Run:
     """
 
     def __init__(
-        self, system: System, order: list[Component], observers: list[Observer], pacer: Pacer
+        self,
+        system: System,
+        order: list[Component],
+        observers: list[Observer],
+        pacer: Pacer,
+        timing_period_ns: int = NS_PER_S,
     ) -> None:
         comps = system.components
         incoming: dict[str, list[tuple[str, _Link]]] = {n: [] for n in comps}
@@ -148,6 +158,7 @@ class _Run:
         self.instants = 0
         self.in_flight: list[tuple[int, int, Future[Any]]] = []  # heap of (delivery time, index, result)
         self.workers: dict[int, ThreadPoolExecutor] = {}
+        self.timing = TimingRecorder([c.name for c in order], self.realtime, timing_period_ns)
 
     def due(self, i: int, t: int) -> bool:
         """Periodic: its next tick is t. Event-triggered: a sample on its trigger port is visible at t."""
@@ -157,20 +168,28 @@ class _Run:
         trig = self.trigger[i]
         return trig is not None and bool(trig.queue) and trig.queue[0][0] <= t
 
-    def step(self, i: int, t: int) -> None:
+    def step(self, i: int, t: int, late_ns: int | None) -> None:
+        """Step component i at t; ``late_ns``: the wake-up lateness of instant t (real time), else None."""
         comp = self.order[i]
         inputs = dict(self.defaults[i])
         for name, link in self.fed[i]:
             inputs[name] = link.read(t)
+        timing = self.timing
         if self.latency[i] is None:
+            start = time.perf_counter_ns()
             outputs = comp.step(t, inputs)
+            timing.step_ns[i].append(time.perf_counter_ns() - start)
             if outputs:
                 self.emit(i, t, outputs)
             self.steps[i] += 1
+            timing.count[i] += 1
         elif self.busy[i]:
             self.skipped[i] += 1  # still computing its previous step: this one is dropped
         else:
             self.offload(i, t, inputs)
+            timing.count[i] += 1
+        if late_ns is not None:
+            timing.lateness_ns[i].append(late_ns)
         tick = self.next_tick[i]
         if tick is not None:
             self.tick_index[i] += 1
@@ -183,10 +202,10 @@ class _Run:
         comp = self.order[i]
         if self.realtime:
             pool = self.workers.setdefault(i, ThreadPoolExecutor(1, thread_name_prefix=comp.name))
-            future = pool.submit(comp.step, t, inputs)
+            future = pool.submit(_timed_step, comp, t, inputs)
         else:
             future = Future()
-            future.set_result(comp.step(t, inputs))
+            future.set_result(_timed_step(comp, t, inputs))
         heapq.heappush(self.in_flight, (t + self.latency[i], i, future))
         self.busy[i] = True
         self.steps[i] += 1
@@ -197,7 +216,8 @@ class _Run:
             _, i, future = heapq.heappop(self.in_flight)
             if self.realtime and not future.done():
                 self.overruns[i] += 1  # the worker did not finish within its declared latency
-            outputs = future.result()
+            outputs, duration_ns = future.result()
+            self.timing.step_ns[i].append(duration_ns)  # measured in the worker, counted at delivery
             self.busy[i] = False
             if outputs:
                 self.emit(i, t, outputs)
@@ -223,6 +243,24 @@ class _Run:
                 candidates.append(link.queue[0][0])
         return min(candidates) if candidates else _NEVER
 
+    def close_windows(self, t: int, observers: list[TimingObserver]) -> None:
+        """Close every timing window that ends by t (windows end on multiples of the period), and hand
+        the summaries to ``observers``."""
+        timing = self.timing
+        while timing.next_window_ns <= t:
+            end = timing.next_window_ns
+            summaries = timing.window(end, self.overruns, self.skipped)
+            for obs in observers:
+                obs(end, summaries)
+
+    def close_last_window(self, t: int, observers: list[TimingObserver]) -> None:
+        """Close the partial window [start, t) at the end of the run, if it holds anything."""
+        timing = self.timing
+        if t > timing.start_ns:
+            summaries = timing.window(t, self.overruns, self.skipped)
+            for obs in observers:
+                obs(t, summaries)
+
     def close(self) -> None:
         for pool in self.workers.values():
             pool.shutdown(wait=True, cancel_futures=True)
@@ -246,7 +284,15 @@ class _Run:
             instants=self.instants,
             policy=self.pacer.policy,
             skipped={name: self.skipped[i] for i, name in enumerate(names) if self.latency[i] is not None},
+            timing=self.timing.totals(t, self.overruns, self.skipped),
         )
+
+
+def _timed_step(comp: Component, t: int, inputs: dict[str, Any]) -> tuple[Any, int]:
+    """An offloaded step and its duration (ns), measured where it runs (in its worker in real time)."""
+    start = time.perf_counter_ns()
+    outputs = comp.step(t, inputs)
+    return outputs, time.perf_counter_ns() - start
 
 
 class Scheduler:
@@ -255,10 +301,22 @@ class Scheduler:
     The system is read when the scheduler is made: add components and connections first.
     """
 
-    def __init__(self, system: System, *, observers: Iterable[Observer] = ()) -> None:
+    def __init__(
+        self,
+        system: System,
+        *,
+        observers: Iterable[Observer] = (),
+        timing_observers: Iterable[TimingObserver] = (),
+        timing_period_ns: int = NS_PER_S,
+    ) -> None:
         self.system = system
         self.order = system.order()
         self.observers = list(observers)
+        self.timing_observers = list(timing_observers)
+        period = timing_period_ns
+        if isinstance(period, bool) or not isinstance(period, int) or period <= 0:
+            raise ValueError(f"timing_period_ns must be an integer > 0, got {timing_period_ns!r}")
+        self.timing_period_ns = timing_period_ns
         fed = {(c.dest, c.input) for c in system.connections}
         for comp in self.order:
             if comp.trigger is not None and (comp.name, comp.trigger) not in fed:
@@ -285,7 +343,8 @@ class Scheduler:
             raise ValueError(f"duration_ns must be an integer > 0, got {duration_ns!r}")
         pacer = pacer if pacer is not None else AsFastAsPossible()
         every = progress_every_ns if progress_every_ns is not None else max(duration_ns // 100, 1)
-        run = _Run(self.system, self.order, self.observers, pacer)
+        run = _Run(self.system, self.order, self.observers, pacer, self.timing_period_ns)
+        timing_observers = self.timing_observers
         n = len(self.order)
         if reset:
             for c in self.order:
@@ -297,16 +356,18 @@ class Scheduler:
         pacer.start()  # after wall0: every deadline, hence the end, is at least its sim time after wall0
         try:
             while t < duration_ns:
-                pacer.wait_until(t)
+                late = pacer.wait_until(t)
                 run.instants += 1
                 run.deliver(t)
                 for i in range(n):
                     if run.due(i, t):
-                        run.step(i, t)
+                        run.step(i, t, late)
                 if progress is not None and t >= next_progress:
                     progress(t, duration_ns)
                     next_progress = t + every
                 t = run.next_instant(t)
+                # in the slack before the next deadline: the timing windows that end by then
+                run.close_windows(min(t, duration_ns), timing_observers)
             t = duration_ns
             pacer.wait_until(t, record=False)  # a paced run of duration T takes T / rtf of wall time
         except KeyboardInterrupt:
@@ -315,6 +376,7 @@ class Scheduler:
             wall_s = (time.perf_counter_ns() - wall0) / NS_PER_S
             pacer.stop()
             run.close()
+        run.close_last_window(t, timing_observers)
         if progress is not None:
             progress(t, duration_ns)
         return run.result(t, wall_s, interrupted)

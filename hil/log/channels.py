@@ -84,7 +84,12 @@ HIL_CHANNELS: tuple[ChannelSpec, ...] = (
     ),
     scalars("/disturbance", ("x", "y", "z"), "disturbance position offset in world, m, 33 Hz"),
     scalars("/planner/index", ("o", "o_total", "sigma_min"), "directional manipulability (eq. 8), 125 Hz"),
-    scalars("/engine/timing", ("lateness_us", "step_us"), "real-time wake-up lateness and step time"),
+    ChannelSpec(
+        "/engine/timing",
+        schemas.COMPONENT_TIMING,
+        "per-component step time, wake-up lateness, overruns: one message per component per second of sim "
+        "time (and for the last partial second), wall-clock figures",
+    ),
     ChannelSpec("/events", schemas.LOG, "contact, optimiser result, safety stops"),
 )
 

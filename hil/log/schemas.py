@@ -83,6 +83,29 @@ JOINT_STATE = _object(
     "Joint positions (rad), velocities (rad/s), efforts (N m), as sensor_msgs/JointState",
 )
 
+NULLABLE_NUMBER = {"type": ["number", "null"]}
+COUNT = {"type": "integer", "minimum": 0}
+COMPONENT_TIMING = _object(
+    "hil.ComponentTiming",
+    {
+        "timestamp": TIME,
+        "component": {"type": "string"},
+        "window_start": TIME,
+        "count": COUNT,
+        "step_median_us": NULLABLE_NUMBER,
+        "step_p99_us": NULLABLE_NUMBER,
+        "step_max_us": NULLABLE_NUMBER,
+        "lateness_p50_us": NULLABLE_NUMBER,
+        "lateness_p99_us": NULLABLE_NUMBER,
+        "lateness_max_us": NULLABLE_NUMBER,
+        "overruns": COUNT,
+        "skipped": COUNT,
+    },
+    "One engine component over the window [window_start, timestamp) of sim time: steps started (count), "
+    "step duration median/p99/max (us, wall clock), wake-up lateness p50/p99/max of its instants (us, real "
+    "time only, else null), deadline misses (overruns) and dropped triggers (skipped) in the window",
+)
+
 
 def scalars_schema(fields: Sequence[str], units: Mapping[str, str] | None = None) -> JsonSchema:
     """hil.Scalars: a timestamp and named numbers (NaN and inf are written as null)."""
@@ -182,6 +205,27 @@ def joint_state_msg(
         "position": [float(x) for x in position],
         "velocity": [float(x) for x in velocity],
         "effort": [float(x) for x in effort],
+    }
+
+
+def component_timing_msg(timing: Any) -> Message:
+    """A hil.engine.ComponentTiming (duck-typed: the log does not import the engine) as hil.ComponentTiming,
+    stamped at the window's end."""
+    step = timing.step_us or {}
+    late = timing.lateness_us or {}
+    return {
+        "timestamp": time_msg(timing.end_ns),
+        "component": timing.component,
+        "window_start": time_msg(timing.start_ns),
+        "count": int(timing.count),
+        "step_median_us": step.get("median"),
+        "step_p99_us": step.get("p99"),
+        "step_max_us": step.get("max"),
+        "lateness_p50_us": late.get("p50"),
+        "lateness_p99_us": late.get("p99"),
+        "lateness_max_us": late.get("max"),
+        "overruns": int(timing.overruns),
+        "skipped": int(timing.skipped),
     }
 
 

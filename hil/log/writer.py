@@ -183,6 +183,22 @@ class RunLog:
             raise KeyError(f"channel {topic!r} has no fields {sorted(unknown)}")
         self.write(topic, t_ns, schemas.scalars_msg(t_ns, values))
 
+    def timing(self, summaries: Sequence[Any], topic: str = "/engine/timing") -> None:
+        """Engine timing windows (hil.engine.ComponentTiming), one hil.ComponentTiming message each, at the
+        window's end (``Scheduler(timing_observers=[log.timing_observer])`` calls it)."""
+        self._check_schema(topic, schemas.COMPONENT_TIMING)
+        for summary in summaries:
+            self.write(topic, summary.end_ns, schemas.component_timing_msg(summary))
+
+    def timing_observer(self, t_ns: int, summaries: Sequence[Any]) -> None:
+        """The scheduler's TimingObserver signature: (window end, summaries)."""
+        self.timing(summaries)
+
+    def timing_totals(self, totals: Sequence[Any]) -> None:
+        """The run's per-component timing totals (hil.engine.ComponentTiming over [0, end)) as the
+        'timing' metadata record: component -> its JSON object."""
+        self.metadata("timing", {t.component: t.to_dict() for t in totals})
+
     def event(self, t_ns: int, message: str, level: str = "info", topic: str = "/events") -> None:
         self._check_schema(topic, schemas.LOG)
         self.write(topic, t_ns, schemas.log_msg(t_ns, level, message))

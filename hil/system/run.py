@@ -280,14 +280,18 @@ def _run(
     log: RunLog | None,
 ) -> tuple[dict[str, Any], str | None, float]:
     """The scheduler run; a diverged world (FloatingPointError) becomes a safety stop."""
+    timing = [log.timing_observer] if log is not None else []
     try:
-        engine = Scheduler(system, observers=observers).run(duration_ns, pacer=pacer, progress=bar)
+        scheduler = Scheduler(system, observers=observers, timing_observers=timing)
+        engine = scheduler.run(duration_ns, pacer=pacer, progress=bar)
     except FloatingPointError as exc:
         t_ns = round(handles.world.t * 1e9)
         events.add(log, t_ns, f"safety stop: {exc}", "error")
         return {"deadline_misses": 0, "interrupted": False}, f"simulation diverged: {exc}", handles.world.t
     if engine.interrupted:
         events.add(log, engine.sim_time_ns, "interrupted (Ctrl-C)", "warning")
+    if log is not None:
+        log.timing_totals(engine.timing)
     return engine.to_dict(), None, engine.sim_time_s
 
 

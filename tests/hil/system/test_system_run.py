@@ -71,6 +71,12 @@ def test_valve_uvms_disturbed_short_run(tmp_path):
     assert math.isfinite(last["x"]) and math.isfinite(last["y"]) and (last["x"], last["y"]) != (0.0, 0.0)
 
     assert counts["/vehicle/pose"] == 99  # 33 Hz: ticks 0..98 in [0, 3 s)
+    # /engine/timing: one message per component per 1 s window; the counts add up to the exact tick counts
+    ticks: dict[str, int] = {}
+    for msg in iter_messages(log, "/engine/timing"):
+        ticks[msg.data["component"]] = ticks.get(msg.data["component"], 0) + msg.data["count"]
+    assert ticks["arm"] == ticks["ft"] == 375 and ticks["world"] == 3000 and ticks["vehicle"] == 99
+    assert counts["/engine/timing"] == 3 * len(ticks)
     assert "result" in info["metadata"] and info["metadata"]["scenario"]["name"] == "valve-uvms-disturbed"
 
 
@@ -80,7 +86,9 @@ def test_same_seed_gives_identical_log_payloads(tmp_path):
     for i in range(2):
         log = tmp_path / f"run{i}.mcap"
         run_scenario(load_scenario("valve-uvms-disturbed", overrides), log_path=log)
-        payloads.append([(m.topic, m.log_time_ns, repr(m.data)) for m in iter_messages(log)])
+        # /engine/timing carries wall-clock step times: the one channel that differs between runs
+        messages = [m for m in iter_messages(log) if m.topic != "/engine/timing"]
+        payloads.append([(m.topic, m.log_time_ns, repr(m.data)) for m in messages])
     assert len(payloads[0]) > 500
     assert payloads[0] == payloads[1]
 
