@@ -50,12 +50,18 @@ class HardwareAddresses(_Config):
     arm_host: str = Field(description="UR controller IP address (ur_rtde); no factory default")
     ft_host: str = Field("192.168.1.1", description="ATI Net F/T box IP (factory default)")
     ft_port: int = Field(49152, ge=1, le=65535, description="RDT UDP port")
+    ft_calibration_port: int = Field(49151, ge=1, le=65535, description="calibration (READCALINFO) TCP port")
     can_interface: str = Field("socketcan", description="python-can interface of the platform bus")
     can_channel: str = Field("can0", description="python-can channel of the platform bus")
     can_bitrate: int = Field(1_000_000, gt=0, description="platform CAN bit rate, bit/s")
-    gripper_port: str = Field("/dev/ttyUSB0", description="Robotiq Modbus RTU serial port")
+    gripper_port: str = Field(
+        "/dev/ttyUSB0",
+        description="Robotiq Modbus RTU serial port, or tcp://HOST:PORT for RTU frames over a TCP gateway",
+    )
     gripper_slave: int = Field(9, ge=1, le=247, description="Robotiq Modbus slave id")
-    camera_serial: str = Field("", description="camera serial number; empty: the first one found")
+    camera_serial: str = Field(
+        "", description="the camera for OpenCV: a device index ('0'), a device path or URL; empty: device 0"
+    )
 
 
 class RigConfig(_Config):

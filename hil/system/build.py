@@ -147,10 +147,11 @@ def task_side_camera_rig(
 
 @dataclass
 class SystemHandles:
-    """The objects behind the components, for the runner, the log and tests."""
+    """The objects behind the components, for the runner, the log and tests. ``world``: the simulated
+    World, or on the hardware rig what is measured of the physical one (hil.system.hardware.MeasuredRig)."""
 
     scenario: Scenario
-    world: World
+    world: Any
     model: ArmModel
     controller: ArmController
     vehicle: VehicleModel
@@ -158,6 +159,8 @@ class SystemHandles:
     nominal_base_in_world: Pose
     q0: np.ndarray
     components: dict[str, Any] = field(default_factory=dict)
+    platform_now: Any = None
+    """() -> the world -> platform frame now (the log's frame tree)."""
 
     @property
     def monitor(self) -> MonitorComponent:
@@ -290,27 +293,91 @@ def _controller_params(scenario: Scenario, task_kind: str, ft_bias: np.ndarray) 
     )
 
 
-def build_system(scenario: Scenario, *, realtime: bool = False) -> tuple[System, SystemHandles]:
-    """The engine System of a scenario on the simulated rig, and the handles behind its components.
-    ``realtime``: the run will be paced by the wall clock (the aerial emulator then runs as a process)."""
-    if scenario.rig.kind != "sim":
-        raise BadInputError("rig.kind 'hardware': the runner drives the simulated rig only (hil rig check "
-                            "tests the hardware drivers)")  # fmt: skip
+def task_trajectory(task_cfg: Any) -> TaskTrajectory:
+    """The task's geometry in the nominal arm_base (hil.planning.tasks); the hold task uses the valve's
+    first contact."""
+    kind = task_cfg.kind
+    if kind == "pendulum":
+        return pendulum_task(length=task_cfg.length_m, displacement=task_cfg.offset_m)
+    return valve_task(
+        diameter=task_cfg.diameter_m if kind == "valve" else 0.1,
+        turn=task_cfg.angle_rad if kind == "valve" else math.pi / 2,
+    )
+
+
+def disturbance_offset(scenario: Scenario) -> Any:
+    """The disturbance as a function offset(t_s) -> (3,) world position offset."""
+    disturbance = scenario.disturbance
+    if disturbance.kind == "replay":
+        from vehicle_models.replay import ReplayDisturbance
+
+        return ReplayDisturbance(str(disturbance.log), disturbance.topic).offset
+    return disturbance.offset
+
+
+def start_configuration(
+    model: ArmModel, trajectory: TaskTrajectory, contact_in_world: Pose, platform_start: Pose
+) -> np.ndarray:
+    """The arm at first contact, seen from its actual (start) base: IK in the kept branch."""
+    tool = model.tool
+    assert tool is not None
+    base_start = platform_start @ DEFAULT_ARM_MOUNT
+    target = tcp_target_to_tool0((base_start.inverse() @ contact_in_world).matrix(), tool.tcp)
+    q_nominal = first_contact_configuration(trajectory, tool.tcp, model.q_min, model.q_max)
+    ik = ur_ik(target, DEFAULT_BRANCH, model.q_min, model.q_max, q_ref=q_nominal)
+    if not bool(ik.feasible):
+        raise BadInputError("the first contact is not reachable from the platform's start pose")
+    return np.asarray(ik.q, dtype=float)
+
+
+@dataclass
+class RigInterfaces:
+    """What a rig composition (the simulated rig here, the real one in hil.system.hardware) hands the
+    composition of everything else, which is the same on both rigs (ros2_control: the same controllers
+    behind either implementation of the hardware interfaces)."""
+
+    world: Any
+    """World, or hil.system.hardware.MeasuredRig: tcp_in_world(), arm (q, qd, tau, model), t."""
+    joints: str
+    """The output carrying the measured (q, qd) at the arm rate."""
+    arm_command: str
+    """The input the arm command goes to, and whether that connection is a feedback one."""
+    arm_command_feedback: bool
+    arm_stop: str
+    """The input taking the safety supervisor's stop_arm flag."""
+    ft_bias: np.ndarray
+    base_wrench: Any
+    """f_b (paper eq. (14)) now: () -> (6,)."""
+    camera_covariance: np.ndarray | None
+    camera_delay_ns: int
+    """The delay of the camera -> estimator connection (simulated: the camera latency)."""
+    driver: CanStewartPlatform
+    stewart: SimulatedStewartController | None
+    """The simulated platform controller; None on the real rig (the controller runs itself)."""
+    platform_start: Pose
+    platform_clock: list[float]
+    platform_now: Any
+    """() -> world -> platform frame now (the log's frame tree)."""
+
+
+def build_system(
+    scenario: Scenario, *, realtime: bool = False, hardware: Any = None
+) -> tuple[System, SystemHandles]:
+    """The engine System of a scenario, and the handles behind its components: on the simulated rig, or
+    (rig.kind = "hardware") on the devices of [rig.hardware] (hil.system.hardware; ``hardware``: its
+    HardwareOptions). ``realtime``: the run will be paced by the wall clock (the aerial emulator then runs
+    as a process)."""
+    if scenario.rig.kind == "hardware":
+        from hil.system.hardware import build_hardware_system
+
+        return build_hardware_system(scenario, hardware)
     timing = scenario.timing
     task_cfg = scenario.task
     kind = task_cfg.kind
     model = ArmModel.ur3()
-    tool = model.tool
-    assert tool is not None
 
     # the task geometry in the nominal arm_base (hil.planning.tasks) and the first-contact configuration
-    if kind == "pendulum":
-        trajectory = pendulum_task(length=task_cfg.length_m, displacement=task_cfg.offset_m)
-    else:
-        trajectory = valve_task(
-            diameter=task_cfg.diameter_m if kind == "valve" else 0.1,
-            turn=task_cfg.angle_rad if kind == "valve" else math.pi / 2,
-        )
+    trajectory = task_trajectory(task_cfg)
     first_contact = Pose.from_matrix(trajectory.contact_poses[0])
     nominal_base = NOMINAL_PLATFORM_POSE @ DEFAULT_ARM_MOUNT
     contact_in_world = nominal_base @ first_contact
@@ -318,13 +385,7 @@ def build_system(scenario: Scenario, *, realtime: bool = False) -> tuple[System,
     # the platform loop: cueing -> CAN driver -> virtual bus -> simulated controller. Before the run the
     # platform is driven to its start pose (the vehicle's start pose plus the disturbance at t = 0: the
     # paper's phases start x at +A), as the rig's platform is before a run.
-    disturbance = scenario.disturbance
-    if disturbance.kind == "replay":
-        from vehicle_models.replay import ReplayDisturbance
-
-        offset = ReplayDisturbance(str(disturbance.log), disturbance.topic).offset
-    else:
-        offset = disturbance.offset
+    offset = disturbance_offset(scenario)
     cueing = MotionCueing(HIL_PLATFORM_GEOMETRY, origin=NOMINAL_PLATFORM_POSE)
     bus_name = f"hil-system-{next(_BUS_IDS)}"
     driver_bus, controller_bus = open_bus("virtual", bus_name), open_bus("virtual", bus_name)
@@ -345,14 +406,7 @@ def build_system(scenario: Scenario, *, realtime: bool = False) -> tuple[System,
     cueing.clips.clear()
     platform_start = stewart_base_in_world @ stewart.pose
 
-    # the arm at first contact, seen from its actual (start) base: IK in the kept branch
-    base_start = platform_start @ DEFAULT_ARM_MOUNT
-    target = tcp_target_to_tool0((base_start.inverse() @ contact_in_world).matrix(), tool.tcp)
-    q_nominal = first_contact_configuration(trajectory, tool.tcp, model.q_min, model.q_max)
-    ik = ur_ik(target, DEFAULT_BRANCH, model.q_min, model.q_max, q_ref=q_nominal)
-    if not bool(ik.feasible):
-        raise BadInputError("the first contact is not reachable from the platform's start pose")
-    q0 = np.asarray(ik.q, dtype=float)
+    q0 = start_configuration(model, trajectory, contact_in_world, platform_start)
 
     # the world: the arm at first contact on the followed platform, the object grasped
     camera_rig = task_side_camera_rig()
@@ -381,8 +435,6 @@ def build_system(scenario: Scenario, *, realtime: bool = False) -> tuple[System,
         world = World(
             arm=world.arm, platform=world.platform, obj=pendulum, grasp=grasp, camera_rig=camera_rig
         )
-    start_displacement = NOMINAL_PLATFORM_POSE.inverse() @ platform_start
-    start_p_v = np.concatenate([start_displacement.position, start_displacement.rpy()])
 
     system = System()
     comps: dict[str, Any] = {}
@@ -402,16 +454,74 @@ def build_system(scenario: Scenario, *, realtime: bool = False) -> tuple[System,
         seed=scenario.seed,
     )
     add(CameraComponent(DroppingCamera(camera, faults)))
+    c = system.connect
+    for sink in ("ft.sync", "camera.sync"):  # the sensors read the world after its step
+        c("world.joints", sink)
+    camera_latency = timing.camera_latency_ns
+    rig = RigInterfaces(
+        world=world,
+        joints="world.joints",
+        arm_command="world.command",
+        arm_command_feedback=True,
+        arm_stop="world.stop_arm",
+        ft_bias=ft.bias,
+        base_wrench=world.arm.base_wrench,
+        camera_covariance=camera.measurement_covariance() if isinstance(camera, FastCamera) else None,
+        camera_delay_ns=camera_latency,
+        driver=driver,
+        stewart=stewart,
+        platform_start=platform_start,
+        platform_clock=platform_clock,
+        platform_now=lambda: world._platform.pose,
+    )
+    handles = compose_control_and_task(
+        system, comps, scenario, rig, model, trajectory, q0, cueing, offset, faults, realtime
+    )
+    can_latency = timing.can_latency_ns
+    c("platform.target", "world.platform", delay_ns=can_latency, feedback=can_latency == 0)
+    return system, handles
+
+
+def compose_control_and_task(
+    system: System,
+    comps: dict[str, Any],
+    scenario: Scenario,
+    rig: RigInterfaces,
+    model: ArmModel,
+    trajectory: TaskTrajectory,
+    q0: np.ndarray,
+    cueing: MotionCueing,
+    offset: Any,
+    faults: FaultSchedule,
+    realtime: bool,
+) -> SystemHandles:
+    """The components both rigs share, added to ``system`` after the rig's own (world or devices, F/T,
+    camera): the base-motion estimator, the arm controller, the vehicle, the platform loop, contact,
+    planner, vehicle path, task reference, monitor and the safety supervisor, and their connections."""
+    timing = scenario.timing
+    task_cfg = scenario.task
+    kind = task_cfg.kind
+    first_contact = Pose.from_matrix(trajectory.contact_poses[0])
+    nominal_base = NOMINAL_PLATFORM_POSE @ DEFAULT_ARM_MOUNT
+    world = rig.world
+    stewart_base_in_world = NOMINAL_PLATFORM_POSE @ HIL_PLATFORM_GEOMETRY.home_pose().inverse()
+    start_displacement = NOMINAL_PLATFORM_POSE.inverse() @ rig.platform_start
+    start_p_v = np.concatenate([start_displacement.position, start_displacement.rpy()])
+
+    def add(component: Any) -> Any:
+        comps[component.name] = system.add(component)
+        return component
+
     # the start displacement is known (the platform was driven there before the run): a tight prior
     kf_params = BaseMotionFilterParams(
         accel_psd_linear=KF_ACCEL_PSD_LINEAR,
         initial_std_position=KF_START_STD[0],
         initial_std_velocity=KF_START_STD[1],
-        measurement_covariance=camera.measurement_covariance() if isinstance(camera, FastCamera) else None,
+        measurement_covariance=rig.camera_covariance,
     )
     add(EstimatorComponent(BaseMotionFilter(kf_params), timing.arm_hz, DEFAULT_ARM_MOUNT, start_p_v))
 
-    controller = ArmController(model, _controller_params(scenario, kind, ft.bias))
+    controller = ArmController(model, _controller_params(scenario, kind, rig.ft_bias))
     controller.reset(q0, first_contact)
     add(ArmControllerComponent(controller, timing.arm_hz))
 
@@ -430,12 +540,12 @@ def build_system(scenario: Scenario, *, realtime: bool = False) -> tuple[System,
     vehicle = FailingVehicle(vehicle, faults)  # fault injection: fmu_error
     if scenario.vehicle.kind == "aerial":  # fault injection: mavlink_loss on the vehicle's MAVLink link
         vehicle.vehicle.link = LossyLink(vehicle.vehicle.link, faults, clock=lambda: vehicle.t_ns)
-    add(VehicleComponent(vehicle, NOMINAL_PLATFORM_POSE, world.arm.base_wrench))
+    add(VehicleComponent(vehicle, NOMINAL_PLATFORM_POSE, rig.base_wrench))
     platform = add(
         PlatformComponent(
             cueing,
-            driver,
-            stewart,
+            rig.driver,
+            rig.stewart,
             stewart_base_in_world,
             offset,
             timing.vehicle_hz,
@@ -443,7 +553,7 @@ def build_system(scenario: Scenario, *, realtime: bool = False) -> tuple[System,
             faults,
         )
     )
-    platform.clock = platform_clock  # the component sets it each tick
+    platform.clock = rig.platform_clock  # the component sets it each tick
 
     add(ContactComponent(task_cfg.contact_threshold_n, timing.arm_hz))
     opt = scenario.optimise
@@ -480,16 +590,16 @@ def build_system(scenario: Scenario, *, realtime: bool = False) -> tuple[System,
 
     # --- connections -------------------------------------------------------------------------------------
     c = system.connect
-    for sink in ("ft.sync", "camera.sync", "vehicle.sync", "monitor.sync", "arm.joints"):
-        c("world.joints", sink)
+    for sink in ("vehicle.sync", "monitor.sync", "arm.joints"):
+        c(rig.joints, sink)
     c("ft.wrench", "arm.wrench")
-    camera_latency = timing.camera_latency_ns
-    c("camera.measurement", "estimator.measurement", delay_ns=camera_latency, feedback=camera_latency == 0)
+    camera_delay = rig.camera_delay_ns
+    c("camera.measurement", "estimator.measurement", delay_ns=camera_delay, feedback=camera_delay == 0)
     c("estimator.base_motion", "arm.base_motion")
     c("task.reference", "arm.reference")
     c("task.reference", "monitor.reference")
     c("task.progress", "monitor.progress")
-    c("arm.command", "world.command", feedback=True)
+    c("arm.command", rig.arm_command, feedback=rig.arm_command_feedback)
     c("arm.f_m", "contact.f_m")
     c("arm.f_m", "monitor.f_m")
     if planned:
@@ -498,13 +608,21 @@ def build_system(scenario: Scenario, *, realtime: bool = False) -> tuple[System,
     c("path.setpoint", "vehicle.setpoint")
     c("vehicle.pose", "platform.vehicle_pose")
     c("vehicle.pose", "monitor.vehicle_pose")
-    can_latency = timing.can_latency_ns
-    c("platform.target", "world.platform", delay_ns=can_latency, feedback=can_latency == 0)
     if kind in ("valve", "pendulum"):  # the task starts with the vehicle at the optimum (fixed: at contact)
         c("path.arrived" if planned else "contact.contact", "task.start", feedback=True)
-    comps["safety"] = add_safety(system, scenario, world, model, HIL_PLATFORM_GEOMETRY, NOMINAL_PLATFORM_POSE)
+    comps["safety"] = add_safety(
+        system,
+        scenario,
+        world,
+        model,
+        HIL_PLATFORM_GEOMETRY,
+        NOMINAL_PLATFORM_POSE,
+        joints_source=rig.joints,
+        arm_stop=rig.arm_stop,
+        camera_delay_ns=rig.camera_delay_ns,
+    )
 
-    handles = SystemHandles(
+    return SystemHandles(
         scenario=scenario,
         world=world,
         model=model,
@@ -514,5 +632,5 @@ def build_system(scenario: Scenario, *, realtime: bool = False) -> tuple[System,
         nominal_base_in_world=nominal_base,
         q0=q0,
         components=comps,
+        platform_now=rig.platform_now,
     )
-    return system, handles

@@ -412,7 +412,7 @@ class PlatformComponent(Component):
         self,
         cueing: MotionCueing,
         driver: CanStewartPlatform,
-        controller: SimulatedStewartController,
+        controller: SimulatedStewartController | None,
         stewart_base_in_world: Pose,
         offset: Callable[[float], Vec],
         rate_hz: float,
@@ -453,12 +453,14 @@ class PlatformComponent(Component):
         pose_cmd = self._safe_stop.platform(bool(inputs["hold"]), cue.pose)  # safe stop: last setpoint
         self.driver.set_pose(pose_cmd)
         self.driver.tick()
-        self._stuck.apply(t_ns, self.controller)  # fault injection: stuck_leg
-        self.controller.step(self._dt)
+        if self.controller is not None:  # the simulated controller (None: a real one, running itself)
+            self._stuck.apply(t_ns, self.controller)  # fault injection: stuck_leg
+            self.controller.step(self._dt)
         self.driver.poll()
         status = self.driver.read_status()
+        top = self.controller.pose if self.controller is not None else status.pose
         out: dict[str, Any] = {
-            "target": self.base_in_world @ self.controller.pose,
+            "target": None if top is None else self.base_in_world @ top,
             "commanded": self.base_in_world @ pose_cmd,
             "disturbance": offset,
             "pose_cmd": pose_cmd,
@@ -474,7 +476,8 @@ class PlatformComponent(Component):
 
     def close(self) -> None:
         self.driver.close()
-        self.controller.close()
+        if self.controller is not None:
+            self.controller.close()
 
 
 # --- the task: contact, planner, vehicle path, reference, monitor ------------------------------------------

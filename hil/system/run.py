@@ -21,6 +21,7 @@ from hil.scenario.models import Scenario
 from hil.system import metrics
 from hil.system.build import SystemHandles, build_system
 from hil.system.components import MonitorSample, Plan
+from hil.system.hardware import HardwareOptions
 
 JOINT_NAMES = [f"joint_{i}" for i in range(1, 7)]
 WRENCH_WINDOW_NOTE = "max_force_n / max_torque_nm are taken while the task trajectory runs (and after it)"
@@ -76,7 +77,7 @@ def _link_edges(handles: SystemHandles, sample: MonitorSample, q: np.ndarray) ->
     pm, data = model.pin_model, model.data
     pin.framesForwardKinematics(pm, data, q)
     edges: list[tuple[str, str, Pose]] = []
-    platform = world._platform.pose
+    platform = handles.platform_now()
     edges.append(("world", "vehicle", sample.vehicle))
     edges.append(("vehicle", "platform", sample.vehicle.inverse() @ platform))
     edges.append(("platform", "arm_base", world.arm_mount))
@@ -109,7 +110,8 @@ def _make_recorder(log: RunLog, handles: SystemHandles, events: _Events) -> Reco
         lg.pose("/tcp/reference", t, "world", s.reference)
         e = s.error
         lg.scalars("/control/error", t, {"x": e[0], "y": e[1], "z": e[2], "norm": float(np.linalg.norm(e))})
-        lg.joints("/arm/joints", t, JOINT_NAMES, q, qd, world.arm.tau)
+        tau = world.arm.tau
+        lg.joints("/arm/joints", t, JOINT_NAMES, q, qd, () if tau is None else tau)
         if math.isfinite(s.o):
             lg.scalars(
                 "/planner/index",
@@ -216,24 +218,41 @@ def run_scenario(
     realtime: bool = False,
     live: bool = False,
     progress: bool = False,
+    hardware: HardwareOptions | None = None,
 ) -> RunResult:
-    """Run ``scenario`` on the simulated rig; write the MCAP log to ``log_path`` (None: no file, unless
-    ``live``), paced by the wall clock with ``realtime`` (at timing.rtf), served over Foxglove WebSocket
-    with ``live``, with a progress bar on stderr for runs over 1 s with ``progress``.
+    """Run ``scenario`` on its rig; write the MCAP log to ``log_path`` (None: no file, unless ``live``),
+    paced by the wall clock with ``realtime`` (at timing.rtf), served over Foxglove WebSocket with ``live``,
+    with a progress bar on stderr for runs over 1 s with ``progress``.
+
+    rig.kind = "hardware" (hil.system.hardware; ``hardware``: its options): the devices of [rig.hardware]
+    are connected first (an unreachable one is a BadInputError naming it, and nothing runs), and the run is
+    always paced by the wall clock (real time is forced: the physical world runs in real time); the
+    result's events and the log's /events say so.
 
     The log is finalised on every exit path (normal end, Ctrl-C, exception). A diverged simulation is a
     safety stop (metrics.safety_stop) and ends the run; an interrupted run reports the sim time reached.
     """
     with progress_bar(scenario.duration_ns, enabled=progress) as bar:
-        return _run_scenario(scenario, log_path, realtime, live, bar)
+        return _run_scenario(scenario, log_path, realtime, live, bar, hardware)
+
+
+HARDWARE_PACING_NOTE = "hardware rig: paced by the wall clock (real time forced)"
 
 
 def _run_scenario(
-    scenario: Scenario, log_path: Path | None, realtime: bool, live: bool, bar: Any
+    scenario: Scenario,
+    log_path: Path | None,
+    realtime: bool,
+    live: bool,
+    bar: Any,
+    hardware: HardwareOptions | None,
 ) -> RunResult:
-    paced = realtime or scenario.realtime
-    system, handles = build_system(scenario, realtime=paced)
+    on_hardware = scenario.rig.kind == "hardware"
+    paced = realtime or scenario.realtime or on_hardware
+    system, handles = build_system(scenario, realtime=paced, hardware=hardware)
     events = _Events()
+    if on_hardware:
+        events.items.append({"t_s": 0.0, "level": "info", "text": HARDWARE_PACING_NOTE})
     duration_ns = scenario.duration_ns
     pacer = RealTime(rtf=scenario.timing.rtf) if paced else AsFastAsPossible()
     safety_stop: str | None = None
@@ -254,8 +273,18 @@ def _run_scenario(
         )
         result = _result(scenario, handles, engine_dict, sim_time_s, start, safety_stop, events, None)
         return result
-    with log_ctx as log:
+    log = log_ctx
+    try:
+        log.open()
+    except BaseException:  # e.g. the live port is taken: close what the build opened (the devices)
+        log.close()
+        for component in system.components.values():
+            component.close()
+        raise
+    try:
         write_run_header(log, scenario)
+        if on_hardware:
+            log.event(0, HARDWARE_PACING_NOTE)
         observers = [_make_recorder(log, handles, events), _event_observer(handles, events, log)]
         try:
             engine_dict, safety_stop, sim_time_s = _run(
@@ -266,6 +295,8 @@ def _run_scenario(
             write_run_result(log, {"error": f"{type(exc).__name__}: {exc}"})
             raise
         write_run_result(log, result.to_dict() | {"engine": engine_dict})
+    finally:
+        log.close()  # finalised on every exit path
     return result
 
 

@@ -13,7 +13,6 @@ from hil.safety.supervisor import SafetySupervisorComponent, supervisor_for_scen
 from hil.scenario.models import Scenario
 from rig.arm.model import ArmModel
 from rig.stewart.geometry import StewartGeometry
-from rig.world import World
 
 SIGNAL_PORTS = (
     "wrench",
@@ -30,12 +29,22 @@ SIGNAL_PORTS = (
 def add_safety(
     system: System,
     scenario: Scenario,
-    world: World,
+    world: Any,
     model: ArmModel,
     geometry: StewartGeometry,
     vehicle_start: Pose,
+    *,
+    joints_source: str = "world.joints",
+    arm_stop: str = "world.stop_arm",
+    camera_delay_ns: int | None = None,
 ) -> SafetySupervisorComponent:
     """Add the ``safety`` component (at the arm rate) and its connections; returns it.
+
+    ``joints_source``: the output of the measured (q, qd); ``arm_stop``: the input its stop_arm flag goes
+    to (the simulated world's, or the hardware arm's servo, hil.system.hardware); ``camera_delay_ns``: the
+    delay of the camera's stamps (default the camera latency: the simulated camera's measurements are
+    delayed by it; a real camera's arrive late by themselves); ``world.arm.tau``: the joint torques where
+    known (None: not checked).
 
     Checked each arm tick: the measured joints (q, qd, the servo's joint torques, the tcp speed |J_v qd|
     relative to the arm base), the arm command (q_cmd, qd_cmd, the controller's fault), the compensated
@@ -47,7 +56,11 @@ def add_safety(
     def joints(j: tuple[np.ndarray, np.ndarray]) -> dict[str, Any]:
         q, qd = j
         v = model.jacobian(q)[:3] @ qd
-        return {"q": q, "qd": qd, "tau": world.arm.tau.copy(), "tcp_speed": float(np.linalg.norm(v))}
+        signals = {"q": q, "qd": qd, "tcp_speed": float(np.linalg.norm(v))}
+        tau = world.arm.tau
+        if tau is not None:  # a real UR reports joint torques only on request (rig.arm.rtde_driver)
+            signals["tau"] = tau.copy()
+        return signals
 
     def command(c: Any) -> dict[str, Any]:
         return {"q_cmd": c.q, "qd_cmd": c.qd, "controller_fault": c.fault}
@@ -64,13 +77,13 @@ def add_safety(
     )
     system.add(safety)
     c = system.connect
-    c("world.joints", "safety.joints")
+    c(joints_source, "safety.joints")
     c("arm.command", "safety.command")
     c("arm.f_m", "safety.wrench")
     c("ft.wrench", "safety.wrench_ft")
     c("ft.stamp", "safety.ft_stamp")
     c("estimator.base_motion", "safety.base_motion")
-    latency = scenario.timing.camera_latency_ns
+    latency = scenario.timing.camera_latency_ns if camera_delay_ns is None else camera_delay_ns
     c("camera.stamp", "safety.camera_stamp", delay_ns=latency, feedback=latency == 0)
     c("platform.pose_cmd", "safety.platform_pose")
     c("platform.legs", "safety.platform_legs")
@@ -81,7 +94,7 @@ def add_safety(
     c("vehicle.fault", "safety.vehicle_fault")
     c("vehicle.stamp", "safety.fmu_stamp")
     # the stop flags act from the next step of each (the world's is 1 ms later, within the arm tick)
-    c("safety.stop_arm", "world.stop_arm", feedback=True)
+    c("safety.stop_arm", arm_stop, feedback=True)
     c("safety.hold_platform", "platform.hold", feedback=True)
     c("safety.hold_vehicle", "vehicle.hold", feedback=True)
     return safety
