@@ -77,6 +77,10 @@ DEFAULT_CONNECT_TIMEOUT_S = 2.0
 START_TOLERANCE = (0.01, math.radians(5.0))
 """How far (m, rad) the arm's tcp may stand from the task's first contact at the start of a hardware run."""
 
+GRIPPER_MOTION_TIMEOUT_S = 5.0
+"""Seconds the gripper is given to activate and to close (motions, not answers: a Robotiq's activation
+opens and closes the fingers fully)."""
+
 FT_BIAS_RECORDS = 50
 """F/T records averaged for the start bias (0.1 s at the Net F/T's 500 Hz)."""
 
@@ -453,23 +457,25 @@ class HardwareRig:
                         expected = f"expected tcp://HOST:PORT, got {port!r}"
                         raise BadInputError(f"rig.hardware.gripper_port: {expected}")
                     gripper = RobotiqGripper.rtu_over_tcp(
-                        host, int(number), a.gripper_slave, timeout_s=self.timeout_s
+                        host, int(number), a.gripper_slave, timeout_s=GRIPPER_MOTION_TIMEOUT_S
                     )
                 else:
-                    gripper = RobotiqGripper.serial(port, a.gripper_slave, timeout_s=self.timeout_s)
+                    gripper = RobotiqGripper.serial(port, a.gripper_slave, timeout_s=GRIPPER_MOTION_TIMEOUT_S)
+                self._opened(gripper.close)
+                gripper.status()  # it answers (the Modbus client's own timeout bounds the wait)
         except (GripperError, RuntimeError, OSError, ValueError) as exc:
             if isinstance(exc, BadInputError):
                 raise
             raise device_error("gripper", port, exc) from None
         try:
             with _quiet("pymodbus", "pymodbus.logging"):
-                gripper.activate(self.timeout_s)
+                gripper.activate()
                 gripper.move(255)  # close on the object (the run starts grasped)
-                gripper.wait_until_stopped(self.timeout_s)
+                gripper.wait_until_stopped()
         except GripperError as exc:
             raise device_error("gripper", port, exc) from None
-        finally:
-            gripper.close()  # the gripper keeps holding: a Robotiq keeps its last request
+        self._close.remove(gripper.close)
+        gripper.close()  # the gripper keeps holding: a Robotiq keeps its last request
 
     # camera: OpenCV VideoCapture
     def connect_camera(self, rig: CameraRig, rate_hz: float, latency_s: float) -> Any:

@@ -232,8 +232,12 @@ def run_scenario(
     The log is finalised on every exit path (normal end, Ctrl-C, exception). A diverged simulation is a
     safety stop (metrics.safety_stop) and ends the run; an interrupted run reports the sim time reached.
     """
+    on_hardware = scenario.rig.kind == "hardware"
+    paced = realtime or scenario.realtime or on_hardware
+    # built before the progress bar shows: a device that cannot be reached is the only line printed
+    system, handles = build_system(scenario, realtime=paced, hardware=hardware)
     with progress_bar(scenario.duration_ns, enabled=progress) as bar:
-        return _run_scenario(scenario, log_path, realtime, live, bar, hardware)
+        return _run_scenario(scenario, system, handles, log_path, paced, live, bar)
 
 
 HARDWARE_PACING_NOTE = "hardware rig: paced by the wall clock (real time forced)"
@@ -241,15 +245,14 @@ HARDWARE_PACING_NOTE = "hardware rig: paced by the wall clock (real time forced)
 
 def _run_scenario(
     scenario: Scenario,
+    system: Any,
+    handles: SystemHandles,
     log_path: Path | None,
-    realtime: bool,
+    paced: bool,
     live: bool,
     bar: Any,
-    hardware: HardwareOptions | None,
 ) -> RunResult:
     on_hardware = scenario.rig.kind == "hardware"
-    paced = realtime or scenario.realtime or on_hardware
-    system, handles = build_system(scenario, realtime=paced, hardware=hardware)
     events = _Events()
     if on_hardware:
         events.items.append({"t_s": 0.0, "level": "info", "text": HARDWARE_PACING_NOTE})

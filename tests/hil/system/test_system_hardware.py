@@ -1,0 +1,220 @@
+"""`hil run` on rig.kind = "hardware": the hardware composition driving the project's device twins through
+the real drivers and protocols, and the one-line error of an unreachable device.
+
+The devices here: the platform's simulated CAN controller (rig.stewart.simulated, threaded, real time) on a
+python-can ``virtual`` channel; the ATI Net F/T twin (rig.ft_sensor.simulated: RDT over UDP and the
+calibration over TCP on 127.0.0.1, threaded); the Robotiq twin (rig.gripper.simulated: pymodbus, RTU frames
+over TCP on 127.0.0.1, addressed as gripper_port = "tcp://HOST:PORT", the raw serial-gateway form; a serial
+line would need pyserial, which is not installed here); the camera is OpenCV's VideoCapture on a lossless
+video of frames rendered for the rig's camera (rig.camera.render) with the platform at its nominal pose.
+The arm is the one device stood in: ur_rtde needs a real UR controller (RTDE + URScript) and there is no
+RTDE server twin, so HardwareOptions.arm gives the arm interface's simulated implementation
+(WallClockSimulatedArm: rig.arm.sim.SimulatedArm free-running on the wall clock); ur_rtde is not faked.
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+import uuid
+from pathlib import Path
+
+import can.interfaces.virtual as virtual_can
+import cv2
+import numpy as np
+import pytest
+
+from hil.cli import main
+from hil.errors import BadInputError
+from hil.log import iter_messages, log_info
+from hil.scenario import load_scenario
+from hil.system.build import HIL_PLATFORM_GEOMETRY, SERVO, task_side_camera_rig
+from hil.system.hardware import HardwareOptions, WallClockSimulatedArm
+from hil.system.run import HARDWARE_PACING_NOTE, run_scenario
+from rig.camera.render import TagRenderer
+from rig.ft_sensor.simulated import DEFAULT_BIAS, SimulatedNetFt
+from rig.gripper.simulated import SimulatedGripper, SimulatedGripperServer
+from rig.stewart.driver import open_bus
+from rig.stewart.simulated import SimulatedStewartController
+from rig.world import NOMINAL_PLATFORM_POSE
+
+TIMEOUT_S = 0.3
+
+
+def _closed_port() -> int:
+    """A local TCP/UDP port nobody listens on (bound once, then released)."""
+    import socket
+
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _video(path: Path, frames: int) -> str:
+    """A lossless video of the rig camera's view with the platform at its nominal pose (still)."""
+    rig = task_side_camera_rig()
+    k = rig.intrinsics
+    image = TagRenderer(k, rig.tag).render(rig.tag_in_camera(NOMINAL_PLATFORM_POSE))
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"FFV1"), 30, (k.width, k.height), False)
+    assert writer.isOpened()
+    for _ in range(frames):
+        writer.write(image)
+    writer.release()
+    return str(path)
+
+
+class Twins:
+    """The device twins of one test, on 127.0.0.1 / a private virtual CAN channel."""
+
+    def __init__(self, tmp_path: Path, frames: int = 80) -> None:
+        self.channel = f"hw-test-{uuid.uuid4().hex}"
+        self.platform = SimulatedStewartController(open_bus("virtual", self.channel), HIL_PLATFORM_GEOMETRY)
+        self.platform.start()
+        self.ft = SimulatedNetFt()  # zero load: bias, noise; 500 Hz
+        self.ft.start()
+        self.gripper = SimulatedGripperServer(SimulatedGripper(activation_time_s=0.1))
+        self.video = _video(tmp_path / "camera.mkv", frames)
+
+    def addresses(self, **override: object) -> dict[str, object]:
+        a: dict[str, object] = {
+            "arm_host": "127.0.0.1",
+            "ft_host": "127.0.0.1",
+            "ft_port": self.ft.port,
+            "ft_calibration_port": self.ft.calibration_port,
+            "can_interface": "virtual",
+            "can_channel": self.channel,
+            "gripper_port": f"tcp://127.0.0.1:{self.gripper.port}",
+            "camera_serial": self.video,
+        }
+        return a | override
+
+    def close(self) -> None:
+        self.gripper.close()
+        self.ft.close()
+        self.platform.close()
+
+
+def _toml_value(v: object) -> str:
+    return f'"{v}"' if isinstance(v, str) else str(v)
+
+
+def _scenario_file(tmp_path: Path, addresses: dict[str, object], duration_s: float = 2.0) -> Path:
+    lines = [
+        'name = "hw-hold"',
+        f"duration_s = {duration_s}",
+        "[rig]",
+        'kind = "hardware"',
+        "[rig.hardware]",
+        *(f"{k} = {_toml_value(v)}" for k, v in addresses.items()),
+        "[task]",
+        'kind = "hold"',
+        "[disturbance]",
+        'kind = "none"',
+        "[optimise]",
+        "dims = 0",
+    ]
+    path = tmp_path / "hw.toml"
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def _stand_in_arm(q_start):
+    return WallClockSimulatedArm(q0=q_start, servo=SERVO)
+
+
+def _open_fds() -> int:
+    return len(os.listdir("/proc/self/fd"))
+
+
+def test_a_hardware_run_on_the_device_twins_runs_to_the_end_and_logs(tmp_path):
+    twins = Twins(tmp_path)
+    log = tmp_path / "hw.mcap"
+    try:
+        scenario = load_scenario(str(_scenario_file(tmp_path, twins.addresses())))
+        options = HardwareOptions(connect_timeout_s=1.0, arm=_stand_in_arm)
+        result = run_scenario(scenario, log_path=log, hardware=options)
+        requests = twins.gripper.requests
+        gripper = twins.gripper.gripper.status()
+    finally:
+        twins.close()
+    m = result.metrics
+    assert result.sim_time_s == pytest.approx(2.0) and not m["interrupted"]
+    assert m["safety_stop"] is None, m["safety_events"]
+    assert result.engine["realtime"] is True  # forced: the scenario did not ask for real time
+    assert result.wall_time_s >= 2.0  # paced by the wall clock
+    assert m["events"][0]["text"] == HARDWARE_PACING_NOTE
+    # the gripper was activated and closed over Modbus before the run (2F-85 closed: position 255 request)
+    assert requests >= 3 and gripper.ready and gripper.position > 200
+
+    info = log_info(log)
+    counts = {c["topic"]: c["count"] for c in info["channels"]}
+    # exact tick counts over [0, 2 s): 125 Hz -> 250; 33 Hz -> round(k 1e9 / 33) < 2e9, k = 0..65 -> 66
+    for topic in ("/arm/joints", "/arm/command", "/tcp/pose", "/tf", "/base_motion", "/contact/wrench"):
+        assert counts[topic] == 250, topic
+    # the F/T twin streams at 500 Hz from its own thread: a tick logs a reading when a new record arrived
+    # since the last (on a loaded machine not every tick), and the readings are the twin's: its unloaded
+    # offset (DEFAULT_BIAS) plus noise of sigma 0.02 N, through RDT counts and the calibration
+    forces = np.array([[m.data["force"][k] for k in "xyz"] for m in iter_messages(log, "/ft/wrench")])
+    assert 0 < len(forces) <= 250
+    np.testing.assert_allclose(forces.mean(axis=0), DEFAULT_BIAS[:3], atol=0.02)
+    # the start bias (the mean reading at rest minus the tool's weight at the start pose) leaves the
+    # compensated contact wrench at the noise: f_m = raw - bias - weight(pose) ~ 0 while the arm holds still
+    contact = np.array([[m.data["force"][k] for k in "xyz"] for m in iter_messages(log, "/contact/wrench")])
+    assert np.abs(contact).max() < 0.3
+    assert counts["/platform/pose"] == counts["/vehicle/pose"] == 66
+    # 30 Hz camera frames k = 0..59, each delivered 32.33 ms after its tick (offloaded); the estimator
+    # (125 Hz) fuses each at its next tick, except the last (delivered at 1.999 s, after its tick at 1.992 s)
+    assert counts["/tag/pose"] == 59
+    ticks: dict[str, int] = {}
+    for msg in iter_messages(log, "/engine/timing"):
+        ticks[msg.data["component"]] = ticks.get(msg.data["component"], 0) + msg.data["count"]
+    assert ticks["arm_state"] == ticks["arm_servo"] == ticks["ft"] == ticks["arm"] == 250
+    assert ticks["camera"] == 60 and "world" not in ticks  # no simulated world on the hardware rig
+    (first,) = [e for e in iter_messages(log, "/events")][:1]
+    assert first.data["message"] == HARDWARE_PACING_NOTE and first.log_time_ns == 0
+    assert {"scenario", "result", "timing"} <= set(info["metadata"])
+    assert not [t for t in threading.enumerate() if t.name == "stewart-heartbeat"]
+
+
+@pytest.mark.parametrize("device", ["ft_sensor", "gripper", "camera", "arm"])
+def test_an_unreachable_device_ends_the_build_with_one_line_and_closes_what_was_opened(tmp_path, device):
+    twins = Twins(tmp_path, frames=1)
+    port = _closed_port()
+    where = {
+        "ft_sensor": ({"ft_calibration_port": port}, f"ft_sensor at 127.0.0.1:{port}"),
+        "gripper": ({"gripper_port": f"tcp://127.0.0.1:{port}"}, f"gripper at tcp://127.0.0.1:{port}"),
+        "camera": ({"camera_serial": str(tmp_path / "missing.mkv")}, "camera at "),
+        "arm": ({}, "arm at 127.0.0.1"),  # ur_rtde itself, to 127.0.0.1:30004 where no controller listens
+    }
+    override, expected = where[device]
+    fds = _open_fds()
+    try:
+        scenario = load_scenario(str(_scenario_file(tmp_path, twins.addresses(**override))))
+        options = HardwareOptions(connect_timeout_s=TIMEOUT_S, arm=None if device == "arm" else _stand_in_arm)
+        with pytest.raises(BadInputError) as info:
+            run_scenario(scenario, log_path=tmp_path / "never.mcap", hardware=options)
+        # the platform, connected first, was closed again: the twin's bus is the channel's only one left
+        assert len(virtual_can.channels[twins.channel]) == 1
+    finally:
+        twins.close()
+    text = str(info.value)
+    assert text.startswith(f"rig.hardware: {expected}") and "\n" not in text
+    assert not (tmp_path / "never.mcap").exists()  # nothing ran
+    assert not [t for t in threading.enumerate() if t.name == "stewart-heartbeat"]
+    assert _open_fds() <= fds + 1  # the video file writer's handle aside, every socket and bus was closed
+
+
+def test_an_unreachable_platform_is_one_cli_error_line_with_exit_2(tmp_path, capsys):
+    # No platform controller on the virtual channel: no Status frame within the default timeout (2 s).
+    channel = f"hw-test-absent-{uuid.uuid4().hex}"
+    path = _scenario_file(
+        tmp_path, {"arm_host": "127.0.0.1", "can_interface": "virtual", "can_channel": channel}
+    )
+    code = main(["run", str(path), "--log", str(tmp_path / "never.mcap"), "--json"])
+    out, err = capsys.readouterr()
+    assert code == 2 and out == ""
+    assert err.splitlines() == [
+        f"hil: error: rig.hardware: platform at virtual:{channel}: no Status frame in 2 s"
+    ]
+    assert channel not in virtual_can.channels  # the driver's bus was shut down
+    assert not (tmp_path / "never.mcap").exists()
