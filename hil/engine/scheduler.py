@@ -30,6 +30,7 @@ Observer = Callable[[int, str, Mapping[str, Any]], None]
 Progress = Callable[[int, int], None]
 Pacer = AsFastAsPossible | RealTime
 _NEVER = 2**62  # "no pending event": the loop then ends at the run's duration
+_now_ns = time.perf_counter_ns
 
 
 class _Link:
@@ -176,18 +177,16 @@ class _Run:
             inputs[name] = link.read(t)
         timing = self.timing
         if self.latency[i] is None:
-            start = time.perf_counter_ns()
+            start = _now_ns()
             outputs = comp.step(t, inputs)
-            timing.step_ns[i].append(time.perf_counter_ns() - start)
+            timing.step_ns[i].append(_now_ns() - start)
             if outputs:
                 self.emit(i, t, outputs)
             self.steps[i] += 1
-            timing.count[i] += 1
         elif self.busy[i]:
             self.skipped[i] += 1  # still computing its previous step: this one is dropped
         else:
             self.offload(i, t, inputs)
-            timing.count[i] += 1
         if late_ns is not None:
             timing.lateness_ns[i].append(late_ns)
         tick = self.next_tick[i]
@@ -249,7 +248,7 @@ class _Run:
         timing = self.timing
         while timing.next_window_ns <= t:
             end = timing.next_window_ns
-            summaries = timing.window(end, self.overruns, self.skipped)
+            summaries = timing.window(end, self.steps, self.overruns, self.skipped)
             for obs in observers:
                 obs(end, summaries)
 
@@ -257,7 +256,7 @@ class _Run:
         """Close the partial window [start, t) at the end of the run, if it holds anything."""
         timing = self.timing
         if t > timing.start_ns:
-            summaries = timing.window(t, self.overruns, self.skipped)
+            summaries = timing.window(t, self.steps, self.overruns, self.skipped)
             for obs in observers:
                 obs(t, summaries)
 
@@ -284,7 +283,7 @@ class _Run:
             instants=self.instants,
             policy=self.pacer.policy,
             skipped={name: self.skipped[i] for i, name in enumerate(names) if self.latency[i] is not None},
-            timing=self.timing.totals(t, self.overruns, self.skipped),
+            timing=self.timing.totals(t, self.steps, self.overruns, self.skipped),
         )
 
 
@@ -366,8 +365,8 @@ class Scheduler:
                     progress(t, duration_ns)
                     next_progress = t + every
                 t = run.next_instant(t)
-                # in the slack before the next deadline: the timing windows that end by then
-                run.close_windows(min(t, duration_ns), timing_observers)
+                if t >= run.timing.next_window_ns:  # in the slack before the next deadline
+                    run.close_windows(min(t, duration_ns), timing_observers)
             t = duration_ns
             pacer.wait_until(t, record=False)  # a paced run of duration T takes T / rtf of wall time
         except KeyboardInterrupt:

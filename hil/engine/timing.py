@@ -67,8 +67,8 @@ _LATENESS_KEYS = ("p50", "p99", "max")
 class TimingRecorder:
     """The timing of the components of one run, indexed as ``System.order()`` (the scheduler's lists).
 
-    The scheduler appends to ``step_ns[i]`` / ``lateness_ns[i]`` and increments ``count[i]`` itself (the
-    hot path); ``window(end_ns, overruns, skipped)`` closes the current window.
+    The scheduler appends to ``step_ns[i]`` / ``lateness_ns[i]`` itself (the hot path);
+    ``window(end_ns, steps, overruns, skipped)`` closes the current window, given the run's running totals.
     """
 
     def __init__(self, names: Sequence[str], realtime: bool, period_ns: int = NS_PER_S) -> None:
@@ -80,18 +80,20 @@ class TimingRecorder:
         n = len(self.names)
         self.step_ns = [array("q") for _ in range(n)]
         self.lateness_ns = [array("q") for _ in range(n)]
-        self.count = [0] * n
         self._all_step = [array("q") for _ in range(n)]
         self._all_lateness = [array("q") for _ in range(n)]
-        self._all_count = [0] * n
+        self._steps_before = [0] * n
         self._overruns_before = [0] * n
         self._skipped_before = [0] * n
         self.start_ns = 0
         self.next_window_ns = period_ns
 
-    def window(self, end_ns: int, overruns: Sequence[int], skipped: Sequence[int]) -> list[ComponentTiming]:
+    def window(
+        self, end_ns: int, steps: Sequence[int], overruns: Sequence[int], skipped: Sequence[int]
+    ) -> list[ComponentTiming]:
         """Summarise [start, end_ns) for every component, then start the next window at end_ns.
-        ``overruns``/``skipped`` are the run's running totals (the window's share is the difference)."""
+        ``steps``/``overruns``/``skipped`` are the run's running totals (the window's share is the
+        difference)."""
         out = []
         for i, name in enumerate(self.names):
             steps, late = self.step_ns[i], self.lateness_ns[i]
@@ -100,7 +102,7 @@ class TimingRecorder:
                     component=name,
                     start_ns=self.start_ns,
                     end_ns=end_ns,
-                    count=self.count[i],
+                    count=steps[i] - self._steps_before[i],
                     step_us=_stats(steps, _STEP_KEYS),
                     lateness_us=_stats(late, _LATENESS_KEYS) if self.realtime else None,
                     overruns=overruns[i] - self._overruns_before[i],
@@ -109,21 +111,23 @@ class TimingRecorder:
             )
             self._all_step[i].extend(steps)
             self._all_lateness[i].extend(late)
-            self._all_count[i] += self.count[i]
-            self.step_ns[i], self.lateness_ns[i], self.count[i] = array("q"), array("q"), 0
+            self.step_ns[i], self.lateness_ns[i] = array("q"), array("q")
+            self._steps_before[i] = steps[i]
             self._overruns_before[i], self._skipped_before[i] = overruns[i], skipped[i]
         self.start_ns = end_ns
         self.next_window_ns = end_ns + self.period_ns
         return out
 
-    def totals(self, end_ns: int, overruns: Sequence[int], skipped: Sequence[int]) -> list[ComponentTiming]:
+    def totals(
+        self, end_ns: int, steps: Sequence[int], overruns: Sequence[int], skipped: Sequence[int]
+    ) -> list[ComponentTiming]:
         """Every component over the whole run [0, end_ns) (call after the last window was closed)."""
         return [
             ComponentTiming(
                 component=name,
                 start_ns=0,
                 end_ns=end_ns,
-                count=self._all_count[i],
+                count=steps[i],
                 step_us=_stats(self._all_step[i], _STEP_KEYS),
                 lateness_us=_stats(self._all_lateness[i], _LATENESS_KEYS) if self.realtime else None,
                 overruns=overruns[i],
