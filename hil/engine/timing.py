@@ -96,20 +96,20 @@ class TimingRecorder:
         difference)."""
         out = []
         for i, name in enumerate(self.names):
-            steps, late = self.step_ns[i], self.lateness_ns[i]
+            durations, late = self.step_ns[i], self.lateness_ns[i]
             out.append(
                 ComponentTiming(
                     component=name,
                     start_ns=self.start_ns,
                     end_ns=end_ns,
                     count=steps[i] - self._steps_before[i],
-                    step_us=_stats(steps, _STEP_KEYS),
+                    step_us=_stats(durations, _STEP_KEYS),
                     lateness_us=_stats(late, _LATENESS_KEYS) if self.realtime else None,
                     overruns=overruns[i] - self._overruns_before[i],
                     skipped=skipped[i] - self._skipped_before[i],
                 )
             )
-            self._all_step[i].extend(steps)
+            self._all_step[i].extend(durations)
             self._all_lateness[i].extend(late)
             self.step_ns[i], self.lateness_ns[i] = array("q"), array("q")
             self._steps_before[i] = steps[i]
