@@ -49,6 +49,8 @@ def summary(result: RunResult) -> str:
         f"  contact wrench: max |f| {m['max_force_n']:.2f} N, max |tau| {m['max_torque_nm']:.3f} N m",
         f"  o_total {o_total}; deadline misses {m['deadline_misses']}",
     ]
+    if result.rig == "hardware":
+        lines.insert(1, "  rig: hardware, paced by the wall clock (real time forced)")
     if m.get("safety_stop"):
         lines.append(f"  SAFETY STOP: {m['safety_stop']}")
     events = m.get("safety_events") or []

@@ -391,14 +391,14 @@ class HardwareRig:
         if factory is not None:
             arm = factory(q_start)
         else:
-            from rig.arm.rtde_driver import RtdeArm
+            from rig.arm.rtde_driver import RTDE_PORT, RtdeArm
 
             arm = RtdeArm(host, SERVO, connect_timeout=self.timeout_s)
             try:
                 arm.connect()  # BadInputError saying why, after a bounded probe and bounded constructors
             except BadInputError as exc:
                 why = str(exc).removeprefix(f"cannot connect to UR at {host}: ")
-                raise device_error("arm", host, why) from None
+                raise device_error("arm", f"{host}:{RTDE_PORT}", why) from None
         close = getattr(arm, "close", None)
         if close is not None:
             self._opened(close)

@@ -38,6 +38,8 @@ class RunResult:
     metrics: dict[str, Any]
     log: str | None
     engine: dict[str, Any] = field(default_factory=dict)
+    rig: str = "sim"
+    """The scenario's rig.kind ("hardware": paced by the wall clock, whatever was asked)."""
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -350,4 +352,5 @@ def _result(
         metrics=m,
         log=str(log_path) if log_path is not None else None,
         engine=engine,
+        rig=scenario.rig.kind,
     )

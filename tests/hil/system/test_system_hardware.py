@@ -15,6 +15,8 @@ RTDE server twin, so HardwareOptions.arm gives the arm interface's simulated imp
 from __future__ import annotations
 
 import os
+import subprocess
+import sys
 import threading
 import uuid
 from pathlib import Path
@@ -29,10 +31,11 @@ from hil.errors import BadInputError
 from hil.log import iter_messages, log_info
 from hil.scenario import load_scenario
 from hil.system.build import HIL_PLATFORM_GEOMETRY, SERVO, task_side_camera_rig
+from hil.system.cli_support import summary
 from hil.system.hardware import HardwareOptions, WallClockSimulatedArm
 from hil.system.run import HARDWARE_PACING_NOTE, run_scenario
 from rig.camera.render import TagRenderer
-from rig.ft_sensor.simulated import DEFAULT_BIAS, SimulatedNetFt
+from rig.ft_sensor.simulated import DEFAULT_BIAS
 from rig.gripper.simulated import SimulatedGripper, SimulatedGripperServer
 from rig.stewart.driver import open_bus
 from rig.stewart.simulated import SimulatedStewartController
@@ -63,6 +66,40 @@ def _video(path: Path, frames: int) -> str:
     return str(path)
 
 
+# The Net F/T twin in a process of its own, as the sensor is a device of its own: streaming at 500 Hz from
+# a thread of this process it would share the GIL with the engine loop and the camera worker.
+FT_TWIN = """
+import sys
+from rig.ft_sensor.simulated import SimulatedNetFt
+sensor = SimulatedNetFt()  # zero load: its bias (DEFAULT_BIAS) and noise, 500 Hz, 127.0.0.1
+sensor.start()
+print(sensor.port, sensor.calibration_port, flush=True)
+sys.stdin.read()  # until the test closes our stdin
+sensor.close()
+"""
+REPO = Path(__file__).resolve().parents[3]
+
+
+class FtTwinProcess:
+    """SimulatedNetFt served by a child process on 127.0.0.1 (ephemeral ports)."""
+
+    def __init__(self) -> None:
+        pipes = {"stdin": subprocess.PIPE, "stdout": subprocess.PIPE}
+        self.proc = subprocess.Popen([sys.executable, "-c", FT_TWIN], cwd=REPO, text=True, **pipes)
+        assert self.proc.stdout is not None
+        line = self.proc.stdout.readline()  # bounded by the child: it prints at once or exits
+        self.port, self.calibration_port = (int(v) for v in line.split())
+
+    def close(self) -> None:
+        assert self.proc.stdin is not None
+        self.proc.stdin.close()
+        try:
+            self.proc.wait(timeout=5.0)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()  # our own child, by its handle
+            self.proc.wait(timeout=5.0)
+
+
 class Twins:
     """The device twins of one test, on 127.0.0.1 / a private virtual CAN channel."""
 
@@ -70,8 +107,7 @@ class Twins:
         self.channel = f"hw-test-{uuid.uuid4().hex}"
         self.platform = SimulatedStewartController(open_bus("virtual", self.channel), HIL_PLATFORM_GEOMETRY)
         self.platform.start()
-        self.ft = SimulatedNetFt()  # zero load: bias, noise; 500 Hz
-        self.ft.start()
+        self.ft = FtTwinProcess()
         self.gripper = SimulatedGripperServer(SimulatedGripper(activation_time_s=0.1))
         self.video = _video(tmp_path / "camera.mkv", frames)
 
@@ -112,6 +148,10 @@ def _scenario_file(tmp_path: Path, addresses: dict[str, object], duration_s: flo
         'kind = "none"',
         "[optimise]",
         "dims = 0",
+        # the twins and this loop share a loaded 2-core machine: a device stream may fall silent for
+        # longer than the default 3 periods (made for a dedicated rig) before the safe stop
+        "[safety.limits]",
+        "watchdog_periods = 10",
     ]
     path = tmp_path / "hw.toml"
     path.write_text("\n".join(lines) + "\n")
@@ -143,6 +183,7 @@ def test_a_hardware_run_on_the_device_twins_runs_to_the_end_and_logs(tmp_path):
     assert result.engine["realtime"] is True  # forced: the scenario did not ask for real time
     assert result.wall_time_s >= 2.0  # paced by the wall clock
     assert m["events"][0]["text"] == HARDWARE_PACING_NOTE
+    assert summary(result).splitlines()[1] == "  rig: hardware, paced by the wall clock (real time forced)"
     # the gripper was activated and closed over Modbus before the run (2F-85 closed: position 255 request)
     assert requests >= 3 and gripper.ready and gripper.position > 200
 
@@ -184,7 +225,7 @@ def test_an_unreachable_device_ends_the_build_with_one_line_and_closes_what_was_
         "ft_sensor": ({"ft_calibration_port": port}, f"ft_sensor at 127.0.0.1:{port}"),
         "gripper": ({"gripper_port": f"tcp://127.0.0.1:{port}"}, f"gripper at tcp://127.0.0.1:{port}"),
         "camera": ({"camera_serial": str(tmp_path / "missing.mkv")}, "camera at "),
-        "arm": ({}, "arm at 127.0.0.1"),  # ur_rtde itself, to 127.0.0.1:30004 where no controller listens
+        "arm": ({}, "arm at 127.0.0.1:30004"),  # ur_rtde itself: no UR controller's RTDE port there
     }
     override, expected = where[device]
     fds = _open_fds()
@@ -198,6 +239,7 @@ def test_an_unreachable_device_ends_the_build_with_one_line_and_closes_what_was_
     finally:
         twins.close()
     text = str(info.value)
+    print(text)
     assert text.startswith(f"rig.hardware: {expected}") and "\n" not in text
     assert not (tmp_path / "never.mcap").exists()  # nothing ran
     assert not [t for t in threading.enumerate() if t.name == "stewart-heartbeat"]
