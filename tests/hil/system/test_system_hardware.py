@@ -217,13 +217,15 @@ def test_a_hardware_run_on_the_device_twins_runs_to_the_end_and_logs(tmp_path):
     assert not [t for t in threading.enumerate() if t.name == "stewart-heartbeat"]
 
 
-@pytest.mark.parametrize("device", ["ft_sensor", "gripper", "camera", "arm"])
+@pytest.mark.parametrize("device", ["ft_sensor", "gripper", "gripper_serial", "camera", "arm"])
 def test_an_unreachable_device_ends_the_build_with_one_line_and_closes_what_was_opened(tmp_path, device):
     twins = Twins(tmp_path, frames=1)
     port = _closed_port()
     where = {
         "ft_sensor": ({"ft_calibration_port": port}, f"ft_sensor at 127.0.0.1:{port}"),
         "gripper": ({"gripper_port": f"tcp://127.0.0.1:{port}"}, f"gripper at tcp://127.0.0.1:{port}"),
+        # a serial line: no such port (or, as here, pyserial not installed: pymodbus says so)
+        "gripper_serial": ({"gripper_port": str(tmp_path / "ttyX")}, f"gripper at {tmp_path / 'ttyX'}: "),
         "camera": ({"camera_serial": str(tmp_path / "missing.mkv")}, "camera at "),
         "arm": ({}, "arm at 127.0.0.1:30004"),  # ur_rtde itself: no UR controller's RTDE port there
     }
