@@ -1,5 +1,8 @@
 """build_system(scenario): the simulated rig, the vehicle, the controllers and the task, wired into one
 hil.engine.System (the composition root: this module may import every package; the engine imports none).
+The rig's own part (world, F/T twin, camera) is composed here; everything both rigs share is added by
+compose_control_and_task, which the hardware composition (hil.system.hardware, rig.kind = "hardware")
+calls with the real devices instead.
 
 The wiring (docs/engine.md "Wiring of hil run"), components and the ports that connect them:
 
