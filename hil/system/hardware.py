@@ -305,7 +305,7 @@ class WallClockSimulatedArm(SimulatedArm):
         now = self.clock()
         if self._last is not None:
             span = min(now - self._last, self.max_catch_up_s)
-            n = math.ceil(span / self.max_step) if span > 0.0 else 0
+            n = math.ceil(span / self.max_step - 1e-9) if span > 0.0 else 0  # 25.0000000004 is 25 steps
             for _ in range(n):
                 self.step(span / n)
         self._last = now

@@ -299,7 +299,9 @@ def _run_scenario(
         except BaseException as exc:
             write_run_result(log, {"error": f"{type(exc).__name__}: {exc}"})
             raise
-        write_run_result(log, result.to_dict() | {"engine": engine_dict})
+        # the per-component timing totals are the 'timing' record (written by _run), not repeated here
+        engine_record = {k: v for k, v in engine_dict.items() if k != "timing"}
+        write_run_result(log, result.to_dict() | {"engine": engine_record})
     finally:
         log.close()  # finalised on every exit path
     return result

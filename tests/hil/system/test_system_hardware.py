@@ -30,10 +30,11 @@ from hil.cli import main
 from hil.errors import BadInputError
 from hil.log import iter_messages, log_info
 from hil.scenario import load_scenario
-from hil.system.build import HIL_PLATFORM_GEOMETRY, SERVO, task_side_camera_rig
+from hil.system.build import HIL_PLATFORM_GEOMETRY, SERVO, build_system, task_side_camera_rig
 from hil.system.cli_support import summary
 from hil.system.hardware import HardwareOptions, WallClockSimulatedArm
 from hil.system.run import HARDWARE_PACING_NOTE, run_scenario
+from rig.arm.sim import SimulatedArm
 from rig.camera.render import TagRenderer
 from rig.ft_sensor.simulated import DEFAULT_BIAS
 from rig.gripper.simulated import SimulatedGripper, SimulatedGripperServer
@@ -262,3 +263,46 @@ def test_an_unreachable_platform_is_one_cli_error_line_with_exit_2(tmp_path, cap
     ]
     assert channel not in virtual_can.channels  # the driver's bus was shut down
     assert not (tmp_path / "never.mcap").exists()
+
+
+def test_the_hardware_system_reads_updates_and_writes_in_one_tick_and_closes_when_not_run(tmp_path):
+    twins = Twins(tmp_path, frames=1)
+    try:
+        scenario = load_scenario(str(_scenario_file(tmp_path, twins.addresses())))
+        options = HardwareOptions(connect_timeout_s=1.0, arm=_stand_in_arm)
+        system, handles = build_system(scenario, hardware=options)
+        order = [c.name for c in system.order()]
+        # ros2_control's cycle: read the arm, update the controller, write the set point, at the same tick
+        assert order.index("arm_state") < order.index("arm") < order.index("arm_servo")
+        assert "world" not in order and {"ft", "camera", "platform", "safety", "monitor"} <= set(order)
+        assert handles.world.obj is None and handles.platform_now() is handles.world.platform
+        heartbeats = [t for t in threading.enumerate() if t.name == "stewart-heartbeat"]
+        assert len(heartbeats) == 1  # the platform is kept alive until the run starts
+        for component in system.components.values():  # a built system that is not run is closed so
+            component.close()
+        heartbeats[0].join(timeout=2.0)
+        assert not heartbeats[0].is_alive()
+        assert len(virtual_can.channels[twins.channel]) == 1  # only the twin's bus is left on the channel
+    finally:
+        twins.close()
+
+
+def test_the_wall_clock_arm_steps_the_simulated_arm_by_the_time_that_passed():
+    # A clock we move by hand: 25 ms pass between two reads; the stand-in must then be exactly a
+    # SimulatedArm stepped 25 times by 1 ms with the same set point (the same physics, nothing else).
+    now = [10.0]
+    arm = WallClockSimulatedArm(servo=SERVO, clock=lambda: now[0])
+    reference = SimulatedArm(servo=SERVO)
+    q_cmd = reference.q + np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.02])
+    arm.servo(q_cmd, np.zeros(6))  # first call: starts the clock, no physics yet
+    reference.servo(q_cmd, np.zeros(6))
+    now[0] += 0.025
+    state = arm.read()
+    for _ in range(25):
+        reference.step(1e-3)
+    np.testing.assert_allclose(state.q, reference.q, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(state.qd, reference.qd, rtol=0, atol=1e-12)
+    assert abs(state.q[5] - q_cmd[5]) < 0.02  # it moved towards the set point
+    now[0] += 5.0  # a long stall is caught up by at most max_catch_up_s (0.1 s: 100 steps)
+    arm.read()
+    assert arm.t == pytest.approx(0.125, abs=1e-9)
