@@ -135,7 +135,7 @@ def _toml_value(v: object) -> str:
     return f'"{v}"' if isinstance(v, str) else str(v)
 
 
-def _scenario_file(tmp_path: Path, addresses: dict[str, object], duration_s: float = 2.0) -> Path:
+def _scenario_file(tmp_path: Path, addresses: dict[str, object], duration_s: float = 1.0) -> Path:
     lines = [
         'name = "hw-hold"',
         f"duration_s = {duration_s}",
@@ -168,7 +168,7 @@ def _open_fds() -> int:
 
 
 def test_a_hardware_run_on_the_device_twins_runs_to_the_end_and_logs(tmp_path):
-    twins = Twins(tmp_path)
+    twins = Twins(tmp_path, frames=40)
     log = tmp_path / "hw.mcap"
     try:
         scenario = load_scenario(str(_scenario_file(tmp_path, twins.addresses())))
@@ -179,10 +179,10 @@ def test_a_hardware_run_on_the_device_twins_runs_to_the_end_and_logs(tmp_path):
     finally:
         twins.close()
     m = result.metrics
-    assert result.sim_time_s == pytest.approx(2.0) and not m["interrupted"]
+    assert result.sim_time_s == pytest.approx(1.0) and not m["interrupted"]
     assert m["safety_stop"] is None, m["safety_events"]
     assert result.engine["realtime"] is True  # forced: the scenario did not ask for real time
-    assert result.wall_time_s >= 2.0  # paced by the wall clock
+    assert result.wall_time_s >= 1.0  # paced by the wall clock
     assert m["events"][0]["text"] == HARDWARE_PACING_NOTE
     assert summary(result).splitlines()[1] == "  rig: hardware, paced by the wall clock (real time forced)"
     # the gripper was activated and closed over Modbus before the run (2F-85 closed: position 255 request)
@@ -190,28 +190,28 @@ def test_a_hardware_run_on_the_device_twins_runs_to_the_end_and_logs(tmp_path):
 
     info = log_info(log)
     counts = {c["topic"]: c["count"] for c in info["channels"]}
-    # exact tick counts over [0, 2 s): 125 Hz -> 250; 33 Hz -> round(k 1e9 / 33) < 2e9, k = 0..65 -> 66
+    # exact tick counts over [0, 1 s): 125 Hz -> 125; 33 Hz -> round(k 1e9 / 33) < 1e9, k = 0..32 -> 33
     for topic in ("/arm/joints", "/arm/command", "/tcp/pose", "/tf", "/base_motion", "/contact/wrench"):
-        assert counts[topic] == 250, topic
+        assert counts[topic] == 125, topic
     # the F/T twin streams at 500 Hz from its own thread: a tick logs a reading when a new record arrived
     # since the last (on a loaded machine not every tick), and the readings are the twin's: its unloaded
     # offset (DEFAULT_BIAS) plus noise of sigma 0.02 N, through RDT counts and the calibration
     forces = np.array([[m.data["force"][k] for k in "xyz"] for m in iter_messages(log, "/ft/wrench")])
-    assert 0 < len(forces) <= 250
+    assert 0 < len(forces) <= 125
     np.testing.assert_allclose(forces.mean(axis=0), DEFAULT_BIAS[:3], atol=0.02)
     # the start bias (the mean reading at rest minus the tool's weight at the start pose) leaves the
     # compensated contact wrench at the noise: f_m = raw - bias - weight(pose) ~ 0 while the arm holds still
     contact = np.array([[m.data["force"][k] for k in "xyz"] for m in iter_messages(log, "/contact/wrench")])
     assert np.abs(contact).max() < 0.3
-    assert counts["/platform/pose"] == counts["/vehicle/pose"] == 66
-    # 30 Hz camera frames k = 0..59, each delivered 32.33 ms after its tick (offloaded); the estimator
-    # (125 Hz) fuses each at its next tick, except the last (delivered at 1.999 s, after its tick at 1.992 s)
-    assert counts["/tag/pose"] == 59
+    assert counts["/platform/pose"] == counts["/vehicle/pose"] == 33
+    # 30 Hz camera frames k = 0..29, each delivered 32.33 ms after its tick (offloaded); the estimator
+    # (125 Hz) fuses each at its next tick, except the last (delivered at 0.999 s, after its tick at 0.992 s)
+    assert counts["/tag/pose"] == 29
     ticks: dict[str, int] = {}
     for msg in iter_messages(log, "/engine/timing"):
         ticks[msg.data["component"]] = ticks.get(msg.data["component"], 0) + msg.data["count"]
-    assert ticks["arm_state"] == ticks["arm_servo"] == ticks["ft"] == ticks["arm"] == 250
-    assert ticks["camera"] == 60 and "world" not in ticks  # no simulated world on the hardware rig
+    assert ticks["arm_state"] == ticks["arm_servo"] == ticks["ft"] == ticks["arm"] == 125
+    assert ticks["camera"] == 30 and "world" not in ticks  # no simulated world on the hardware rig
     (first,) = [e for e in iter_messages(log, "/events")][:1]
     assert first.data["message"] == HARDWARE_PACING_NOTE and first.log_time_ns == 0
     assert {"scenario", "result", "timing"} <= set(info["metadata"])
