@@ -342,7 +342,10 @@ class HardwareRig:
         self._close.append(close)
 
     # platform: the CAN bus, first Status, settle at the start pose, heartbeat
-    def connect_platform(self, start: Pose, vehicle_hz: float) -> CanStewartPlatform:
+    def connect_platform(self, start: Pose) -> CanStewartPlatform:
+        """Open the bus, wait for the controller's first Status (Enable = 0 meanwhile), enable it and drive
+        the platform to ``start`` (platform in its base) over PLATFORM_SETTLE_CYCLES, then keep it alive
+        with the heartbeat until end_bring_up."""
         a = self.addresses
         where = f"{a.can_interface}:{a.can_channel}"
         try:
@@ -527,7 +530,7 @@ def build_hardware_system(
 
     devices = HardwareRig(addresses, options.connect_timeout_s)
     try:
-        driver = devices.connect_platform(start_cue.pose, timing.vehicle_hz)
+        driver = devices.connect_platform(start_cue.pose)
         status = driver.read_status()
         assert status.pose is not None  # connect_platform checked it
         platform_start = stewart_base_in_world @ status.pose

@@ -218,7 +218,9 @@ def test_a_hardware_run_on_the_device_twins_runs_to_the_end_and_logs(tmp_path):
     assert not [t for t in threading.enumerate() if t.name == "stewart-heartbeat"]
 
 
-@pytest.mark.parametrize("device", ["ft_sensor", "gripper", "gripper_serial", "camera", "arm"])
+@pytest.mark.parametrize(
+    "device", ["ft_sensor", "gripper", "gripper_serial", "camera", "arm", "arm_elsewhere"]
+)
 def test_an_unreachable_device_ends_the_build_with_one_line_and_closes_what_was_opened(tmp_path, device):
     twins = Twins(tmp_path, frames=1)
     port = _closed_port()
@@ -229,12 +231,15 @@ def test_an_unreachable_device_ends_the_build_with_one_line_and_closes_what_was_
         "gripper_serial": ({"gripper_port": str(tmp_path / "ttyX")}, f"gripper at {tmp_path / 'ttyX'}: "),
         "camera": ({"camera_serial": str(tmp_path / "missing.mkv")}, "camera at "),
         "arm": ({}, "arm at 127.0.0.1:30004"),  # ur_rtde itself: no UR controller's RTDE port there
+        # reachable, but not at the task's first contact: the wrist turned by 0.2 rad (11.5 deg > 5 deg)
+        "arm_elsewhere": ({}, "arm at 127.0.0.1: the tcp stands "),
     }
     override, expected = where[device]
     fds = _open_fds()
     try:
         scenario = load_scenario(str(_scenario_file(tmp_path, twins.addresses(**override))))
-        options = HardwareOptions(connect_timeout_s=TIMEOUT_S, arm=None if device == "arm" else _stand_in_arm)
+        arms = {"arm": None, "arm_elsewhere": lambda q: _stand_in_arm(q + np.array([0, 0, 0, 0, 0, 0.2]))}
+        options = HardwareOptions(connect_timeout_s=TIMEOUT_S, arm=arms.get(device, _stand_in_arm))
         with pytest.raises(BadInputError) as info:
             run_scenario(scenario, log_path=tmp_path / "never.mcap", hardware=options)
         # the platform, connected first, was closed again: the twin's bus is the channel's only one left
