@@ -296,73 +296,6 @@ def _controller_params(scenario: Scenario, task_kind: str, ft_bias: np.ndarray) 
     )
 
 
-def task_trajectory(task_cfg: Any) -> TaskTrajectory:
-    """The task's geometry in the nominal arm_base (hil.planning.tasks); the hold task uses the valve's
-    first contact."""
-    kind = task_cfg.kind
-    if kind == "pendulum":
-        return pendulum_task(length=task_cfg.length_m, displacement=task_cfg.offset_m)
-    return valve_task(
-        diameter=task_cfg.diameter_m if kind == "valve" else 0.1,
-        turn=task_cfg.angle_rad if kind == "valve" else math.pi / 2,
-    )
-
-
-def disturbance_offset(scenario: Scenario) -> Any:
-    """The disturbance as a function offset(t_s) -> (3,) world position offset."""
-    disturbance = scenario.disturbance
-    if disturbance.kind == "replay":
-        from vehicle_models.replay import ReplayDisturbance
-
-        return ReplayDisturbance(str(disturbance.log), disturbance.topic).offset
-    return disturbance.offset
-
-
-def start_configuration(
-    model: ArmModel, trajectory: TaskTrajectory, contact_in_world: Pose, platform_start: Pose
-) -> np.ndarray:
-    """The arm at first contact, seen from its actual (start) base: IK in the kept branch."""
-    tool = model.tool
-    assert tool is not None
-    base_start = platform_start @ DEFAULT_ARM_MOUNT
-    target = tcp_target_to_tool0((base_start.inverse() @ contact_in_world).matrix(), tool.tcp)
-    q_nominal = first_contact_configuration(trajectory, tool.tcp, model.q_min, model.q_max)
-    ik = ur_ik(target, DEFAULT_BRANCH, model.q_min, model.q_max, q_ref=q_nominal)
-    if not bool(ik.feasible):
-        raise BadInputError("the first contact is not reachable from the platform's start pose")
-    return np.asarray(ik.q, dtype=float)
-
-
-@dataclass
-class RigInterfaces:
-    """What a rig composition (the simulated rig here, the real one in hil.system.hardware) hands the
-    composition of everything else, which is the same on both rigs (ros2_control: the same controllers
-    behind either implementation of the hardware interfaces)."""
-
-    world: Any
-    """World, or hil.system.hardware.MeasuredRig: tcp_in_world(), arm (q, qd, tau, model), t."""
-    joints: str
-    """The output carrying the measured (q, qd) at the arm rate."""
-    arm_command: str
-    """The input the arm command goes to, and whether that connection is a feedback one."""
-    arm_command_feedback: bool
-    arm_stop: str
-    """The input taking the safety supervisor's stop_arm flag."""
-    ft_bias: np.ndarray
-    base_wrench: Any
-    """f_b (paper eq. (14)) now: () -> (6,)."""
-    camera_covariance: np.ndarray | None
-    camera_delay_ns: int
-    """The delay of the camera -> estimator connection (simulated: the camera latency)."""
-    driver: CanStewartPlatform
-    stewart: SimulatedStewartController | None
-    """The simulated platform controller; None on the real rig (the controller runs itself)."""
-    platform_start: Pose
-    platform_clock: list[float]
-    platform_now: Any
-    """() -> world -> platform frame now (the log's frame tree)."""
-
-
 def build_system(
     scenario: Scenario, *, realtime: bool = False, hardware: Any = None
 ) -> tuple[System, SystemHandles]:
@@ -637,3 +570,71 @@ def compose_control_and_task(
         components=comps,
         platform_now=rig.platform_now,
     )
+
+
+def task_trajectory(task_cfg: Any) -> TaskTrajectory:
+    """The task's geometry in the nominal arm_base (hil.planning.tasks); the hold task uses the valve's
+    first contact."""
+    kind = task_cfg.kind
+    if kind == "pendulum":
+        return pendulum_task(length=task_cfg.length_m, displacement=task_cfg.offset_m)
+    return valve_task(
+        diameter=task_cfg.diameter_m if kind == "valve" else 0.1,
+        turn=task_cfg.angle_rad if kind == "valve" else math.pi / 2,
+    )
+
+
+def disturbance_offset(scenario: Scenario) -> Any:
+    """The disturbance as a function offset(t_s) -> (3,) world position offset."""
+    disturbance = scenario.disturbance
+    if disturbance.kind == "replay":
+        from vehicle_models.replay import ReplayDisturbance
+
+        return ReplayDisturbance(str(disturbance.log), disturbance.topic).offset
+    return disturbance.offset
+
+
+def start_configuration(
+    model: ArmModel, trajectory: TaskTrajectory, start_tcp: Pose, platform_start: Pose
+) -> np.ndarray:
+    """The arm with its tcp at ``start_tcp`` (world; the first contact), seen from its actual (start)
+    base: IK in the kept branch."""
+    tool = model.tool
+    assert tool is not None
+    base_start = platform_start @ DEFAULT_ARM_MOUNT
+    target = tcp_target_to_tool0((base_start.inverse() @ start_tcp).matrix(), tool.tcp)
+    q_nominal = first_contact_configuration(trajectory, tool.tcp, model.q_min, model.q_max)
+    ik = ur_ik(target, DEFAULT_BRANCH, model.q_min, model.q_max, q_ref=q_nominal)
+    if not bool(ik.feasible):
+        raise BadInputError("the first contact is not reachable from the platform's start pose")
+    return np.asarray(ik.q, dtype=float)
+
+
+@dataclass
+class RigInterfaces:
+    """What a rig composition (the simulated rig here, the real one in hil.system.hardware) hands the
+    composition of everything else, which is the same on both rigs (ros2_control: the same controllers
+    behind either implementation of the hardware interfaces)."""
+
+    world: Any
+    """World, or hil.system.hardware.MeasuredRig: tcp_in_world(), arm (q, qd, tau, model), t."""
+    joints: str
+    """The output carrying the measured (q, qd) at the arm rate."""
+    arm_command: str
+    """The input the arm command goes to, and whether that connection is a feedback one."""
+    arm_command_feedback: bool
+    arm_stop: str
+    """The input taking the safety supervisor's stop_arm flag."""
+    ft_bias: np.ndarray
+    base_wrench: Any
+    """f_b (paper eq. (14)) now: () -> (6,)."""
+    camera_covariance: np.ndarray | None
+    camera_delay_ns: int
+    """The delay of the camera -> estimator connection (simulated: the camera latency)."""
+    driver: CanStewartPlatform
+    stewart: SimulatedStewartController | None
+    """The simulated platform controller; None on the real rig (the controller runs itself)."""
+    platform_start: Pose
+    platform_clock: list[float]
+    platform_now: Any
+    """() -> world -> platform frame now (the log's frame tree)."""
