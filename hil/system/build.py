@@ -23,8 +23,10 @@ the nominal arm_base, the point the base-placement problem was built for.
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import math
+from contextlib import ExitStack
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -307,6 +309,16 @@ def build_system(
         from hil.system.hardware import build_hardware_system
 
         return build_hardware_system(scenario, hardware)
+    with ExitStack() as on_failure:  # what a build that fails opened is closed again; a run closes the rest
+        built = _build_simulated(scenario, realtime, on_failure)
+        on_failure.pop_all()
+    return built
+
+
+def _build_simulated(
+    scenario: Scenario, realtime: bool, on_failure: ExitStack
+) -> tuple[System, SystemHandles]:
+    """`build_system` on the simulated rig; every resource opened is registered in ``on_failure``."""
     timing = scenario.timing
     task_cfg = scenario.task
     kind = task_cfg.kind
@@ -328,6 +340,8 @@ def build_system(
     platform_clock = [0.0]  # the platform component's sim time, the driver's clock
     faults = FaultSchedule(scenario.faults, scenario.seed)  # fault injection (hil.safety), none by default
     host_bus = ImpairedCanBus(driver_bus, faults, clock=lambda: round(platform_clock[0] * 1e9))
+    on_failure.callback(controller_bus.shutdown)
+    on_failure.callback(host_bus.shutdown)  # and the driver's bus it wraps
     driver = CanStewartPlatform(host_bus, HIL_PLATFORM_GEOMETRY, clock=lambda: platform_clock[0])
     stewart = SimulatedStewartController(controller_bus, HIL_PLATFORM_GEOMETRY)
     stewart_base_in_world = NOMINAL_PLATFORM_POSE @ HIL_PLATFORM_GEOMETRY.home_pose().inverse()
@@ -373,6 +387,7 @@ def build_system(
         )
 
     system = System()
+    on_failure.callback(close_components, system)
     comps: dict[str, Any] = {}
 
     def add(component: Any) -> Any:
@@ -638,3 +653,10 @@ class RigInterfaces:
     platform_clock: list[float]
     platform_now: Any
     """() -> world -> platform frame now (the log's frame tree)."""
+
+
+def close_components(system: System) -> None:
+    """Close every component of ``system`` (a build that failed half way: no run will close them)."""
+    for component in reversed(list(system.components.values())):
+        with contextlib.suppress(Exception):
+            component.close()

@@ -138,3 +138,23 @@ def test_pendulum_push_starts_at_contact_and_holds_the_bob_through_the_stiff_pus
     # x = 5000 * 0.0506 / (5000 + 8 * 9.81 / 0.26) = 47.72 mm (not 27 mm as through the gripper's 400 N/m)
     x = 0.26 * math.sin(handles.world.obj.state.angle)
     assert abs(x) == pytest.approx(5000 * 0.0506 / (5000 + 8 * 9.81 / 0.26), abs=1.5e-3)
+
+
+def test_a_build_that_fails_half_way_closes_what_it_opened(monkeypatch):
+    """The vehicle is made after the platform's CAN buses and the F/T link are open: when it fails (here: a
+    user's FMU that does not load), the buses are shut down and the components closed again, before the
+    error reaches the user. python-can's virtual interface keeps a channel while a bus is open on it."""
+    from can.interfaces import virtual
+
+    import hil.system.build as build
+    from hil.errors import BadInputError
+
+    def no_vehicle(*args, **kwargs):
+        raise BadInputError("vehicle: the FMU does not load")
+
+    monkeypatch.setattr(build, "make_vehicle", no_vehicle)
+    before = {name for name in virtual.channels if str(name).startswith("hil-system-")}
+    with pytest.raises(BadInputError, match="does not load"):
+        build_system(load_scenario("valve-uvms"))
+    left = {name for name in virtual.channels if str(name).startswith("hil-system-")} - before
+    assert left == set()
