@@ -46,6 +46,7 @@ from hil.control.reset import (
     RESET_RULES,
     ResetPI,
     follow_base_motion_values,
+    follow_reference_motion_values,
     rpy_matrix,
     stabilised_reference_values,
 )
@@ -63,6 +64,8 @@ TASK_AXES: dict[str, tuple[tuple[float, ...], tuple[float, ...]]] = {
     "hold": ((0.0,) * 6, (1.0,) * 6),
     "pendulum": ((0.0,) * 6, (1.0,) * 6),
 }
+
+ADMITTANCE_DISPLACEMENTS = ("measured", "commanded")
 
 
 @dataclass(frozen=True)
@@ -87,6 +90,14 @@ class ArmControlParams:
     # measured base motion p_v (False: p_v enters only the error of the PI / admittance). Off by default
     # until the runner's chain is settled: it passes p_v's estimation noise into the target (docs/control.md)
     embed_base_motion_in_target: bool = False
+    # Fig. 4's reference trajectory at the position level: the target the FDC tracks moves with each new
+    # contact reference (the valve's turn, the pendulum's push). False: the reference's motion enters only
+    # the error, and the PI must make it from an error (0.25 rad of yaw lag in the valve's turn)
+    embed_reference_motion_in_target: bool = False
+    # p_o of eq. (4) on the force axes: "measured" = the pose error to the stabilised reference (e_lin,
+    # the tcp's offset, servo lag included); "commanded" = the target's offset from it (the admittance's
+    # own displacement: with the embeddings on, the servo's lag is not stored in the admittance's spring)
+    admittance_displacement: str = "measured"
     # admittance (Table 1: mp 2 kg, dp 350 N s/m, kp 250 N/m; mo 0.2, do 7, ko 0)
     adm_mass_position: float = 2.0
     adm_damping_position: float = 350.0
@@ -114,9 +125,14 @@ class ArmControlParams:
         vectors |= {"ft_load_com": 3, "nominal_base_rpy": 3}
         for f in fields(self):
             value = getattr(self, f.name)
-            if f.name == "embed_base_motion_in_target":
+            if f.name in ("embed_base_motion_in_target", "embed_reference_motion_in_target"):
                 if not isinstance(value, bool):
-                    raise ValueError(f"embed_base_motion_in_target must be a bool, got {value!r}")
+                    raise ValueError(f"{f.name} must be a bool, got {value!r}")
+            elif f.name == "admittance_displacement":
+                if value not in ADMITTANCE_DISPLACEMENTS:
+                    raise ValueError(
+                        f"admittance_displacement must be one of {ADMITTANCE_DISPLACEMENTS}, got {value!r}"
+                    )
             elif f.name == "reset_rule":
                 if value not in RESET_RULES:
                     raise ValueError(f"reset_rule must be one of {RESET_RULES}, got {value!r}")
@@ -286,11 +302,10 @@ class ArmController:
         # one sum propagates any NaN/inf of the four readings (the cheap test of every good tick)
         if not math.isfinite(math.fsum(q.tolist() + inputs.qd.tolist() + wrench.tolist() + base_values)):
             return self._hold(_which_not_finite(inputs))
-        if inputs.reference is not None:
-            ref = inputs.reference
+        ref = inputs.reference
+        if ref is not None:
             if not math.isfinite(math.fsum(ref.position.tolist() + ref.rotation.ravel().tolist())):
                 return self._hold("reference is not finite")
-            self._set_reference(ref)
 
         # the tcp pose from the FDC's kinematics pass (its Jacobian is reused by the FDC below)
         if self._fdc_on_tcp:
@@ -309,6 +324,14 @@ class ArmController:
                     self._target_p, self._target_R, d_prev, R_prev, d, R_nb
                 )
             self._base_prev = (d, R_nb)
+        if ref is not None:
+            if self.params.embed_reference_motion_in_target:
+                # the target keeps its offset from the stabilised reference as the reference moves (Fig. 4)
+                self._target_p, self._target_R = follow_reference_motion_values(
+                    self._target_p, self._target_R, self._reference_p, self._reference_R,
+                    ref.position.tolist(), ref.rotation.tolist(), d, R_nb,
+                )  # fmt: skip
+            self._set_reference(ref)
 
         # F/T -> f_m in the task frame (§2.1; the composed map of __init__), with the world's up axis in the
         # tcp axes, u = R_tcp^T R_nb^T z_nominal
@@ -326,7 +349,12 @@ class ArmController:
 
         # eq. (4) on the force axes, eq. (2)-(3) on the velocity axes: the task twist (Python floats)
         if self._has_force_axes:
-            twist = self.admittance.step_values(f_m.tolist(), e_lin)  # p_o = e_lin
+            if self.params.admittance_displacement == "commanded":
+                t_p = self._target_p
+                p_o = m3.rotate_t(R_tcp, [p_des[0] - t_p[0], p_des[1] - t_p[1], p_des[2] - t_p[2]])
+            else:
+                p_o = e_lin
+            twist = self.admittance.step_values(f_m.tolist(), p_o)
         else:
             twist = [0.0] * 6
         if self._velocity_list:

@@ -254,6 +254,49 @@ def follow_base_motion(pose: Pose, base_before: Pose, base_now: Pose) -> Pose:
     return Pose(np.array(p), np.array(R))
 
 
+def follow_reference_motion(
+    pose: Pose, reference_before: Pose, reference_now: Pose, base_motion: Pose
+) -> Pose:
+    """A pose in the CURRENT arm_base frame carried along as the contact reference (nominal frame N) moves
+    from ``reference_before`` to ``reference_now``, with the base at ``base_motion`` (p_v, the arm_base in
+    N): the pose keeps its offset from the base-stabilised reference S = T_NB^-1 T_NC, pose' = S' S^-1 pose.
+    Applied to the target the FDC tracks, this embeds the reference *trajectory* of Fig. 4 (the valve's
+    turn, the pendulum's push) in the tracked trajectory itself, as `follow_base_motion` embeds p_v: the
+    PI and the admittance then correct what remains instead of producing the reference's motion from an
+    error (docs/control.md). (`follow_reference_motion_values` is the same on lists, for the tick.)
+    """
+    p, R = follow_reference_motion_values(
+        pose.position.tolist(),
+        pose.rotation.tolist(),
+        reference_before.position.tolist(),
+        reference_before.rotation.tolist(),
+        reference_now.position.tolist(),
+        reference_now.rotation.tolist(),
+        base_motion.position.tolist(),
+        base_motion.rotation.tolist(),
+    )
+    return Pose(np.array(p), np.array(R))
+
+
+def follow_reference_motion_values(
+    p: m3.Vec3,
+    R: m3.Mat3,
+    p_before: m3.Vec3,
+    R_before: m3.Mat3,
+    p_now: m3.Vec3,
+    R_now: m3.Mat3,
+    d: m3.Vec3,
+    R_nb: m3.Mat3,
+) -> tuple[m3.Vec3, m3.Mat3]:
+    """`follow_reference_motion` on lists: with S = stabilised_reference_values(reference, d, R_nb) before
+    and now, dR = R_S' R_S^T, (dR (p - p_S) + p_S', dR R)."""
+    p_s0, R_s0 = stabilised_reference_values(p_before, R_before, d, R_nb)
+    p_s1, R_s1 = stabilised_reference_values(p_now, R_now, d, R_nb)
+    dR = m3.mul_t(R_s1, R_s0)
+    moved = m3.rotate(dR, [p[0] - p_s0[0], p[1] - p_s0[1], p[2] - p_s0[2]])
+    return [moved[0] + p_s1[0], moved[1] + p_s1[1], moved[2] + p_s1[2]], m3.mul(dR, R)
+
+
 def follow_base_motion_values(
     p: m3.Vec3, R: m3.Mat3, d_before: m3.Vec3, R_before: m3.Mat3, d_now: m3.Vec3, R_now: m3.Mat3
 ) -> tuple[m3.Vec3, m3.Mat3]:

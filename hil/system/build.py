@@ -286,6 +286,8 @@ def _controller_params(scenario: Scenario, task_kind: str, ft_bias: np.ndarray) 
         ft_bias=tuple(float(v) for v in ft_bias),
         nominal_base_rpy=tuple(float(v) for v in DEFAULT_ARM_MOUNT.rpy()),
         embed_base_motion_in_target=True,  # p_v in the FDC's target: §2.2's chicken-head stabilisation
+        embed_reference_motion_in_target=True,  # and the task reference trajectory (Fig. 4)
+        admittance_displacement="commanded",  # p_o of eq. (4): the target's offset (docs/control.md)
         fdc=fdc,
     )
 
@@ -347,7 +349,11 @@ def build_system(scenario: Scenario, *, realtime: bool = False) -> tuple[System,
 
     # the arm at first contact, seen from its actual (start) base: IK in the kept branch
     base_start = platform_start @ DEFAULT_ARM_MOUNT
-    target = tcp_target_to_tool0((base_start.inverse() @ contact_in_world).matrix(), tool.tcp)
+    start_tcp = contact_in_world
+    if kind == "valve":  # pressed GRASP_PRELOAD_M past the rim along the approach: the first contact
+        start_tcp = Pose(contact_in_world.position + GRASP_PRELOAD_M * contact_in_world.rotation[:, 2],
+                         contact_in_world.rotation)  # fmt: skip
+    target = tcp_target_to_tool0((base_start.inverse() @ start_tcp).matrix(), tool.tcp)
     q_nominal = first_contact_configuration(trajectory, tool.tcp, model.q_min, model.q_max)
     ik = ur_ik(target, DEFAULT_BRANCH, model.q_min, model.q_max, q_ref=q_nominal)
     if not bool(ik.feasible):
@@ -369,8 +375,8 @@ def build_system(scenario: Scenario, *, realtime: bool = False) -> tuple[System,
             Pose(nominal_base.apply(TASK_POINT), R_valve),
             ValveParams(diameter=task_cfg.diameter_m, grasp_radius=0.5 * task_cfg.diameter_m),
         )
-        rest_tcp = Pose(tcp.position - GRASP_PRELOAD_M * tcp.rotation[:, 2], tcp.rotation)
-        grasp = GraspCoupling.attach(rest_tcp, valve.grasp_pose())  # rig.objects' gripper compliance
+        # the gripper holds the rim at the contact reference (the grasp at rest there); the tcp starts pressed
+        grasp = GraspCoupling.attach(contact_in_world, valve.grasp_pose())  # rig.objects' gripper compliance
         world = World(arm=world.arm, platform=world.platform, obj=valve, grasp=grasp, camera_rig=camera_rig)
     elif kind == "pendulum":
         params = PendulumParams(mass=task_cfg.mass_kg, length=task_cfg.length_m)
