@@ -211,7 +211,8 @@ class ArmController:
         self.params = p = ArmControlParams() if params is None else params
         self.dt = p.dt
         self._velocity_idx = np.flatnonzero(np.asarray(p.velocity_axes) > 0.0)
-        angular = self._velocity_idx >= 3
+        # (no velocity axis: one idle channel, never stepped; ResetPI needs at least one)
+        angular = self._velocity_idx >= 3 if len(self._velocity_idx) else np.zeros(1, dtype=bool)
         self.reset_pi = ResetPI(
             kp=np.where(angular, p.pi_kp_orientation, p.pi_kp_position),
             ki=np.where(angular, p.pi_ki_orientation, p.pi_ki_position),

@@ -25,22 +25,24 @@ TESTS = (
     ("T3", "valve-uvms-disturbed", "3-D optimum under disturbance"),
 )
 
-DURATION_S = {"T0": 11.0, "T1": 16.0, "T2": 16.0, "T3": 16.0}
-"""T0 turns on contact (t ≈ 0) for task.turn_time_s = 10 s; T1-T3 wait for the optimiser (2 s latency) and the
-vehicle's path (arrival ≈ 5.0 s), then turn for 10 s. The report flags a turn the run cut short."""
+QUICK_DURATION_S = 2.0
+"""The smoke run's length. Full runs keep the built-in scenarios' own duration_s (12 s): T0 turns on contact
+(t ≈ 0) for the scenario's task.turn_time_s (5 s); T1-T3 wait for the optimiser (2 s latency) and the
+vehicle's path (arrival ≈ 5.0 s), then turn for 5 s. The report flags a turn the run cut short."""
 
-TURN_TIME_S = 10.0
+
+def turn_time_s(scenario: str) -> float:
+    """The scenario's task.turn_time_s: the length of the task execution, S..F (the valve's turn)."""
+    from hil.scenario import load_scenario
+
+    return float(load_scenario(scenario).task.turn_time_s)
 
 
 def specs(quick: bool = False) -> list[RunSpec]:
     """The four runs (quick: T0 and T3 only, 2 s, no turn: a smoke run)."""
     chosen = [TESTS[0], TESTS[3]] if quick else list(TESTS)
     return [
-        RunSpec(
-            f"exp3-{key}",
-            name,
-            {"duration_s": 2.0 if quick else DURATION_S[key]},
-        )
+        RunSpec(f"exp3-{key}", name, {"duration_s": QUICK_DURATION_S} if quick else {})
         for key, name, _ in chosen
     ]
 
@@ -81,7 +83,7 @@ def analyse(runs: dict[str, RunOutput], out_dir: Path) -> tuple[dict[str, Any], 
             s[f"{k}_gain"] = relative_change(s["T0"], s[k])
     last = "T3" if "T3" in keys else keys[-1]
     out = runs[f"exp3-{last}"]
-    data = _task_data(out)
+    data = _task_data(out, turn_time_s(dict((k, n) for k, n, _ in TESTS)[last]))
     s["window"] = last
     s["max_force_n"] = data["max_force_n"]
     s["max_torque_nm"] = data["max_torque_nm"]
@@ -94,12 +96,13 @@ def analyse(runs: dict[str, RunOutput], out_dir: Path) -> tuple[dict[str, Any], 
     return s, _section(s, keys, fig12.name, fig10.name)
 
 
-def _task_data(out: RunOutput) -> dict[str, Any]:
+def _task_data(out: RunOutput, turn_s: float) -> dict[str, Any]:
+    """The window S..F = S + turn_s (the turn) of the run's contact wrench and error, and their maxima."""
     t_w, w = read_wrenches(out.log, "/contact/wrench")
     t_e, e = read_scalars(out.log, "/control/error", ("x", "y", "z"))
     S = task_start(out.result)
     S = 0.0 if S is None else S
-    F = min(S + TURN_TIME_S, float(out.result["sim_time_s"]))
+    F = min(S + turn_s, float(out.result["sim_time_s"]))
     in_w = (t_w >= S) & (t_w <= F)
     in_e = (t_e >= S) & (t_e <= F)
     return {
