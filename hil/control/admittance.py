@@ -134,6 +134,10 @@ class Admittance:
         """The displacement x = -p_o of each axis (6,)."""
         return np.array(self._x)
 
+    def displacement_values(self) -> list[float]:
+        """x (6,) as the internal list (the tick's fast path; do not modify)."""
+        return self._x
+
     @property
     def v(self) -> Vec:
         """The admittance velocity v_f of each axis (6,), before the selection Σ."""

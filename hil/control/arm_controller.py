@@ -65,7 +65,7 @@ TASK_AXES: dict[str, tuple[tuple[float, ...], tuple[float, ...]]] = {
     "pendulum": ((0.0,) * 6, (1.0,) * 6),
 }
 
-ADMITTANCE_DISPLACEMENTS = ("measured", "commanded")
+ADMITTANCE_DISPLACEMENTS = ("measured", "tracked")
 
 
 @dataclass(frozen=True)
@@ -94,9 +94,11 @@ class ArmControlParams:
     # contact reference (the valve's turn, the pendulum's push). False: the reference's motion enters only
     # the error, and the PI must make it from an error (0.25 rad of yaw lag in the valve's turn)
     embed_reference_motion_in_target: bool = False
-    # p_o of eq. (4) on the force axes: "measured" = the pose error to the stabilised reference (e_lin,
-    # the tcp's offset, servo lag included); "commanded" = the target's offset from it (the admittance's
-    # own displacement: with the embeddings on, the servo's lag is not stored in the admittance's spring)
+    # how eq. (4)'s displacement -p_o reaches the force axes: "measured" = p_o is the pose error e_lin to
+    # the stabilised reference (the tcp's offset, the servo's lag included), the admittance alone moves the
+    # force axes; "tracked" = the admittance integrates its own displacement x_a (the compliant offset of
+    # the reference) and the reset PI tracks reference + x_a on the force axes as on the velocity axes
+    # (docs/control.md: the servo's lag then no longer passes uncorrected to the contact)
     admittance_displacement: str = "measured"
     # admittance (Table 1: mp 2 kg, dp 350 N s/m, kp 250 N/m; mo 0.2, do 7, ko 0)
     adm_mass_position: float = 2.0
@@ -211,8 +213,14 @@ class ArmController:
         self.params = p = ArmControlParams() if params is None else params
         self.dt = p.dt
         self._velocity_idx = np.flatnonzero(np.asarray(p.velocity_axes) > 0.0)
-        # (no velocity axis: one idle channel, never stepped; ResetPI needs at least one)
-        angular = self._velocity_idx >= 3 if len(self._velocity_idx) else np.zeros(1, dtype=bool)
+        self._force_idx = np.flatnonzero(np.asarray(p.force_axes) > 0.0)
+        self._tracked = p.admittance_displacement == "tracked"
+        # the PI's channels: the velocity axes, then (tracked) the force axes
+        pi_idx = self._velocity_idx
+        if self._tracked:
+            pi_idx = np.concatenate([self._velocity_idx, self._force_idx])
+        # (no channel: one idle channel, never stepped; ResetPI needs at least one)
+        angular = pi_idx >= 3 if len(pi_idx) else np.zeros(1, dtype=bool)
         self.reset_pi = ResetPI(
             kp=np.where(angular, p.pi_kp_orientation, p.pi_kp_position),
             ki=np.where(angular, p.pi_ki_orientation, p.pi_ki_position),
@@ -220,7 +228,7 @@ class ArmController:
             h=p.reset_band_h,
             gamma=p.reset_band_gamma,
             dt=p.dt,
-            n_axes=max(len(self._velocity_idx), 1),
+            n_axes=max(len(pi_idx), 1),
             derivative_tau=p.derivative_tau,
             u_max=np.where(angular, p.max_angular_speed, p.max_linear_speed),
             reset_rule=p.reset_rule,
@@ -235,6 +243,8 @@ class ArmController:
         )
         self._has_force_axes = any(p.force_axes)
         self._velocity_list = self._velocity_idx.tolist()
+        self._pi_list = pi_idx.tolist()
+        self._force_list = self._force_idx.tolist() if self._tracked else []
         self.fdc = ForwardDynamicsController(model, p.fdc)
         tool = model.tool
         tool0_ft = tool.ft_sensor if tool is not None else Pose()
@@ -350,17 +360,17 @@ class ArmController:
 
         # eq. (4) on the force axes, eq. (2)-(3) on the velocity axes: the task twist (Python floats)
         if self._has_force_axes:
-            if self.params.admittance_displacement == "commanded":
-                t_p = self._target_p
-                p_o = m3.rotate_t(R_tcp, [p_des[0] - t_p[0], p_des[1] - t_p[1], p_des[2] - t_p[2]])
-            else:
-                p_o = e_lin
-            twist = self.admittance.step_values(f_m.tolist(), p_o)
+            # p_o = e_lin, or (tracked) None: the admittance integrates its own displacement x_a
+            twist = self.admittance.step_values(f_m.tolist(), None if self._tracked else e_lin)
         else:
             twist = [0.0] * 6
-        if self._velocity_list:
-            v_pi = self.reset_pi.step_values([error[i] for i in self._velocity_list])
-            for i, v in zip(self._velocity_list, v_pi, strict=True):
+        if self._pi_list:
+            pi_error = [error[i] for i in self._velocity_list]
+            if self._force_list:  # tracked: on the force axes the PI tracks reference + x_a (x_a = -p_o)
+                x_a = self.admittance.displacement_values()
+                pi_error += [error[i] + x_a[i] for i in self._force_list]
+            v_pi = self.reset_pi.step_values(pi_error)
+            for i, v in zip(self._pi_list, v_pi, strict=True):
                 twist[i] += v
 
         # integrate the target tcp pose with the twist in arm_base axes, R_tcp (v; w) dt

@@ -4,7 +4,7 @@ The plant: the arm follows its command one tick later (q_(k+1) = q_cmd,k); the g
 compliance along the tcp z (the valve axis), a spring k = 400 N/m (rig.objects.GraspCoupling's default) at
 rest at a world-fixed point. The controller runs the valve task (force control on z, roll, pitch; f_r = 0)
 with the runner's settings (hil.system.build: the base motion and the reference embedded in the target,
-the admittance's p_o from the target).
+the admittance's displacement tracked by the reset PI on the force axes).
 """
 
 import numpy as np
@@ -24,7 +24,7 @@ PRELOAD = 0.0075  # the runner's GRASP_PRELOAD_M: 3 N of press, the first contac
 RUNNER = {
     "embed_base_motion_in_target": True,
     "embed_reference_motion_in_target": True,
-    "admittance_displacement": "commanded",
+    "admittance_displacement": "tracked",
 }
 
 
@@ -75,7 +75,7 @@ def _settle(
     return world, force, ctrl, offsets
 
 
-@pytest.mark.parametrize("displacement", ["measured", "commanded"])
+@pytest.mark.parametrize("displacement", ["measured", "tracked"])
 def test_grasp_at_rest_off_the_reference_holds_the_hand_computed_offset(model, displacement):
     # The runner's former geometry: the reference is the tcp at first contact, the grasp rests PRELOAD behind
     # it. With f_r = 0, eq. (4) at rest is K_a x + k (x + PRELOAD) = 0 (x = tcp - reference along z): the
@@ -105,29 +105,36 @@ def test_grasp_at_rest_at_the_reference_settles_on_it_free_of_force(model):
     assert force == pytest.approx(0.0, abs=0.01)
 
 
-def test_commanded_displacement_does_not_store_the_servo_lag(model):
-    # The base moves along the valve axis at 0.03 m/s (about T3's peak base speed), no force. The target is
-    # carried with p_v; the tcp follows it one tick (and the FDC's lag) behind. With p_o = the target's
-    # offset from the stabilised reference, eq. (4) with f_m = 0 and x = v = 0 stays at rest: the target's
-    # offset along z stays exactly 0 (up to rounding). With p_o = the measured error, the admittance's
-    # spring sees the lag as a displacement and moves the target ahead of the reference: the offset it
-    # releases later (in T3, 6.5 mm stored during the vehicle's approach, released as the overshoot at S).
-    tcp0 = model.placement(Q0, "tcp")
-    z = tcp0.rotation[:, 2]
-    speed = 0.03
+def test_tracked_force_axes_follow_the_base_as_the_velocity_axes_do(model):
+    # The base moves (the paper's disturbance) and nothing touches the tool: the F/T reads exactly the
+    # gripper's weight, so f_m = f_r = 0 and the admittance's x_a stays 0. With the displacement tracked,
+    # the force axes (z, roll, pitch) then have the same reset-PI channel (Table 1's kp, ip on z; ko, io on
+    # roll, pitch) on the same error as the velocity axes: the valve controller must command exactly what
+    # the all-velocity "hold" controller commands, tick by tick. With "measured" the force axes follow the
+    # base only through the target's embedding and the admittance's spring (K_a / D_a = 0.71 1/s), not the
+    # PI: the servo's lag then reaches the contact uncorrected (Exp. 3 T3: e = 0.060 s x v_base along the
+    # valve axis, R^2 = 0.91, against 0.005 s on the PI's axes; docs/control.md).
+    def run(params: ArmControlParams) -> np.ndarray:
+        ctrl = ArmController(model, params)
+        ctrl.reset(Q0, model.placement(Q0, "tcp"))
+        q, out = Q0.copy(), []
+        for k in range(250):
+            t = k * DT
+            T = np.array([3.0, 2.25, 4.5])
+            d = 0.02 * (np.sin(2 * np.pi * t / T + np.array([np.pi / 2, 0.0, np.pi])) - [1.0, 0.0, 0.0])
+            R_ws = model.placement(q, "ft_sensor").rotation
+            wrench = _gripper_weight(params, R_ws)
+            cmd = ctrl.step(ArmInputs(t, q.copy(), np.zeros(6), wrench, np.concatenate([d, np.zeros(3)])))
+            out.append(cmd.q)
+            q = cmd.q.copy()
+        return np.array(out)
 
-    def base(t: float) -> np.ndarray:
-        return -speed * t * z
-
-    offsets = {}
-    for displacement in ("commanded", "measured"):
-        params = ArmControlParams(**(RUNNER | {"admittance_displacement": displacement}))
-        _, _, _, off = _settle(model, params, tcp0, None, 250, base_path=base)
-        offsets[displacement] = np.abs(off).max()
-    assert offsets["commanded"] < 1e-9
-    # this plant lags by one tick plus the FDC's lag, ~0.3 mm at 0.03 m/s; the spring stores it at the rate
-    # K_a / D_a = 0.71 1/s (76 % after 2 s); the runner's servoJ lags 58 ms, hence its 6.5 mm
-    assert offsets["measured"] > 1e-4
+    hold = ArmControlParams.for_task("hold", **RUNNER)
+    tracked = run(ArmControlParams(**RUNNER))
+    measured = run(ArmControlParams(**(RUNNER | {"admittance_displacement": "measured"})))
+    reference = run(hold)
+    assert np.abs(tracked - reference).max() < 1e-9
+    assert np.abs(measured - reference).max() > 1e-4  # the force axes then move otherwise
 
 
 def test_target_follows_the_reference_trajectory(model):

@@ -9,7 +9,7 @@ from hil.engine import Scheduler
 from hil.log import iter_messages, log_info
 from hil.scenario import load_scenario
 from hil.scenario.loader import list_scenarios
-from hil.system.build import build_system
+from hil.system.build import GRASP_PRELOAD_M, build_system
 from hil.system.run import run_scenario
 
 
@@ -20,10 +20,16 @@ def test_every_builtin_scenario_builds(name):
     order = [c.name for c in system.order()]
     assert order[0] == "world"  # every sensor is ordered after the physics
     assert {"ft", "camera", "estimator", "arm", "vehicle", "platform", "monitor"} <= set(order)
-    # the arm starts at first contact: the tcp is at the task's first contact pose in the world
+    # the arm starts at first contact: the tcp is at the task's first contact pose in the world; at the
+    # valve pressed GRASP_PRELOAD_M past it along the approach (the tcp z), the grasp at rest at the pose
     tcp, _ = handles.world.tcp_in_world()
     reference = handles.nominal_base_in_world @ handles.controller.reference
-    assert np.linalg.norm(tcp.position - reference.position) < 1e-9
+    press = GRASP_PRELOAD_M if sc.task.kind == "valve" else 0.0
+    assert np.linalg.norm(tcp.position - reference.position - press * reference.rotation[:, 2]) < 1e-9
+    if sc.task.kind == "valve":
+        grasp = handles.world.grasp
+        attached = handles.world.obj.grasp_pose() @ grasp.rest
+        assert np.linalg.norm(attached.position - reference.position) < 1e-9
     for comp in system.components.values():
         comp.close()
 
