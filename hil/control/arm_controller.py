@@ -14,14 +14,20 @@ One tick (``ArmController.step``):
    (``base_stabilised_reference``, the chicken-head stabilisation); pose error e = [p_des - p_tcp;
    log(R_des R_tcp^T)] in arm_base axes, rotated into the task axes (the tcp's axes: tRb = eRb, §2.1).
 4. Velocity-controlled axes (default x, y, yaw): v_p = ResetPI(e) (eq. (2)-(3)).
-   Force-controlled axes (default z, roll, pitch): v_f = Σ Admittance(f_m, p_o = e_lin) (eq. (4)).
+   Force-controlled axes (default z, roll, pitch): v_f = Σ Admittance(f_m, p_o) (eq. (4)). With
+   ``admittance_displacement="measured"`` (default) p_o = e_lin and the admittance alone moves these axes;
+   with ``"tracked"`` the admittance integrates its own displacement x_a (= -p_o, the compliant offset of
+   the reference) and the reset PI also runs on the force axes, on e + x_a: the admittance sets where the
+   contact should be, the PI makes the arm track it as on the velocity axes.
 5. The task twist v_p + v_f, in arm_base axes, integrates a target tcp pose (its position kept within
    ``max_target_lead`` of the measured tcp, so that a blocked or speed-limited arm does not wind the target
    up); the ForwardDynamicsController (eq. (5)-(6)) turns the target into the joint command. With
    ``embed_base_motion_in_target`` the target is also carried along with the measured base
    motion (``follow_base_motion``): p_v is embedded in the trajectory the FDC tracks, and the PI and the
-   admittance only correct what remains (the chicken-head stabilisation at the position level;
-   docs/control.md has the reasoning and the measurements; off by default).
+   admittance only correct what remains (the chicken-head stabilisation at the position level); with
+   ``embed_reference_motion_in_target`` it is carried along with each new contact reference too
+   (``follow_reference_motion``: Fig. 4's reference trajectory, e.g. the valve's turn). docs/control.md has
+   the reasoning and the measurements; all three are off by default, on in the scenario runner.
 
 Defaults are Table 1. Not in Table 1, our choices: the reset band's h = 0.016 s (two ticks: the §2.2
 rule h = loop dead time; a command computed at tick k reaches the servo at k + 1 and shows in the

@@ -109,10 +109,14 @@ PLATFORM_SETTLE_CYCLES = 40
 """CAN cycles (33 Hz, 1.2 s) that bring the platform to its start pose before the run (leg lag 0.05 s)."""
 
 GRASP_PRELOAD_M = 0.0075
-"""The gripper closes on the valve rim with the tcp 7.5 mm past the grasp's rest position along its z (into
-the valve): a 3 N squeeze along the valve axis through rig.objects' GraspCoupling default (400 N/m, the
-gripper's compliance), which is the first contact (> f_th = 2 N) the planner waits for; the admittance
-(f_r = 0 on z) then relieves it. The admittance's force loop closes through the grasp stiffness with gain
+"""The arm starts pressed 7.5 mm past the valve's contact reference along the tcp z (into the valve), and the
+gripper holds the rim at the reference (the grasp at rest there): a 3 N press along the valve axis through
+rig.objects' GraspCoupling default (400 N/m, the gripper's compliance), the first contact (> f_th = 2 N) the
+planner waits for; the admittance (f_r = 0 on z) then relieves it and the tcp settles on the reference
+(time constant D_a / (K_a + k) = 350 / 650 = 0.54 s). The grasp used to rest 7.5 mm *behind* the reference
+(the press at the reference): eq. (4)'s spring K_a then pulled the tcp to a point the object is not at and
+held it k / (K_a + k) x 7.5 mm = 4.6 mm off the reference with 1.15 N, towards the folded elbow where the
+FDC lags (docs/control.md, T3). The admittance's force loop closes through the grasp stiffness with gain
 k / d_p (Table 1's d_p = 350 N s/m): 1.1 1/s at 400 N/m (at 1e4 N/m, 29 1/s, the run diverged)."""
 
 PENDULUM_PUSH_GAINS = {"k_lin": 5000.0, "d_lin": 70.0}

@@ -117,11 +117,14 @@ def test_rotating_base_is_compensated_in_position_and_orientation(model):
     assert errs[True][1] < 0.035 and errs[True][1] < 0.4 * errs[False][1]
 
 
-def test_valve_axes_admittance_reaches_reference_wrench_offset(model):
+@pytest.mark.parametrize("displacement", ["measured", "tracked"])
+def test_valve_axes_admittance_reaches_reference_wrench_offset(model, displacement):
     # Free space, f_r = 5 N along the task z, f_m = 0: eq. (4) settles where K_a (-p_o) = f_r, i.e. the tool
     # ends f_zr / k_p = 5 / 250 = 0.02 m past the reference along the tcp z (hand computation), through the
     # slow admittance pole -0.717 1/s (8 s: e^(-5.7) = 0.3 % left). x, y, yaw are held by the reset PI.
-    params = ArmControlParams(reference_wrench=(0.0, 0.0, 5.0, 0.0, 0.0, 0.0))
+    params = ArmControlParams(
+        reference_wrench=(0.0, 0.0, 5.0, 0.0, 0.0, 0.0), admittance_displacement=displacement
+    )
     world, _, p0, cmds = _run(model, params, 1000, lambda t: np.zeros(6))
     z_tcp = model.placement(Q0, "tcp").rotation[:, 2]
     offset = world[-1] - p0
@@ -129,7 +132,8 @@ def test_valve_axes_admittance_reaches_reference_wrench_offset(model):
     assert np.linalg.norm(offset - (offset @ z_tcp) * z_tcp) < 5e-4  # nothing sideways
 
 
-def test_valve_axes_contact_force_settles_at_hand_computed_value(model):
+@pytest.mark.parametrize("displacement", ["measured", "tracked"])
+def test_valve_axes_contact_force_settles_at_hand_computed_value(model, displacement):
     # A wall 1 mm beyond the reference along the tcp z, stiffness k_env = 2000 N/m, pushes back on the tool;
     # f_r = 4 N. At rest f_r - f_m + K p_o = 0 with f_m = k_env pen and p_o = -(1 mm + pen):
     # pen = (f_r - K 1e-3) / (k_env + K) = (4 - 0.25) / 2250 = 1.667 mm, f_m = 3.333 N (hand computation).
@@ -141,7 +145,9 @@ def test_valve_axes_contact_force_settles_at_hand_computed_value(model):
         pen = (p_world - tcp0.position) @ z_tcp - gap
         return -k_env * max(pen, 0.0)  # the environment pushes the tool back along -z
 
-    params = ArmControlParams(reference_wrench=(0.0, 0.0, 4.0, 0.0, 0.0, 0.0))
+    params = ArmControlParams(
+        reference_wrench=(0.0, 0.0, 4.0, 0.0, 0.0, 0.0), admittance_displacement=displacement
+    )
     world, _, p0, _ = _run(model, params, 1000, lambda t: np.zeros(6), contact=contact)
     pen = (world[-1] - p0) @ z_tcp - gap
     assert pen == pytest.approx(3.75 / 2250.0, abs=2e-5)
