@@ -13,6 +13,7 @@ import numpy as np
 
 from hil.experiments.metrics import relative_change
 from hil.experiments.runs import RunOutput, RunSpec, events, read_positions, read_scalars, read_wrenches
+from hil.system.build import GRASP_PRELOAD_M
 from hil.system.metrics import max_abs_position_error, max_force, max_torque
 
 PAPER = {"T0": 161.85, "T1": 283.47, "T2": 428.61, "T3": 391.62, "max_force_n": 2.0, "max_torque_nm": 0.2,
@@ -226,7 +227,9 @@ def _section(s: dict[str, Any], keys: list[str], fig12: str, fig10: str) -> str:
             f"| max \\|τ\\| at the contact | {s['max_torque_nm']:.3f} N m | < 0.2 N m |",
             f"| max \\|E\\| at the contact | {1e3 * s['max_error_m']:.2f} mm | 5 mm |",
             "",
-            f"Whole-run max |E| (grasp, move and turn): {1e3 * s[f'{w}_max_error_run_m']:.2f} mm.",
+            f"Whole-run max |E| (grasp, move and turn): {1e3 * s[f'{w}_max_error_run_m']:.2f} mm (the grasp "
+            f"starts with the tcp pressed {1e3 * GRASP_PRELOAD_M:.1f} mm past the contact, the first "
+            "contact; the admittance relieves it within a second).",
             "",
             f"![Exp. 3 interaction]({fig12})",
             "",
