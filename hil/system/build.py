@@ -114,10 +114,14 @@ PLATFORM_SETTLE_CYCLES = 40
 """CAN cycles (33 Hz, 1.2 s) that bring the platform to its start pose before the run (leg lag 0.05 s)."""
 
 GRASP_PRELOAD_M = 0.0075
-"""The gripper closes on the valve rim with the tcp 7.5 mm past the grasp's rest position along its z (into
-the valve): a 3 N squeeze along the valve axis through rig.objects' GraspCoupling default (400 N/m, the
-gripper's compliance), which is the first contact (> f_th = 2 N) the planner waits for; the admittance
-(f_r = 0 on z) then relieves it. The admittance's force loop closes through the grasp stiffness with gain
+"""The arm starts pressed 7.5 mm past the valve's contact reference along the tcp z (into the valve), and the
+gripper holds the rim at the reference (the grasp at rest there): a 3 N press along the valve axis through
+rig.objects' GraspCoupling default (400 N/m, the gripper's compliance), the first contact (> f_th = 2 N) the
+planner waits for; the admittance (f_r = 0 on z) then relieves it and the tcp settles on the reference
+(time constant D_a / (K_a + k) = 350 / 650 = 0.54 s). The grasp used to rest 7.5 mm *behind* the reference
+(the press at the reference): eq. (4)'s spring K_a then pulled the tcp to a point the object is not at and
+held it k / (K_a + k) x 7.5 mm = 4.6 mm off the reference with 1.15 N, towards the folded elbow where the
+FDC lags (docs/control.md, T3). The admittance's force loop closes through the grasp stiffness with gain
 k / d_p (Table 1's d_p = 350 N s/m): 1.1 1/s at 400 N/m (at 1e4 N/m, 29 1/s, the run diverged)."""
 
 PENDULUM_PUSH_GAINS = {"k_lin": 5000.0, "d_lin": 70.0}
@@ -294,6 +298,8 @@ def _controller_params(scenario: Scenario, task_kind: str, ft_bias: np.ndarray) 
         ft_bias=tuple(float(v) for v in ft_bias),
         nominal_base_rpy=tuple(float(v) for v in DEFAULT_ARM_MOUNT.rpy()),
         embed_base_motion_in_target=True,  # p_v in the FDC's target: §2.2's chicken-head stabilisation
+        embed_reference_motion_in_target=True,  # and the task reference trajectory (Fig. 4)
+        admittance_displacement="tracked",  # the PI tracks the admittance's offset (docs/control.md)
         fdc=fdc,
     )
 
@@ -356,7 +362,7 @@ def _build_simulated(
     cueing.clips.clear()
     platform_start = stewart_base_in_world @ stewart.pose
 
-    q0 = start_configuration(model, trajectory, contact_in_world, platform_start)
+    q0 = start_configuration(model, trajectory, start_tcp_in_world(kind, contact_in_world), platform_start)
 
     # the world: the arm at first contact on the followed platform, the object grasped
     camera_rig = task_side_camera_rig()
@@ -373,8 +379,8 @@ def _build_simulated(
             Pose(nominal_base.apply(TASK_POINT), R_valve),
             ValveParams(diameter=task_cfg.diameter_m, grasp_radius=0.5 * task_cfg.diameter_m),
         )
-        rest_tcp = Pose(tcp.position - GRASP_PRELOAD_M * tcp.rotation[:, 2], tcp.rotation)
-        grasp = GraspCoupling.attach(rest_tcp, valve.grasp_pose())  # rig.objects' gripper compliance
+        # the gripper holds the rim at the contact reference (the grasp at rest there); the tcp starts pressed
+        grasp = GraspCoupling.attach(contact_in_world, valve.grasp_pose())  # rig.objects' gripper compliance
         world = World(arm=world.arm, platform=world.platform, obj=valve, grasp=grasp, camera_rig=camera_rig)
     elif kind == "pendulum":
         params = PendulumParams(mass=task_cfg.mass_kg, length=task_cfg.length_m)
@@ -607,6 +613,15 @@ def disturbance_offset(scenario: Scenario) -> Any:
 
         return ReplayDisturbance(str(disturbance.log), disturbance.topic).offset
     return disturbance.offset
+
+
+def start_tcp_in_world(task_kind: str, contact_in_world: Pose) -> Pose:
+    """Where the tcp starts (world): at the first contact, and for the valve pressed GRASP_PRELOAD_M past
+    the rim along the approach (the first contact's force; the grasp rests at the contact itself)."""
+    if task_kind != "valve":
+        return contact_in_world
+    pressed = contact_in_world.position + GRASP_PRELOAD_M * contact_in_world.rotation[:, 2]
+    return Pose(pressed, contact_in_world.rotation)
 
 
 def start_configuration(

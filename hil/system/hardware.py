@@ -57,6 +57,7 @@ from hil.system.build import (
     compose_control_and_task,
     disturbance_offset,
     start_configuration,
+    start_tcp_in_world,
     task_side_camera_rig,
     task_trajectory,
 )
@@ -534,7 +535,8 @@ def build_hardware_system(
         status = driver.read_status()
         assert status.pose is not None  # connect_platform checked it
         platform_start = stewart_base_in_world @ status.pose
-        q_start = start_configuration(model, trajectory, contact_in_world, platform_start)
+        start_tcp = start_tcp_in_world(scenario.task.kind, contact_in_world)
+        q_start = start_configuration(model, trajectory, start_tcp, platform_start)
         arm = devices.connect_arm(q_start, ArmModel.ur3(), options.arm)
         q0 = np.asarray(arm.read().q, dtype=float)
         sensor_in_base = model.placement(q0, "ft_sensor")
