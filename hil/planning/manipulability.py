@@ -25,7 +25,10 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from hil.planning.spd import batched_cholesky, inverse_diagonal
+
 Vec = NDArray[np.float64]
+BoolVec = NDArray[np.bool_]
 
 VALVE_FORCE_AXES = (0, 0, 1, 1, 1, 0)
 """Paper §2.3/§2.4: force/torque control along the contact's z, roll, pitch."""
@@ -65,48 +68,59 @@ VALVE_WEIGHTS = DirectionalWeights()
 """The valve task's selections with f_w = v_w = 1 (Table 1) on the SI Jacobian."""
 
 
-def scale_jacobian(J: Vec, length_scale: float) -> Vec:
-    """J_L = diag(I/L, I) J: linear rows in units of the characteristic length L per second."""
-    if not (np.isfinite(length_scale) and length_scale > 0.0):
-        raise ValueError(f"length_scale must be positive and finite, got {length_scale!r}")
-    J = np.asarray(J, dtype=float)
-    scaled = J.copy()
-    scaled[..., :3, :] /= length_scale
-    return scaled
-
-
 def manipulability(J: Vec) -> Vec:
     """Yoshikawa's manipulability mu = sqrt(det(J J^T)) = prod sigma_i, batched (paper eq. (7))."""
     J = np.asarray(J, dtype=float)
     return np.sqrt(np.clip(np.linalg.det(J @ np.swapaxes(J, -1, -2)), 0.0, None))
 
 
-def rotate_to_contact(J: Vec, R_base_contact: Vec) -> Vec:
-    """J in the contact's axes: blockdiag(R, R)^T J, R = the contact frame's rotation in the arm base."""
-    R = np.asarray(R_base_contact, dtype=float)
-    Rt = np.swapaxes(R, -1, -2)
-    J = np.asarray(J, dtype=float)
-    return np.concatenate([Rt @ J[..., :3, :], Rt @ J[..., 3:, :]], axis=-2)
+def contact_gram(J: Vec, R: Vec) -> Vec:
+    """A = J_c J_c^T, J_c = blockdiag(R, R)^T J: the SI Jacobian's Gram matrix in contact axes, batch-last.
+
+    J (6, 6, n), R (3, 3, n) (the contact frame's rotation in the arm base) -> A (6, 6, n).
+    """
+    n = J.shape[-1]
+    R = np.ascontiguousarray(R)  # einsum is ~10x slower on the strided views fancy indexing returns
+    halves = J.reshape(2, 3, 6, n).transpose(1, 0, 2, 3).reshape(3, 12, n)  # [linear | angular] side by side
+    J_c = np.einsum("ban,bjn->ajn", R, halves).reshape(3, 2, 6, n).transpose(1, 0, 2, 3).reshape(6, 6, n)
+    return np.einsum("ikn,jkn->ijn", J_c, J_c)
 
 
-def _inverse_diagonal(A: Vec) -> Vec:
+def _inverse_diagonal_eigh(A: Vec) -> Vec:
     """diag(A^-1) of symmetric positive semi-definite matrices (..., 6, 6); inf where A is singular.
 
-    A batched inverse is fast but raises if any matrix is singular; then the symmetric eigendecomposition,
-    diag(A^-1)_k = sum_j V_kj^2 / lambda_j, gives inf for the singular ones and the rest unchanged.
+    The symmetric eigendecomposition, diag(A^-1)_k = sum_j V_kj^2 / lambda_j, gives inf along the directions
+    that touch a singular eigenvector and finite values elsewhere.
     """
-    try:
-        return np.diagonal(np.linalg.inv(A), axis1=-2, axis2=-1).copy()
-    except np.linalg.LinAlgError:
-        lam, V = np.linalg.eigh(A)
-        # Numerically zero eigenvalues (relative to the largest) are singular directions.
-        singular = lam <= 6.0 * np.finfo(float).eps * lam[..., -1:]
-        with np.errstate(divide="ignore"):
-            inv_lam = np.where(singular, np.inf, 1.0 / np.where(singular, 1.0, lam))
-        weights = V**2
-        with np.errstate(invalid="ignore"):
-            terms = np.where(weights > 0.0, weights * inv_lam[..., None, :], 0.0)
-        return np.sum(terms, axis=-1)
+    lam, V = np.linalg.eigh(A)
+    # Numerically zero eigenvalues (relative to the largest) are singular directions.
+    singular = lam <= 6.0 * np.finfo(float).eps * lam[..., -1:]
+    with np.errstate(divide="ignore"):
+        inv_lam = np.where(singular, np.inf, 1.0 / np.where(singular, 1.0, lam))
+    weights = V**2
+    with np.errstate(invalid="ignore"):
+        terms = np.where(weights > 0.0, weights * inv_lam[..., None, :], 0.0)
+    return np.sum(terms, axis=-1)
+
+
+def _velocity_last(weights: DirectionalWeights) -> tuple[NDArray[np.intp], BoolVec]:
+    """The axis order with the velocity axes last (only the trailing block of L^-1 is then needed), and
+    the velocity-axis mask."""
+    selected = weights._velocity_mask > 0.0
+    return np.concatenate([np.flatnonzero(~selected), np.flatnonzero(selected)]), selected
+
+
+def _index_from_gram(A: Vec, velocity_inverse_diagonal: Vec, weights: DirectionalWeights) -> Vec:
+    """Eq. (8) from the SI Gram matrix in contact axes A (6, 6, n) batch-last and diag(A^-1) at the velocity
+    axes (k, n). The length scale enters as (A_L)_kk = A_kk / L^2 and (A_L^-1)_kk = L^2 (A^-1)_kk on the
+    linear axes (J_L = D J_c with D = diag(I/L, I), so A_L = D A D)."""
+    L2 = weights.length_scale**2
+    linear = np.array([1.0 / L2] * 3 + [1.0] * 3)
+    force_term = np.einsum("kkn,k->n", A, weights._force_mask * linear)
+    # Sum the selected axes only: an unselected singular axis (inf) must not turn into 0 * inf = NaN.
+    velocity_scale = (1.0 / linear)[weights._velocity_mask > 0.0]
+    velocity_term = velocity_scale @ velocity_inverse_diagonal
+    return weights.f_w * force_term + weights.v_w * velocity_term
 
 
 def directional_index(J: Vec, R_base_contact: Vec, weights: DirectionalWeights | None = None) -> Vec:
@@ -114,15 +128,46 @@ def directional_index(J: Vec, R_base_contact: Vec, weights: DirectionalWeights |
 
     o_i = f_w sum_{k in F} u_k^T (J_L J_L^T) u_k + v_w sum_{k in V} u_k^T (J_L J_L^T)^(-1) u_k with
     u_k = blockdiag(cR_b, cR_b)^T e_k and J_L the length-scaled Jacobian at the contact (module docstring).
-    Singular configurations give a huge or infinite velocity term; callers screen them (sigma_min).
+    Singular configurations give a huge or infinite velocity term; callers screen them (sigma_min, or
+    :func:`directional_index_screened`).
     """
     weights = VALVE_WEIGHTS if weights is None else weights
-    J_c = rotate_to_contact(scale_jacobian(J, weights.length_scale), R_base_contact)
-    A = J_c @ np.swapaxes(J_c, -1, -2)
-    force_term = np.einsum("...kk,k->...", A, weights._force_mask)
-    # Sum the selected axes only: an unselected singular axis (inf) must not turn into 0 * inf = NaN.
-    velocity_term = np.sum(_inverse_diagonal(A)[..., weights._velocity_mask > 0.0], axis=-1)
-    return weights.f_w * force_term + weights.v_w * velocity_term
+    J = np.asarray(J, dtype=float)
+    R = np.asarray(R_base_contact, dtype=float)
+    batch = np.broadcast_shapes(J.shape[:-2], R.shape[:-2])
+    J_t = np.moveaxis(np.broadcast_to(J, batch + (6, 6)).reshape(-1, 6, 6), 0, -1)
+    R_t = np.moveaxis(np.broadcast_to(R, batch + (3, 3)).reshape(-1, 3, 3), 0, -1)
+    A = contact_gram(J_t, R_t)
+    order, selected = _velocity_last(weights)
+    L, positive = batched_cholesky(A, order)
+    inv_diag = inverse_diagonal(L, int(selected.sum()))
+    if not np.all(positive):  # singular matrices: the eigendecomposition gives inf where it must
+        singular = np.moveaxis(A[..., ~positive], -1, 0)
+        inv_diag[:, ~positive] = _inverse_diagonal_eigh(singular)[..., selected].T
+    return _index_from_gram(A, inv_diag, weights).reshape(batch)
+
+
+def directional_index_screened(
+    J: Vec, R_base_contact: Vec, weights: DirectionalWeights, sigma_floor: float
+) -> tuple[Vec, BoolVec]:
+    """Eq. (8) (as :func:`directional_index`) where sigma_min(J) >= sigma_floor, 0 elsewhere, batch-last:
+    J (6, 6, n), R (3, 3, n) -> (o (n,), regular (n,)).
+
+    The screen is the positive definiteness of J J^T - sigma_floor^2 I (its eigenvalues are sigma_i^2 -
+    floor^2; the rotation into contact axes does not change them), decided by the same batched Cholesky
+    pass that factors J J^T for the index; it differs from ">=" only on the set sigma_min = floor.
+    """
+    A = contact_gram(J, R_base_contact)
+    n = A.shape[-1]
+    stacked = np.concatenate([A, A], axis=-1)
+    diagonal = np.arange(6)
+    stacked[diagonal, diagonal, :n] -= sigma_floor**2
+    order, selected = _velocity_last(weights)
+    L, positive = batched_cholesky(stacked, order)
+    regular = positive[:n]  # implies positive[n:]: A >= floor^2 I
+    inv_diag = inverse_diagonal([[entry[n:] for entry in row] for row in L], int(selected.sum()))
+    o = _index_from_gram(A, inv_diag, weights)
+    return np.where(regular, o, 0.0), regular
 
 
 def trajectory_cost(o: Vec) -> Vec:

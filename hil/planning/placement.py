@@ -17,8 +17,17 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hil.frames import Pose
-from hil.planning.ik import Branch, branch_of, geometric_jacobian, tcp_target_to_tool0, ur_ik
-from hil.planning.manipulability import directional_index
+from hil.planning.ik import (
+    Branch,
+    branch_of,
+    check_ur_structure,
+    jacobian_from_frames,
+    nearest_turn_within_limits,
+    tcp_target_to_tool0,
+    ur_ik,
+    ur_ik_components,
+)
+from hil.planning.manipulability import directional_index_screened
 from hil.planning.tasks import TaskTrajectory
 from rig.arm.dh import UR3_DH, DHParams
 
@@ -87,6 +96,20 @@ class BasePlacementProblem:
         self.dh = dh
         self._tool0_poses = tcp_target_to_tool0(task.contact_poses, tcp)
         self._R_contact = task.contact_poses[:, :3, :3]
+        self._tcp_offset = np.asarray(tcp.position, dtype=float)
+        # batch-last components of the tool0 targets: axes (3, 1, m), positions (3, 1, m)
+        columns = np.moveaxis(self._tool0_poses[:, :3, :], (0, 1, 2), (2, 1, 0))[
+            :, :, None, :
+        ]  # (4, 3, 1, m)
+        self._axes06 = (columns[0], columns[1], columns[2])
+        self._p06 = columns[3]
+        self._q_ref = self.q_contact.reshape(6, 1, 1)
+        # the tcp = tool0 origin + R06 tcp offset; R06 is the same for every candidate
+        self._tcp_in_tool0_axes = np.einsum("ki...,k->i...", np.stack(self._axes06), self._tcp_offset)
+        self._R_contact_t = np.ascontiguousarray(np.moveaxis(self._R_contact, 0, -1))  # (3, 3, m)
+        check_ur_structure(dh)
+        if self.q_min.shape != (6,) or self.q_max.shape != (6,) or np.any(self.q_min >= self.q_max):
+            raise ValueError("q_min and q_max must be shape (6,) with q_min < q_max")
 
     def evaluate(self, offsets: Vec) -> PlacementEvaluation:
         """Evaluate vehicle displacements (n, 3) (world = nominal-base axes, m) -> PlacementEvaluation."""
@@ -94,27 +117,24 @@ class BasePlacementProblem:
         if offsets.shape[-1] != 3:
             raise ValueError(f"offsets must have shape (n, 3), got {offsets.shape}")
         n, m = len(offsets), self.task.n_points
-        # A base shift by p shifts the targets by -p in the base frame (tool0 = contact @ tcp^-1 keeps that).
-        T = np.broadcast_to(self._tool0_poses, (n, m, 4, 4)).copy()
-        T[..., :3, 3] -= offsets[:, None, :]
         finite = np.all(np.isfinite(offsets), axis=-1)
-        T[~finite] = np.eye(4)  # placeholder, masked out below
-        sol = ur_ik(T, self.branch, self.q_min, self.q_max, q_ref=self.q_contact, dh=self.dh)
-        ok = sol.feasible & finite[:, None]
+        # A base shift by p shifts the targets by -p in the base frame; the tool0 axes stay (batch-last
+        # components: positions (3, n, m), axes (3, 1, m)). Non-finite offsets: zero here, masked out below.
+        p06 = self._p06 - np.where(finite[:, None], offsets, 0.0).T[:, :, None]
+        q, reachable, frames = ur_ik_components(*self._axes06, p06, self.branch, self.dh, self.q_contact[5])
+        q, within = nearest_turn_within_limits(q, self._q_ref, self.q_min, self.q_max)
+        ok = reachable & within & finite[:, None]
+        q[:, ~ok] = np.nan
         o = np.zeros((n, m))
         if np.any(ok):
-            q_ok = sol.q[ok]
-            J = geometric_jacobian(q_ok, self.tcp, self.dh)
-            sigma2_min = np.linalg.eigvalsh(J @ np.swapaxes(J, -1, -2))[..., 0]
-            regular = sigma2_min >= self.sigma_floor**2
-            R = np.broadcast_to(self._R_contact, (n, m, 3, 3))[ok]
-            o_ok = np.zeros(len(q_ok))
-            if np.any(regular):
-                o_ok[regular] = directional_index(J[regular], R[regular], self.task.weights)
+            # the Jacobian from the frames the IK built (a whole turn of a joint does not change them)
+            with np.errstate(invalid="ignore"):  # unreachable targets carry NaN frames; dropped below
+                J = jacobian_from_frames(frames, p06 + self._tcp_in_tool0_axes)[:, :, ok]
+            R = np.take(self._R_contact_t, np.nonzero(ok)[1], axis=-1)
+            o_ok, regular = directional_index_screened(J, R, self.task.weights, self.sigma_floor)
             o[ok] = o_ok
-            ok_idx = np.flatnonzero(ok)
-            ok.flat[ok_idx[~regular]] = False
-        return PlacementEvaluation(o_points=np.where(ok, o, 0.0), point_feasible=ok, q=sol.q)
+            ok[ok] = regular
+        return PlacementEvaluation(o_points=o, point_feasible=ok, q=np.moveaxis(q, 0, -1))
 
     def o_total(self, offsets: Vec) -> Vec:
         """o_total for displacements (n, 3); NaN where the candidate is infeasible."""
