@@ -147,6 +147,15 @@ def directional_index(J: Vec, R_base_contact: Vec, weights: DirectionalWeights |
     return _index_from_gram(A, inv_diag, weights).reshape(batch)
 
 
+def sigma_min_at_least(J: Vec, floor: float) -> BoolVec:
+    """Whether sigma_min(J) >= floor, batch-last: J (6, 6, n) -> (n,). Decided as the positive definiteness
+    of J J^T - floor^2 I (batched Cholesky); differs from ">=" only on the set sigma_min = floor."""
+    A = np.einsum("ikn,jkn->ijn", J, J)
+    diagonal = np.arange(6)
+    A[diagonal, diagonal] -= floor**2
+    return batched_cholesky(A)[1]
+
+
 def directional_index_screened(
     J: Vec, R_base_contact: Vec, weights: DirectionalWeights, sigma_floor: float
 ) -> tuple[Vec, BoolVec]:

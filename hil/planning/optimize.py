@@ -3,7 +3,8 @@
 ``optimize_base`` runs the constrained PSO (Algorithm 1) over the sphere of eq. (11) around the position at
 first contact (the nominal, benchmark base position), in 2-D (x, y: a ground vehicle; z stays at the
 first-contact height) or 3-D (x, y, z: underwater or aerial), and reports o_total at the optimum beside
-o_total at the fixed base. ``plot_search`` draws the index over the sphere, the particles' personal bests
+o_total at the fixed base. Under a disturbance the search is tightened by its envelope (hil.planning.robust,
+our addition). ``plot_search`` draws the index over the sphere, the particles' personal bests
 and the optimum.
 """
 
@@ -21,6 +22,7 @@ from hil.errors import BadInputError
 from hil.planning.manipulability import VALVE_WEIGHTS, DirectionalWeights, trajectory_cost
 from hil.planning.placement import SIGMA_FLOOR, BasePlacementProblem, first_contact_configuration
 from hil.planning.pso import TABLE1_PSO, Problem, PsoParams, PsoResult, constrained_pso, sphere_constraint
+from hil.planning.robust import DisturbanceEnvelope, envelope_feasible, tightened_radius
 from hil.planning.spline import QuarticSplinePath
 from hil.planning.tasks import TASKS
 from rig.arm.model import DEFAULT_TOOL, ArmModel, ToolSpec
@@ -90,6 +92,8 @@ class OptimizationResult:
     seed: int
     pso: PsoResult = field(repr=False)
     problem: BasePlacementProblem = field(repr=False)
+    envelope_m: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    search_radius: float | None = None  # the tightened radius r - |A| the PSO searched (None: r)
 
     def to_dict(self) -> dict[str, Any]:
         """The fields of ``hil optimize --json``."""
@@ -116,8 +120,16 @@ class OptimizationResult:
         """A readable summary for the CLI."""
         gain = 100.0 * (self.o_total / self.o_total_fixed - 1.0)
         dx, dy, dz = self.best_offset_m
+        tightened = ""
+        if self.search_radius is not None:
+            ax, ay, az = self.envelope_m
+            tightened = (
+                f"  tightened for a disturbance of +-({ax:.3f}, {ay:.3f}, {az:.3f}) m: radius "
+                f"{self.search_radius:.4f} m, the task feasible at every corner of the envelope\n"
+            )
         return (
             f"task {self.task}, {self.dims}-D search in a sphere of r = {self.radius} m (seed {self.seed})\n"
+            f"{tightened}"
             f"  best offset from first contact: x {dx:+.4f} m, y {dy:+.4f} m, z {dz:+.4f} m\n"
             f"  o_total {self.o_total:.2f} vs {self.o_total_fixed:.2f} at the fixed base ({gain:+.1f} %)\n"
             f"  {self.evaluations} evaluations, {self.pso.iterations} iterations, {self.wall_time_s:.3f} s"
@@ -131,12 +143,16 @@ def optimize_base(
     seed: int = 0,
     params: PsoParams = TABLE1_PSO,
     problem: BasePlacementProblem | None = None,
+    envelope: DisturbanceEnvelope | None = None,
 ) -> OptimizationResult:
     """Optimal vehicle displacement from first contact for ``task`` (Algorithm 1 on eq. (9), Table 1).
 
     dims 2: x, y (ground vehicle); dims 3: x, y, z (underwater/aerial). ``radius`` bounds the displacement
-    (eq. (11)); ``seed`` makes the run reproducible. The wall time covers the search only (not building the
-    problem). Raises BadInputError on a bad task, dims, radius or seed.
+    (eq. (11)); ``seed`` makes the run reproducible. ``envelope``: the disturbance the vehicle will be under
+    at the optimum; when non-zero the feasible set is tightened by it (hil.planning.robust: radius
+    r - |A|, the task feasible from every corner of the envelope). The wall time covers the search only (not
+    building the problem). Raises BadInputError on a bad task, dims, radius or seed, ValueError when the
+    envelope does not fit in the radius.
     """
     if dims not in (2, 3):
         raise BadInputError(f"dims must be 2 or 3, got {dims!r}")
@@ -150,8 +166,24 @@ def optimize_base(
         raise ValueError(f"problem is for task {problem.task.name!r}, not {task!r}")
     objective = placement_objective(problem, dims)
     fixed = problem.evaluate(np.zeros((1, 3)))
+    tightening = envelope is not None and not envelope.is_zero
+    if tightening:
+        assert envelope is not None
+        robust = envelope
+
+        def confirm(P: Vec) -> NDArray[np.bool_]:
+            return envelope_feasible(problem, offsets_from_search(P, dims), robust)
+
+        search_radius = tightened_radius(float(radius), envelope)
     start = time.perf_counter()
-    result = constrained_pso(objective, np.zeros(dims), float(radius), params, np.random.default_rng(seed))
+    result = constrained_pso(
+        objective,
+        np.zeros(dims),
+        search_radius if tightening else float(radius),
+        params,
+        np.random.default_rng(seed),
+        confirm=confirm if tightening else None,
+    )
     wall = time.perf_counter() - start
     if result.feasible:
         best = offsets_from_search(result.best_position[None, :], dims)[0]
@@ -170,6 +202,8 @@ def optimize_base(
         seed=int(seed),
         pso=result,
         problem=problem,
+        envelope_m=[0.0, 0.0, 0.0] if envelope is None else [float(a) for a in envelope.amplitude_m],
+        search_radius=search_radius if tightening else None,
     )
 
 

@@ -27,7 +27,7 @@ from hil.planning.ik import (
     ur_ik,
     ur_ik_components,
 )
-from hil.planning.manipulability import directional_index_screened
+from hil.planning.manipulability import directional_index_screened, sigma_min_at_least
 from hil.planning.tasks import TaskTrajectory
 from rig.arm.dh import UR3_DH, DHParams
 
@@ -111,12 +111,12 @@ class BasePlacementProblem:
         if self.q_min.shape != (6,) or self.q_max.shape != (6,) or np.any(self.q_min >= self.q_max):
             raise ValueError("q_min and q_max must be shape (6,) with q_min < q_max")
 
-    def evaluate(self, offsets: Vec) -> PlacementEvaluation:
-        """Evaluate vehicle displacements (n, 3) (world = nominal-base axes, m) -> PlacementEvaluation."""
+    def _postures(self, offsets: Vec) -> tuple[Vec, BoolVec, Vec]:
+        """IK along the task for displacements (n, 3) -> (q (6, n, m), IK-feasible (n, m), J (6, 6, k) at
+        the k IK-feasible points, batch-last)."""
         offsets = np.atleast_2d(np.asarray(offsets, dtype=float))
         if offsets.shape[-1] != 3:
             raise ValueError(f"offsets must have shape (n, 3), got {offsets.shape}")
-        n, m = len(offsets), self.task.n_points
         finite = np.all(np.isfinite(offsets), axis=-1)
         # A base shift by p shifts the targets by -p in the base frame; the tool0 axes stay (batch-last
         # components: positions (3, n, m), axes (3, 1, m)). Non-finite offsets: zero here, masked out below.
@@ -125,16 +125,29 @@ class BasePlacementProblem:
         q, within = nearest_turn_within_limits(q, self._q_ref, self.q_min, self.q_max)
         ok = reachable & within & finite[:, None]
         q[:, ~ok] = np.nan
-        o = np.zeros((n, m))
+        # the Jacobian from the frames the IK built (a whole turn of a joint does not change them)
+        with np.errstate(invalid="ignore"):  # unreachable targets carry NaN frames; dropped here
+            J = jacobian_from_frames(frames, p06 + self._tcp_in_tool0_axes)[:, :, ok]
+        return q, ok, J
+
+    def evaluate(self, offsets: Vec) -> PlacementEvaluation:
+        """Evaluate vehicle displacements (n, 3) (world = nominal-base axes, m) -> PlacementEvaluation."""
+        q, ok, J = self._postures(offsets)
+        o = np.zeros(ok.shape)
         if np.any(ok):
-            # the Jacobian from the frames the IK built (a whole turn of a joint does not change them)
-            with np.errstate(invalid="ignore"):  # unreachable targets carry NaN frames; dropped below
-                J = jacobian_from_frames(frames, p06 + self._tcp_in_tool0_axes)[:, :, ok]
             R = np.take(self._R_contact_t, np.nonzero(ok)[1], axis=-1)
             o_ok, regular = directional_index_screened(J, R, self.task.weights, self.sigma_floor)
             o[ok] = o_ok
             ok[ok] = regular
         return PlacementEvaluation(o_points=o, point_feasible=ok, q=np.moveaxis(q, 0, -1))
+
+    def feasible(self, offsets: Vec) -> BoolVec:
+        """Whether the whole task is feasible (reach, joint limits, sigma_min floor at every point) from
+        displacements (n, 3) -> (n,): ``evaluate(offsets).feasible`` without computing the index."""
+        _, ok, J = self._postures(offsets)
+        if np.any(ok):
+            ok[ok] = sigma_min_at_least(J, self.sigma_floor)
+        return np.all(ok, axis=-1)
 
     def o_total(self, offsets: Vec) -> Vec:
         """o_total for displacements (n, 3); NaN where the candidate is infeasible."""

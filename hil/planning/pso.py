@@ -7,7 +7,9 @@ the penalised cost of eq. (12) ranks particles. Velocities are clamped to [-v_ma
 
 A problem is a callable ``evaluate(P) -> (f, c)`` for positions P (n, d): costs f (n,) (inf allowed) and
 constraint values c (n, k), feasible where every c <= 0 (the amount of violation is max(c, 0)).
-``with_constraints`` builds one from an objective and constraint callables.
+``with_constraints`` builds one from an objective and constraint callables. A constraint too expensive to
+evaluate on every candidate can be passed as ``confirm``: Algorithm 1 tests feasibility only where a candidate
+would replace its personal best, so it is checked only there (and on the initial particles).
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 Vec = NDArray[np.float64]
+BoolVec = NDArray[np.bool_]
 Problem = Callable[[Vec], tuple[Vec, Vec]]
 
 
@@ -78,6 +81,7 @@ class PsoResult:
     candidates: int  # positions generated: n_pop per iteration plus the initial draws
     iterations: int
     history: list[float] = field(default_factory=list)  # global best cost after each iteration
+    confirmations: int = 0  # candidates checked by ``confirm`` (0 without it)
 
 
 def sphere_constraint(P: Vec, center: Vec, radius: float) -> Vec:
@@ -144,8 +148,13 @@ def constrained_pso(
     radius: float,
     params: PsoParams = TABLE1_PSO,
     rng: np.random.Generator | int | None = None,
+    confirm: Callable[[Vec], BoolVec] | None = None,
 ) -> PsoResult:
     """Minimise a problem over the ball of eq. (11) with the constrained PSO of Algorithm 1.
+
+    ``confirm(P) -> (n,) bool``: a further constraint, checked only on candidates that are feasible for the
+    problem and would replace their personal best (the only place Algorithm 1 needs feasibility), and on
+    the initial particles (which must start feasible). A candidate it rejects is treated as infeasible.
 
     Velocity update of eq. (10) (:func:`velocity_update`), r1, r2 ~ U[0, 1] per particle and dimension;
     then p = p + v. A particle with no feasible personal best yet is pulled by the
@@ -184,7 +193,21 @@ def constrained_pso(
 
     # Initialisation inside the ball; particles violating the problem's constraints are re-drawn.
     P = sample_ball(rng, n, center, radius)
+    confirmations = 0
+
+    def confirmed(P: Vec, feasible: BoolVec) -> BoolVec:
+        """feasible, and where it is, also accepted by ``confirm``."""
+        nonlocal confirmations
+        if confirm is None or not np.any(feasible):
+            return feasible
+        idx = np.flatnonzero(feasible)
+        confirmations += len(idx)
+        out = feasible.copy()
+        out[idx] = np.asarray(confirm(P[idx]), dtype=bool)
+        return out
+
     f, F, feasible = evaluate(P)
+    feasible = confirmed(P, feasible)
     candidates = n
     for _ in range(params.init_attempts):
         redraw = ~feasible
@@ -192,7 +215,9 @@ def constrained_pso(
             break
         P[redraw] = sample_ball(rng, int(redraw.sum()), center, radius)
         f[redraw], F[redraw], feasible[redraw] = evaluate(P[redraw])
+        feasible[redraw] = confirmed(P[redraw], feasible[redraw])
         candidates += int(redraw.sum())
+    f = np.where(feasible, f, np.inf)
     V = rng.uniform(-v_max, v_max, (n, d))
 
     pbest = np.where(feasible[:, None], P, np.nan)
@@ -212,7 +237,7 @@ def constrained_pso(
         P = P + V
         f, F, feasible = evaluate(P)
         candidates += n
-        improved = feasible & (f < pbest_cost)
+        improved = confirmed(P, feasible & (f < pbest_cost))
         pbest[improved] = P[improved]
         pbest_cost[improved] = f[improved]
         best = float(np.min(pbest_cost))
@@ -236,4 +261,5 @@ def constrained_pso(
         candidates=candidates,
         iterations=iterations,
         history=history,
+        confirmations=confirmations,
     )

@@ -245,6 +245,9 @@ class OptimiseConfig(_Config):
     latency_s: float = Field(
         2.0, gt=0, le=60, description="sim time from first contact to the optimiser's result (offloaded)"
     )
+    tighten: bool = Field(
+        True, description="shrink the feasible set by the disturbance's envelope (hil.planning.robust)"
+    )
 
 
 # --- timing ------------------------------------------------------------------------------------------------

@@ -38,6 +38,7 @@ from hil.planning.ik import tcp_target_to_tool0, ur_ik
 from hil.planning.manipulability import DirectionalWeights
 from hil.planning.placement import DEFAULT_BRANCH, first_contact_configuration
 from hil.planning.pso import PsoParams
+from hil.planning.robust import DisturbanceEnvelope
 from hil.planning.tasks import TASK_POINT, TaskTrajectory, pendulum_task, valve_task
 from hil.safety.faults import FaultSchedule
 from hil.safety.inject import DroppingCamera, FailingVehicle, ImpairedCanBus, LossyLink
@@ -290,6 +291,23 @@ def _controller_params(scenario: Scenario, task_kind: str, ft_bias: np.ndarray) 
     )
 
 
+def planner_envelope(scenario: Scenario, offset: Any, R_world_base: np.ndarray) -> DisturbanceEnvelope | None:
+    """The disturbance envelope the planner tightens its constraints by (hil.planning.robust), in the
+    nominal arm_base axes: the declared sinusoid amplitude (world axes), or a replayed disturbance's largest
+    offset per axis over the run (sampled at the vehicle rate); None without a disturbance or with
+    optimise.tighten off. The world box becomes the box |R^T| A in the arm_base axes (exact for the nominal
+    base, whose axes are the world's up to sign)."""
+    disturbance = scenario.disturbance
+    if not scenario.optimise.tighten or disturbance.kind == "none":
+        return None
+    if disturbance.kind == "sinusoid":
+        amplitude = np.abs(np.asarray(disturbance.amplitude_m, dtype=float))
+    else:
+        t = np.arange(0.0, scenario.duration_s, 1.0 / scenario.timing.vehicle_hz)
+        amplitude = np.max(np.abs([offset(float(ti)) for ti in t]), axis=0)
+    return DisturbanceEnvelope(np.abs(np.asarray(R_world_base, dtype=float)).T @ amplitude)
+
+
 def build_system(scenario: Scenario, *, realtime: bool = False) -> tuple[System, SystemHandles]:
     """The engine System of a scenario on the simulated rig, and the handles behind its components.
     ``realtime``: the run will be paced by the wall clock (the aerial emulator then runs as a process)."""
@@ -460,6 +478,7 @@ def build_system(scenario: Scenario, *, realtime: bool = False) -> tuple[System,
                 nominal_base.rotation,
                 round(opt.latency_s * 1e9),
                 DirectionalWeights(f_w=opt.fw, v_w=opt.vw),
+                planner_envelope(scenario, offset, nominal_base.rotation),
             )
         )
     add(

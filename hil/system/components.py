@@ -32,6 +32,7 @@ from hil.frames import Pose
 from hil.planning.manipulability import DirectionalWeights, directional_index
 from hil.planning.optimize import OptimizationResult, build_problem, optimize_base
 from hil.planning.pso import PsoParams
+from hil.planning.robust import DisturbanceEnvelope
 from hil.planning.spline import QuarticSplinePath, quartic_profile
 from hil.safety.faults import FaultSchedule
 from hil.safety.inject import LossyUdpRelay, SignalFaults, StuckLegs
@@ -519,6 +520,7 @@ class PlannerComponent(Component):
         R_world_base: Vec,
         latency_ns: int,
         weights: DirectionalWeights | None = None,
+        envelope: DisturbanceEnvelope | None = None,
     ) -> None:
         super().__init__(
             "planner",
@@ -530,9 +532,12 @@ class PlannerComponent(Component):
         self.task, self.dims, self.radius, self.params, self.seed = task, dims, radius_m, params, seed
         self.R_world_base = np.asarray(R_world_base, dtype=float)
         self.problem = build_problem(task, weights=weights) if weights is not None else None
+        self.envelope = envelope  # the disturbance the planner tightens its constraints by (None: none)
 
     def step(self, t_ns: int, inputs: dict[str, Any]) -> dict[str, Any]:
-        result = optimize_base(self.task, self.dims, self.radius, self.seed, self.params, self.problem)
+        result = optimize_base(
+            self.task, self.dims, self.radius, self.seed, self.params, self.problem, self.envelope
+        )
         return {"plan": Plan(self.R_world_base @ np.asarray(result.best_offset_m), result)}
 
 

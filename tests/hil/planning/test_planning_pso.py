@@ -150,3 +150,31 @@ def test_bad_parameters_raise():
         PsoParams(v_max=0.0)
     with pytest.raises(ValueError, match="radius"):
         constrained_pso(with_constraints(quadratic([0.0])), np.zeros(1), -1.0)
+
+
+def test_confirm_constraint_moves_the_optimum_to_its_boundary():
+    """min ||p - a||^2 with a = (0.3, 0, 0) inside the ball, and a confirm-only constraint x <= 0.1: the
+    optimum is (0.1, 0, 0) with cost 0.04 (projection onto the half-space, by hand). confirm runs only on
+    candidates that would become personal bests, and every personal best satisfies it."""
+    a = np.array([0.3, 0.0, 0.0])
+    checked = []
+
+    def confirm(P):
+        checked.append(len(P))
+        return P[:, 0] <= 0.1
+
+    res = constrained_pso(with_constraints(quadratic(a)), np.zeros(3), 0.5, rng=3, confirm=confirm)
+    assert np.allclose(res.best_position, [0.1, 0.0, 0.0], atol=2e-3)
+    assert res.best_cost == pytest.approx(0.04, abs=1e-3)
+    assert res.confirmations == sum(checked) < res.evaluations
+    found = np.all(np.isfinite(res.pbest_positions), axis=-1)
+    assert np.all(res.pbest_positions[found, 0] <= 0.1)
+
+
+def test_confirm_that_accepts_everything_changes_nothing():
+    """The same seed with a confirm that accepts every candidate gives the same search as without one."""
+    problem = with_constraints(quadratic([0.2, -0.1, 0.05]))
+    plain = constrained_pso(problem, np.zeros(3), 0.4, rng=5)
+    confirmed = constrained_pso(problem, np.zeros(3), 0.4, rng=5, confirm=lambda P: np.ones(len(P), bool))
+    assert np.array_equal(plain.best_position, confirmed.best_position)
+    assert plain.history == confirmed.history and confirmed.confirmations > 0
