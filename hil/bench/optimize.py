@@ -4,9 +4,11 @@ Ours: ``optimize_base`` (constrained PSO of Algorithm 1: start inside the sphere
 pyswarms 1.3.0 ``GlobalBestPSO`` has no constraint handling, so it gets the same objective through the
 penalty of eq. (12) (sphere g(p) of eq. (11) and the task's reachability), the sphere's bounding cube as
 bounds, the same omega, eps1 = c1, eps2 = c2, swarm size, velocity clamp, seeds and evaluation budget. Both
-optimise the same prebuilt problem; wall times are per full optimisation (time.perf_counter_ns), medians over
-the seeds; ``cpu_s`` is the process CPU time of the same runs (what one idle core would take on a loaded
-machine).
+optimise the same prebuilt problem; wall times are per full optimisation (time.perf_counter_ns), median and
+p99 over the runs (ours: every seed twice; pyswarms: every seed once); ``cpu_s`` is the process CPU time of
+the same runs (what one idle core would take on a loaded machine). ``ours_tightened`` is the planner of the
+disturbed scenario (valve-uvms-disturbed): the same search tightened by the paper's disturbance envelope
+(A = 0.02 m per axis, hil.planning.robust). ``load_average`` is os.getloadavg() before and after.
 """
 
 from __future__ import annotations
@@ -24,8 +26,11 @@ import numpy as np
 
 from hil.planning.optimize import DEFAULT_RADIUS, build_problem, optimize_base, placement_objective
 from hil.planning.pso import TABLE1_PSO, PsoParams, penalized_cost, sphere_constraint
+from hil.planning.robust import DisturbanceEnvelope
 
 SEEDS = (0, 1, 2, 3, 4)
+REPEATS = 2  # runs of ours per seed (its runs are short: more samples for the p99)
+PAPER_ENVELOPE = DisturbanceEnvelope(np.full(3, 0.02))
 
 
 @contextlib.contextmanager
@@ -81,27 +86,49 @@ def _pyswarms_run(problem: Any, seed: int, iters: int, radius: float) -> tuple[f
     return wall, cpu, float(ev.o_total[0]) if feasible else 0.0, feasible
 
 
+def _summary(values: list[float]) -> dict[str, float]:
+    return {"median": float(np.median(values)), "p99": float(np.percentile(values, 99))}
+
+
+def _timed_ours(
+    problem: Any, seed: int, params: PsoParams, radius: float, envelope: Any
+) -> tuple[Any, float, float]:
+    start, cpu_start = time.perf_counter_ns(), time.process_time_ns()
+    result = optimize_base("valve", 3, radius, seed, params=params, problem=problem, envelope=envelope)
+    return result, (time.perf_counter_ns() - start) * 1e-9, (time.process_time_ns() - cpu_start) * 1e-9
+
+
 def run(quick: bool = False) -> dict[str, Any]:
-    """Wall time and o_total of ours and of pyswarms on the 3-D valve problem; medians over the seeds."""
+    """Wall and CPU time (median, p99) and o_total of ours, of ours tightened for the paper's disturbance,
+    and of pyswarms on the 3-D valve problem."""
     logging.getLogger("pyswarms").setLevel(logging.WARNING)  # its per-run INFO lines
+    load_before = os.getloadavg()
     seeds = SEEDS[:1] if quick else SEEDS
+    repeats = 1 if quick else REPEATS
     params = PsoParams(l_max=10) if quick else TABLE1_PSO
     radius = DEFAULT_RADIUS
     build_start = time.perf_counter_ns()
     problem = build_problem("valve")
     build_s = (time.perf_counter_ns() - build_start) * 1e-9
+    optimize_base("valve", 3, radius, 0, params=PsoParams(l_max=2), problem=problem)  # warm-up
 
     ours_wall, ours_cpu, ours_o, ours_evals, ours_candidates = [], [], [], [], []
+    tight_wall, tight_cpu, tight_o, tight_confirmations = [], [], [], []
     theirs_cpu, theirs_evals = [], []
     theirs_wall, theirs_o, theirs_feasible = [], [], []
     for seed in seeds:
-        start, cpu_start = time.perf_counter_ns(), time.process_time_ns()
-        result = optimize_base("valve", 3, radius, seed, params=params, problem=problem)
-        ours_wall.append((time.perf_counter_ns() - start) * 1e-9)
-        ours_cpu.append((time.process_time_ns() - cpu_start) * 1e-9)
+        for _ in range(repeats):
+            result, wall, cpu = _timed_ours(problem, seed, params, radius, None)
+            ours_wall.append(wall)
+            ours_cpu.append(cpu)
         ours_o.append(result.o_total)
         ours_evals.append(result.evaluations)
         ours_candidates.append(result.pso.candidates)
+        tight, wall, cpu = _timed_ours(problem, seed, params, radius, PAPER_ENVELOPE)
+        tight_wall.append(wall)
+        tight_cpu.append(cpu)
+        tight_o.append(tight.o_total)
+        tight_confirmations.append(tight.pso.confirmations)
         # Same budget of candidate positions (pyswarms evaluates the whole swarm once per iteration; ours
         # skips the candidates outside the ball, which is why its evaluation count is lower).
         iters = math.ceil(result.pso.candidates / params.n_pop)
@@ -112,19 +139,45 @@ def run(quick: bool = False) -> dict[str, Any]:
         theirs_feasible.append(feasible)
         theirs_evals.append(iters * params.n_pop)
 
+    wall_ours, cpu_ours = _summary(ours_wall), _summary(ours_cpu)
+    wall_theirs, cpu_theirs = _summary(theirs_wall), _summary(theirs_cpu)
+    wall_tight, cpu_tight = _summary(tight_wall), _summary(tight_cpu)
     return {
         "name": "optimize",
-        "ours": {"wall_s": float(np.median(ours_wall)), "o_total": float(np.median(ours_o))},
-        "pyswarms": {"wall_s": float(np.median(theirs_wall)), "o_total": float(np.median(theirs_o))},
-        "cpu_s": {"ours": float(np.median(ours_cpu)), "pyswarms": float(np.median(theirs_cpu))},
+        "ours": {
+            "wall_s": wall_ours["median"],
+            "o_total": float(np.median(ours_o)),
+            "wall_p99_s": wall_ours["p99"],
+            "cpu_s": cpu_ours["median"],
+            "cpu_p99_s": cpu_ours["p99"],
+        },
+        "pyswarms": {
+            "wall_s": wall_theirs["median"],
+            "o_total": float(np.median(theirs_o)),
+            "wall_p99_s": wall_theirs["p99"],
+            "cpu_s": cpu_theirs["median"],
+            "cpu_p99_s": cpu_theirs["p99"],
+        },
+        "ours_tightened": {
+            "wall_s": wall_tight["median"],
+            "o_total": float(np.median(tight_o)),
+            "wall_p99_s": wall_tight["p99"],
+            "cpu_s": cpu_tight["median"],
+            "cpu_p99_s": cpu_tight["p99"],
+            "envelope_m": [float(a) for a in PAPER_ENVELOPE.amplitude_m],
+            "confirmations": tight_confirmations,
+        },
+        "cpu_s": {"ours": cpu_ours["median"], "pyswarms": cpu_theirs["median"]},
         "task": "valve",
         "dims": 3,
         "radius_m": radius,
         "seeds": list(seeds),
+        "repeats": repeats,
         "l_max": params.l_max,
         "n_pop": params.n_pop,
         "o_total_fixed": float(result.o_total_fixed),
         "problem_build_s": build_s,
+        "load_average": {"before": list(load_before), "after": list(os.getloadavg())},
         "ours_per_seed": {
             "wall_s": ours_wall,
             "o_total": ours_o,

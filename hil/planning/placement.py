@@ -101,11 +101,11 @@ class BasePlacementProblem:
         columns = np.moveaxis(self._tool0_poses[:, :3, :], (0, 1, 2), (2, 1, 0))[
             :, :, None, :
         ]  # (4, 3, 1, m)
-        self._axes06 = (columns[0], columns[1], columns[2])
+        self._axes06 = columns[:3]
         self._p06 = columns[3]
         self._q_ref = self.q_contact.reshape(6, 1, 1)
         # the tcp = tool0 origin + R06 tcp offset; R06 is the same for every candidate
-        self._tcp_in_tool0_axes = np.einsum("ki...,k->i...", np.stack(self._axes06), self._tcp_offset)
+        self._tcp_in_tool0_axes = np.einsum("ki...,k->i...", self._axes06, self._tcp_offset)
         self._R_contact_t = np.ascontiguousarray(np.moveaxis(self._R_contact, 0, -1))  # (3, 3, m)
         check_ur_structure(dh)
         if self.q_min.shape != (6,) or self.q_max.shape != (6,) or np.any(self.q_min >= self.q_max):
@@ -121,7 +121,10 @@ class BasePlacementProblem:
         # A base shift by p shifts the targets by -p in the base frame; the tool0 axes stay (batch-last
         # components: positions (3, n, m), axes (3, 1, m)). Non-finite offsets: zero here, masked out below.
         p06 = self._p06 - np.where(finite[:, None], offsets, 0.0).T[:, :, None]
-        q, reachable, frames = ur_ik_components(*self._axes06, p06, self.branch, self.dh, self.q_contact[5])
+        # the tool0 axes materialised over the candidates: numpy is twice as slow on (n, m) x (1, m) operands
+        axes = np.empty((3, 3) + p06.shape[1:])
+        axes[...] = self._axes06
+        q, reachable, frames = ur_ik_components(*axes, p06, self.branch, self.dh, self.q_contact[5])
         q, within = nearest_turn_within_limits(q, self._q_ref, self.q_min, self.q_max)
         ok = reachable & within & finite[:, None]
         q[:, ~ok] = np.nan
