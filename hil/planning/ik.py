@@ -126,69 +126,60 @@ def ur_ik_components(
     d1, a2, a3 = dh.d[0], dh.a[1], dh.a[2]
     d4, d5, d6 = dh.d[3], dh.d[4], dh.d[5]
 
-    # theta1: the wrist-2 centre p05 lies at distance d4 from the plane of the shoulder.
-    p05 = p06 - d6 * z6
-    batch = p05.shape[1:]
-    r05 = np.hypot(p05[0], p05[1])
-    c_phi = np.divide(d4, r05, out=np.full(batch, np.inf), where=r05 > 0.0)
-    reachable = np.abs(c_phi) <= 1.0
-    phi = np.arccos(np.minimum(c_phi, 1.0))  # c_phi >= 0: d4 > 0 (UR) and r05 >= 0
-    theta1 = np.arctan2(p05[1], p05[0]) + (s_sign * phi + np.pi / 2.0)
-    s1, c1 = np.sin(theta1), np.cos(theta1)
+    with np.errstate(invalid="ignore", divide="ignore"):  # unreachable targets: NaN, masked at the end
+        # theta1: the wrist-2 centre p05 lies at distance d4 from the plane of the shoulder; arccos is NaN
+        # where |d4 / r05| > 1 (inside the cylinder of radius d4 about z0: unreachable).
+        p05 = p06 - d6 * z6
+        phi = np.arccos(d4 / np.hypot(p05[0], p05[1]))
+        theta1 = np.arctan2(p05[1], p05[0]) + (s_sign * phi + np.pi / 2.0)
+        s1, c1 = np.sin(theta1), np.cos(theta1)
 
-    # theta5 from the tool position along the joint-1 normal.
-    c5 = (p06[0] * s1 - p06[1] * c1 - d4) / d6
-    reachable &= np.abs(c5) <= 1.0
-    c5 = np.maximum(np.minimum(c5, 1.0), -1.0)
-    theta5 = w_sign * np.arccos(c5)
-    s5 = w_sign * np.sqrt(1.0 - c5 * c5)
+        # theta5 from the tool position along the joint-1 normal (NaN where |c5| > 1).
+        c5 = (p06[0] * s1 - p06[1] * c1 - d4) / d6
+        theta5 = w_sign * np.arccos(c5)
+        s5 = w_sign * np.sqrt(1.0 - c5 * c5)
 
-    # theta6 from the base axes seen in frame 6 (rows of R06).
-    singular = np.abs(s5) < _SINGULAR_S5
-    safe_s5 = np.where(singular, 1.0, s5)
-    theta6 = np.arctan2((c1 * y6[1] - s1 * y6[0]) / safe_s5, (s1 * x6[0] - c1 * x6[1]) / safe_s5)
-    if np.any(singular):
-        theta6 = np.where(singular, np.broadcast_to(theta6_ref, batch), theta6)
-    s6, c6 = np.sin(theta6), np.cos(theta6)
+        # theta6 from the base axes seen in frame 6 (rows of R06).
+        singular = np.abs(s5) < _SINGULAR_S5
+        safe_s5 = np.where(singular, 1.0, s5)
+        theta6 = np.arctan2((c1 * y6[1] - s1 * y6[0]) / safe_s5, (s1 * x6[0] - c1 * x6[1]) / safe_s5)
+        if np.any(singular):
+            theta6 = np.where(singular, np.broadcast_to(theta6_ref, singular.shape), theta6)
+        s6, c6 = np.sin(theta6), np.cos(theta6)
 
-    # theta2, theta3: frame 4's origin p04 = p06 - R06 (R56^T p46) = p06 + d5 (s6 x6 + c6 y6) - d6 z6; joints
-    # 2-4 are parallel to z1, so p04 in frame 1 is a planar two-link point
-    # (a2 c2 + a3 c23, a2 s2 + a3 s23, d4), frame 1 = Rz(theta1) Tz(d1) Rx(pi/2).
-    d5s6, d5c6 = d5 * s6, d5 * c6
-    p04x = p05[0] + d5s6 * x6[0] + d5c6 * y6[0]
-    p04y = p05[1] + d5s6 * x6[1] + d5c6 * y6[1]
-    x14 = c1 * p04x + s1 * p04y
-    y14 = p05[2] + d5s6 * x6[2] + d5c6 * y6[2] - d1
-    c3 = (x14 * x14 + y14 * y14 - (a2 * a2 + a3 * a3)) / (2.0 * a2 * a3)
-    reachable &= np.abs(c3) <= 1.0
-    c3 = np.maximum(np.minimum(c3, 1.0), -1.0)
-    theta3 = e_sign * np.arccos(c3)
-    # theta2 = atan2(y14, x14) - atan2(a3 s3, a2 + a3 c3), as one atan2 of the difference angle
-    u, v = a2 + a3 * c3, a3 * (e_sign * np.sqrt(1.0 - c3 * c3))
-    Y, X = y14 * u - x14 * v, x14 * u + y14 * v
-    theta2 = np.arctan2(Y, X)
+        # theta2, theta3: frame 4's origin p04 = p06 - R06 (R56^T p46) = p05 + d5 (s6 x6 + c6 y6); joints
+        # 2-4 are parallel to z1, so p04 in frame 1 is a planar two-link point
+        # (a2 c2 + a3 c23, a2 s2 + a3 s23, d4), frame 1 = Rz(theta1) Tz(d1) Rx(pi/2).
+        minus_z4 = s6 * x6 + c6 * y6  # R04 e_z = -(s6 x6 + c6 y6)
+        p04 = p05 + d5 * minus_z4
+        x14 = c1 * p04[0] + s1 * p04[1]
+        y14 = p04[2] - d1
+        c3 = (x14 * x14 + y14 * y14 - (a2 * a2 + a3 * a3)) / (2.0 * a2 * a3)
+        theta3 = e_sign * np.arccos(c3)  # NaN where |c3| > 1: out of the two links' reach
+        # theta2 = atan2(y14, x14) - atan2(a3 s3, a2 + a3 c3), as one atan2 of the difference angle
+        u, v = a2 + a3 * c3, a3 * (e_sign * np.sqrt(1.0 - c3 * c3))
+        Y, X = y14 * u - x14 * v, x14 * u + y14 * v
+        theta2 = np.arctan2(Y, X)
 
-    # theta4 = theta234 - theta2 - theta3, with R14 = Rz(theta234) Rx(pi/2): the x axis of frame 4 is
-    # R06 R56^T e_x = c5 (c6 x6 - s6 y6) - s5 z6, and in frame 1 it is (c234, s234, 0).
-    c5c6, c5s6 = c5 * c6, c5 * s6
-    x4 = [c5c6 * x6[k] - c5s6 * y6[k] - s5 * z6[k] for k in range(3)]
-    theta4 = np.arctan2(x4[2], c1 * x4[0] + s1 * x4[1]) - theta2 - theta3
+        # theta4 = theta234 - theta2 - theta3, with R14 = Rz(theta234) Rx(pi/2): the x axis of frame 4 is
+        # R06 R56^T e_x = c5 (c6 x6 - s6 y6) - s5 z6, and in frame 1 it is (c234, s234, 0).
+        x4 = c5 * (c6 * x6 - s6 * y6) - s5 * z6
+        theta4 = np.arctan2(x4[2], c1 * x4[0] + s1 * x4[1]) - theta2 - theta3
 
-    q = np.stack(np.broadcast_arrays(theta1, theta2, theta3, theta4, theta5, theta6))
-    q[:, ~reachable] = np.nan
+        # NaN propagates: theta3 depends on theta1, theta5 (through theta6) and c3
+        reachable = ~np.isnan(theta1 + theta5 + theta3)
+        q = np.stack([theta1, theta2, theta3, theta4, theta5, theta6])
+        q[:, ~reachable] = np.nan
 
-    # the frames: z4 = -(s6 x6 + c6 y6) (R04 e_z), p04 and p05 above, p3 = p4 - d4 z1,
-    # p2 = p1 + a2 (c1 c2, s1 c2, s2) with (c2, s2) = (X, Y) / |(X, Y)|
-    zero = np.zeros(batch)
-    z1 = np.stack([s1, -c1, zero])
-    z4 = -(s6 * x6 + c6 * y6)
-    p4 = p05 - d5 * z4
-    p3 = p4 - d4 * z1
-    a2_h = a2 / np.hypot(X, Y)
-    a2c2 = a2_h * X
-    p1 = np.stack([zero, zero, zero + d1])
-    p2 = np.stack([c1 * a2c2, s1 * a2c2, d1 + a2_h * Y])
-    frames = JointFrames(z1, z4, np.broadcast_to(z6, z4.shape), (p1, p2, p3, p4, p05))
+        # the frames: z4, p04 and p05 above, p3 = p4 - d4 z1, p2 = p1 + a2 (c1 c2, s1 c2, s2) with
+        # (c2, s2) = (X, Y) / |(X, Y)|
+        z1 = np.stack([s1, -c1, np.zeros_like(s1)])
+        p3 = p04 - d4 * z1
+        a2_h = a2 / np.hypot(X, Y)
+        a2c2 = a2_h * X
+        p2 = np.stack([c1 * a2c2, s1 * a2c2, d1 + a2_h * Y])
+    p1 = np.broadcast_to(np.array([0.0, 0.0, d1]).reshape((3,) + (1,) * (p05.ndim - 1)), p05.shape)
+    frames = JointFrames(z1, -minus_z4, np.broadcast_to(z6, p05.shape), (p1, p2, p3, p04, p05))
     return q, reachable, frames
 
 

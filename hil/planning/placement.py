@@ -64,7 +64,7 @@ class PlacementEvaluation:
     @property
     def infeasible_fraction(self) -> Vec:
         """Share of trajectory points that are infeasible: the amount of the IK constraint's violation."""
-        return 1.0 - np.mean(self.point_feasible, axis=-1)
+        return 1.0 - np.count_nonzero(self.point_feasible, axis=-1) / self.point_feasible.shape[-1]
 
 
 class BasePlacementProblem:
