@@ -97,10 +97,8 @@ class BasePlacementProblem:
         self._tool0_poses = tcp_target_to_tool0(task.contact_poses, tcp)
         self._R_contact = task.contact_poses[:, :3, :3]
         self._tcp_offset = np.asarray(tcp.position, dtype=float)
-        # batch-last components of the tool0 targets: axes (3, 1, m), positions (3, 1, m)
-        columns = np.moveaxis(self._tool0_poses[:, :3, :], (0, 1, 2), (2, 1, 0))[
-            :, :, None, :
-        ]  # (4, 3, 1, m)
+        # batch-last components of the tool0 targets (4, 3, 1, m): the axes x, y, z and the position
+        columns = np.moveaxis(self._tool0_poses[:, :3, :], (0, 1, 2), (2, 1, 0))[:, :, None, :]
         self._axes06 = columns[:3]
         self._p06 = columns[3]
         self._q_ref = self.q_contact.reshape(6, 1, 1)
