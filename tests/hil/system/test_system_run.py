@@ -71,6 +71,12 @@ def test_valve_uvms_disturbed_short_run(tmp_path):
     assert math.isfinite(last["x"]) and math.isfinite(last["y"]) and (last["x"], last["y"]) != (0.0, 0.0)
 
     assert counts["/vehicle/pose"] == 99  # 33 Hz: ticks 0..98 in [0, 3 s)
+    # /engine/timing: one message per component per 1 s window; the counts add up to the exact tick counts
+    ticks: dict[str, int] = {}
+    for msg in iter_messages(log, "/engine/timing"):
+        ticks[msg.data["component"]] = ticks.get(msg.data["component"], 0) + msg.data["count"]
+    assert ticks["arm"] == ticks["ft"] == 375 and ticks["world"] == 3000 and ticks["vehicle"] == 99
+    assert counts["/engine/timing"] == 3 * len(ticks)
     assert "result" in info["metadata"] and info["metadata"]["scenario"]["name"] == "valve-uvms-disturbed"
 
 
@@ -80,7 +86,9 @@ def test_same_seed_gives_identical_log_payloads(tmp_path):
     for i in range(2):
         log = tmp_path / f"run{i}.mcap"
         run_scenario(load_scenario("valve-uvms-disturbed", overrides), log_path=log)
-        payloads.append([(m.topic, m.log_time_ns, repr(m.data)) for m in iter_messages(log)])
+        # /engine/timing carries wall-clock step times: the one channel that differs between runs
+        messages = [m for m in iter_messages(log) if m.topic != "/engine/timing"]
+        payloads.append([(m.topic, m.log_time_ns, repr(m.data)) for m in messages])
     assert len(payloads[0]) > 500
     assert payloads[0] == payloads[1]
 
@@ -130,3 +138,23 @@ def test_pendulum_push_starts_at_contact_and_holds_the_bob_through_the_stiff_pus
     # x = 5000 * 0.0506 / (5000 + 8 * 9.81 / 0.26) = 47.72 mm (not 27 mm as through the gripper's 400 N/m)
     x = 0.26 * math.sin(handles.world.obj.state.angle)
     assert abs(x) == pytest.approx(5000 * 0.0506 / (5000 + 8 * 9.81 / 0.26), abs=1.5e-3)
+
+
+def test_a_build_that_fails_half_way_closes_what_it_opened(monkeypatch):
+    """The vehicle is made after the platform's CAN buses and the F/T link are open: when it fails (here: a
+    user's FMU that does not load), the buses are shut down and the components closed again, before the
+    error reaches the user. python-can's virtual interface keeps a channel while a bus is open on it."""
+    from can.interfaces import virtual
+
+    import hil.system.build as build
+    from hil.errors import BadInputError
+
+    def no_vehicle(*args, **kwargs):
+        raise BadInputError("vehicle: the FMU does not load")
+
+    monkeypatch.setattr(build, "make_vehicle", no_vehicle)
+    before = {name for name in virtual.channels if str(name).startswith("hil-system-")}
+    with pytest.raises(BadInputError, match="does not load"):
+        build_system(load_scenario("valve-uvms"))
+    left = {name for name in virtual.channels if str(name).startswith("hil-system-")} - before
+    assert left == set()
