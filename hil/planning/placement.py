@@ -128,8 +128,8 @@ class BasePlacementProblem:
         q[:, ~ok] = np.nan
         # the Jacobian from the frames the IK built (a whole turn of a joint does not change them)
         with np.errstate(invalid="ignore"):  # unreachable targets carry NaN frames; dropped here
-            J = jacobian_from_frames(frames, p06 + self._tcp_in_tool0_axes)[:, :, ok]
-        return q, ok, J
+            J = jacobian_from_frames(frames, p06 + self._tcp_in_tool0_axes)
+        return q, ok, J.reshape(6, 6, -1) if ok.all() else J[:, :, ok]
 
     def evaluate(self, offsets: Vec) -> PlacementEvaluation:
         """Evaluate vehicle displacements (n, 3) (world = nominal-base axes, m) -> PlacementEvaluation."""
