@@ -38,6 +38,7 @@ from hil.control.fdc import FdcParams
 from hil.engine import System
 from hil.errors import BadInputError
 from hil.estimation.kalman import BaseMotionFilter, BaseMotionFilterParams
+from hil.estimation.tuning import matched_accel_psd
 from hil.frames import Pose
 from hil.planning.ik import tcp_target_to_tool0, ur_ik
 from hil.planning.manipulability import DirectionalWeights
@@ -47,7 +48,7 @@ from hil.planning.robust import DisturbanceEnvelope
 from hil.planning.tasks import TASK_POINT, TaskTrajectory, pendulum_task, valve_task
 from hil.safety.faults import FaultSchedule
 from hil.safety.inject import DroppingCamera, FailingVehicle, ImpairedCanBus, LossyLink
-from hil.scenario.models import Scenario, VehicleConfig
+from hil.scenario.models import DisturbanceConfig, Scenario, VehicleConfig
 from hil.system.components import (
     ArmControllerComponent,
     CameraComponent,
@@ -102,9 +103,32 @@ ratio 0.79, lag 0.058 s. With ur_rtde's example values (0.1 s, 300: lag 0.108 s)
 Table 1) loses its phase margin; with 0.03 s / 2000 (damping 0.67) the FDC-servo loop rings at ~4.7 Hz with
 the base motion embedded in the target (docs/control.md) and trips the tcp-speed limit in chicken-head."""
 
-KF_ACCEL_PSD_LINEAR = 0.02
-"""The base-motion filter's linear process noise q (m^2/s^3; hil.estimation's default, tuned for the paper's
-disturbance)."""
+
+def base_motion_process_noise(scenario: Scenario, measurement_covariance: np.ndarray | None) -> float:
+    """The base-motion filter's linear process noise q (m^2/s^3): the q that minimises the filter's
+    steady-state RMS error for the disturbance the scenario declares (a sinusoid per axis; for none or a
+    replayed log, the paper's, DisturbanceConfig's defaults) seen through the camera (the diagonal of its
+    displacement covariance, position part; without one the filter's default sigma), at the camera's rate
+    and latency, predicted to the arm's ticks (hil.estimation.tuning.matched_accel_psd, docs/sensing.md).
+    The disturbance is in world axes and the filter's in the nominal platform's, which are the world's
+    (NOMINAL_PLATFORM_POSE is level, unrotated). The paper's disturbance gives 2.0e-3 with the runner's
+    fast camera; the hand-tuned 0.02 it replaces was 10x too large: in T3 the stabilised contact reference
+    jittered 1.67 mm RMS (estimate vs truth), 1.2 mm with the matched q (docs/sensing.md)."""
+    disturbance = scenario.disturbance if scenario.disturbance.kind == "sinusoid" else DisturbanceConfig()
+    if measurement_covariance is not None:
+        sigmas = np.sqrt(np.diag(np.asarray(measurement_covariance, dtype=float))[:3])
+    else:
+        sigmas = np.full(3, BaseMotionFilterParams.meas_std_linear)
+    timing = scenario.timing
+    return matched_accel_psd(
+        np.abs(np.asarray(disturbance.amplitude_m, dtype=float)),
+        disturbance.periods_s,
+        sigmas,
+        timing.camera_hz,
+        timing.camera_latency_s,
+        timing.arm_hz,
+    )
+
 
 KF_START_STD = (0.002, 0.05)
 """Prior sigma of the base-motion filter at the start (position m / rad, velocity m/s / rad/s): the start
@@ -489,7 +513,7 @@ def compose_control_and_task(
 
     # the start displacement is known (the platform was driven there before the run): a tight prior
     kf_params = BaseMotionFilterParams(
-        accel_psd_linear=KF_ACCEL_PSD_LINEAR,
+        accel_psd_linear=base_motion_process_noise(scenario, rig.camera_covariance),
         initial_std_position=KF_START_STD[0],
         initial_std_velocity=KF_START_STD[1],
         measurement_covariance=rig.camera_covariance,
