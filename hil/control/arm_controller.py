@@ -100,6 +100,11 @@ class ArmControlParams:
     # contact reference (the valve's turn, the pendulum's push). False: the reference's motion enters only
     # the error, and the PI must make it from an error (0.25 rad of yaw lag in the valve's turn)
     embed_reference_motion_in_target: bool = False
+    # [s] with embed_reference_motion_in_target: the target is carried with the reference extrapolated this
+    # far ahead (its velocity from the last two references), the feedforward of a planned, smooth reference
+    # through the loop's lag (the runner: servoJ's ramp lag lookahead + time plus the two ticks of dead
+    # time, docs/control.md); 0: carried with the reference itself
+    reference_lead_s: float = 0.0
     # how eq. (4)'s displacement -p_o reaches the force axes: "measured" = p_o is the pose error e_lin to
     # the stabilised reference (the tcp's offset, the servo's lag included), the admittance alone moves the
     # force axes; "tracked" = the admittance integrates its own displacement x_a (the compliant offset of
@@ -286,6 +291,8 @@ class ArmController:
         if not (np.isfinite(reference.position).all() and np.isfinite(reference.rotation).all()):
             raise ValueError("reference must be a finite Pose")
         self._set_reference(reference)
+        self._led_p, self._led_R = self._reference_p, self._reference_R
+        self._reference_t: float | None = None
         self.target = self.model.placement(q, "tcp")
         self._target_p, self._target_R = self.target.position.tolist(), self.target.rotation.tolist()
         self.reset_pi.clear()
@@ -298,6 +305,18 @@ class ArmController:
     def _set_reference(self, reference: Pose) -> None:
         self.reference = reference
         self._reference_p, self._reference_R = reference.position.tolist(), reference.rotation.tolist()
+
+    def _led_reference(self, p_now: m3.Vec3, R_now: m3.Mat3, t: float) -> tuple[m3.Vec3, m3.Mat3]:
+        """The new reference extrapolated ``reference_lead_s`` ahead along its motion since the previous
+        one (a first-order hold: p + s (p - p_prev), exp(s log(R R_prev^T)) R, s = lead / interval)."""
+        lead, t_prev = self.params.reference_lead_s, self._reference_t
+        if lead == 0.0 or t_prev is None or t <= t_prev:
+            return p_now, R_now
+        s = lead / (t - t_prev)
+        p0 = self._reference_p
+        p = [p_now[i] + s * (p_now[i] - p0[i]) for i in range(3)]
+        w = m3.log_so3(m3.mul_t(R_now, self._reference_R))
+        return p, m3.mul(m3.exp_so3([s * w[0], s * w[1], s * w[2]]), R_now)
 
     def _hold(self, fault: str) -> ArmCommand:
         self.fault_count += 1
@@ -343,12 +362,15 @@ class ArmController:
             self._base_prev = (d, R_nb)
         if ref is not None:
             if self.params.embed_reference_motion_in_target:
-                # the target keeps its offset from the stabilised reference as the reference moves (Fig. 4)
+                # the target keeps its offset from the stabilised (led) reference as the reference moves
+                # (Fig. 4)
+                led_p, led_R = self._led_reference(ref.position.tolist(), ref.rotation.tolist(), inputs.t)
                 self._target_p, self._target_R = follow_reference_motion_values(
-                    self._target_p, self._target_R, self._reference_p, self._reference_R,
-                    ref.position.tolist(), ref.rotation.tolist(), d, R_nb,
+                    self._target_p, self._target_R, self._led_p, self._led_R, led_p, led_R, d, R_nb,
                 )  # fmt: skip
+                self._led_p, self._led_R = led_p, led_R
             self._set_reference(ref)
+            self._reference_t = inputs.t
 
         # F/T -> f_m in the task frame (§2.1; the composed map of __init__), with the world's up axis in the
         # tcp axes, u = R_tcp^T R_nb^T z_nominal

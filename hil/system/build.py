@@ -324,6 +324,8 @@ def _controller_params(scenario: Scenario, task_kind: str, ft_bias: np.ndarray) 
         nominal_base_rpy=tuple(float(v) for v in DEFAULT_ARM_MOUNT.rpy()),
         embed_base_motion_in_target=True,  # p_v in the FDC's target: §2.2's chicken-head stabilisation
         embed_reference_motion_in_target=True,  # and the task reference trajectory (Fig. 4)
+        # led by the loop's ramp lag: servoJ's lookahead + time and the two ticks of dead time (h)
+        reference_lead_s=SERVO.lookahead + SERVO.time + c.reset.h,
         admittance_displacement="tracked",  # the PI tracks the admittance's offset (docs/control.md)
         fdc=fdc,
     )
