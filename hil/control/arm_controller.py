@@ -26,8 +26,10 @@ One tick (``ArmController.step``):
    motion (``follow_base_motion``): p_v is embedded in the trajectory the FDC tracks, and the PI and the
    admittance only correct what remains (the chicken-head stabilisation at the position level); with
    ``embed_reference_motion_in_target`` it is carried along with each new contact reference too
-   (``follow_reference_motion``: Fig. 4's reference trajectory, e.g. the valve's turn). docs/control.md has
-   the reasoning and the measurements; all three are off by default, on in the scenario runner.
+   (``follow_reference_motion``: Fig. 4's reference trajectory, e.g. the valve's turn), extrapolated
+   ``reference_lead_s`` ahead (the feedforward of a planned reference through the loop's lag).
+   docs/control.md has the reasoning and the measurements; all four are off by default, on in the scenario
+   runner.
 
 Defaults are Table 1. Not in Table 1, our choices: the reset band's h = 0.016 s (two ticks: the §2.2
 rule h = loop dead time; a command computed at tick k reaches the servo at k + 1 and shows in the
