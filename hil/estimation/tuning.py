@@ -23,6 +23,7 @@ disturbance and the camera, instead of a q tuned by hand.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from functools import lru_cache
 
 import numpy as np
 from scipy.linalg import solve_discrete_are, solve_discrete_lyapunov
@@ -87,12 +88,10 @@ def sinusoid_tracking_mse(
     rot = np.exp(1j * w * dt)
     h = np.linalg.solve(rot * np.eye(2) - A, K[:, 0] * rot)
     ages = measurement_ages(frame_hz, latency_s, tick_hz)
-    noise = lag = 0.0
-    for tau in ages:
-        c = np.array([1.0, tau])
-        noise += c @ S @ c
-        lag += 0.5 * amplitude**2 * abs(c @ h - np.exp(1j * w * tau)) ** 2
-    return float(noise / len(ages)), float(lag / len(ages))
+    # [1 tau] S [1 tau]^T and A^2 |[1 tau] h - e^{j w tau}|^2 / 2 at every age, averaged
+    noise = S[0, 0] + 2.0 * ages * S[0, 1] + ages**2 * S[1, 1]
+    lag = 0.5 * amplitude**2 * np.abs(h[0] + ages * h[1] - np.exp(1j * w * ages)) ** 2
+    return float(noise.mean()), float(lag.mean())
 
 
 def matched_accel_psd(
@@ -112,13 +111,23 @@ def matched_accel_psd(
     lo, hi = bounds
     if not 0 < lo < hi or not np.isfinite(hi):
         raise ValueError(f"bounds must be 0 < lo < hi < inf, got {bounds!r}")
+    triples = zip(amplitudes, periods_s, sigmas, strict=True)
+    axes = tuple((float(a), float(T), float(s)) for a, T, s in triples)
+    return _matched(axes, float(frame_hz), float(latency_s), tick_hz, (float(lo), float(hi)))
 
+
+@lru_cache(maxsize=64)  # every build of a scenario asks the same question (~0.1-0.3 s each)
+def _matched(
+    axes: tuple[tuple[float, float, float], ...],
+    frame_hz: float,
+    latency_s: float,
+    tick_hz: float | None,
+    bounds: tuple[float, float],
+) -> float:
     def cost(log_q: float) -> float:
         q = float(np.exp(log_q))
-        return sum(
-            sum(sinusoid_tracking_mse(q, s, frame_hz, latency_s, a, T, tick_hz))
-            for a, T, s in zip(amplitudes, periods_s, sigmas, strict=True)
-        )
+        return sum(sum(sinusoid_tracking_mse(q, s, frame_hz, latency_s, a, T, tick_hz)) for a, T, s in axes)
 
-    result = minimize_scalar(cost, bounds=(np.log(lo), np.log(hi)), method="bounded", options={"xatol": 1e-3})
+    lo, hi = np.log(bounds[0]), np.log(bounds[1])
+    result = minimize_scalar(cost, bounds=(lo, hi), method="bounded", options={"xatol": 1e-3})
     return float(np.exp(result.x))
