@@ -9,19 +9,23 @@ log it; nothing is clipped silently.
 
 from __future__ import annotations
 
+import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
 
 from hil.frames import Pose
+from rig import vec3
 from rig.stewart.geometry import (
     POSE_AXES,
     WORKSPACE_TOLERANCE,
     StewartGeometry,
-    inverse_kinematics,
-    matrix_to_rpy,
+    leg_lengths_floats,
     pose_from_displacement,
+    rows_to_rpy,
+    rpy_to_rows,
 )
 
 Vec = NDArray[np.float64]
@@ -73,39 +77,44 @@ class MotionCueing:
 
     def displacement(self, vehicle: Pose) -> Vec:
         """The scaled, unclipped displacement of ``vehicle`` from the emulation origin."""
-        relative = self.origin.inverse() @ vehicle
-        return self.scale * np.concatenate([relative.position, matrix_to_rpy(relative.rotation)])
+        return np.array(self._displacement(vec3.vec(vehicle.position), vec3.mat(vehicle.rotation)))
+
+    def _displacement(self, p: vec3.V3, R: vec3.M3) -> list[float]:
+        # origin^-1 * vehicle on floats (this runs every 33 Hz cycle: rig.vec3's reason)
+        p0, R0 = vec3.vec(self.origin.position), vec3.mat(self.origin.rotation)
+        R0t = (R0[0], R0[3], R0[6], R0[1], R0[4], R0[7], R0[2], R0[5], R0[8])
+        relative = (*vec3.mv(R0t, vec3.sub(p, p0)), *rows_to_rpy(vec3.mm(R0t, R)))
+        return [s * d for s, d in zip(self.scale.tolist(), relative, strict=True)]
 
     def cue(self, vehicle: Pose, t: float = 0.0) -> CueResult:
         """The platform pose for ``vehicle`` at time ``t`` (s), clipped into the workspace."""
-        if not (np.all(np.isfinite(vehicle.position)) and np.all(np.isfinite(vehicle.rotation))):
+        p, R = vec3.vec(vehicle.position), vec3.mat(vehicle.rotation)
+        if not all(math.isfinite(v) for v in (*p, *R)):
             raise ValueError("vehicle pose must be finite")
         g = self.geometry
-        requested = self.displacement(vehicle)
-        # Beyond a limit by more than the workspace tolerance: clip (a round-off excess is not a clip).
-        beyond = (requested < g.pose_min - WORKSPACE_TOLERANCE) | (
-            requested > g.pose_max + WORKSPACE_TOLERANCE
-        )
-        clipped = np.where(beyond, np.clip(requested, g.pose_min, g.pose_max), requested)
-        clips = [
-            ClipRecord(t, axis, float(r), float(c))
-            for axis, r, c, b in zip(POSE_AXES, requested, clipped, beyond, strict=True)
-            if b
-        ]
+        requested = self._displacement(p, R)
+        lows, highs = g._pose_limits  # type: ignore[attr-defined]
+        clipped = list(requested)
+        clips = []
+        for i, (axis, r, lo, hi) in enumerate(zip(POSE_AXES, requested, lows, highs, strict=True)):
+            # Beyond a limit by more than the workspace tolerance: clip (a round-off excess is not a clip).
+            if r < lo - WORKSPACE_TOLERANCE or r > hi + WORKSPACE_TOLERANCE:
+                clipped[i] = min(max(r, lo), hi)
+                clips.append(ClipRecord(t, axis, float(r), float(clipped[i])))
         if not self._legs_fit(clipped):
             lo, hi = 0.0, 1.0  # shrink factor: lo always fits (home), hi does not
             for _ in range(self.bisection_steps):
                 mid = 0.5 * (lo + hi)
-                lo, hi = (mid, hi) if self._legs_fit(mid * clipped) else (lo, mid)
-            clipped = lo * clipped
+                lo, hi = (mid, hi) if self._legs_fit([mid * d for d in clipped]) else (lo, mid)
+            clipped = [lo * d for d in clipped]
             clips.append(ClipRecord(t, "legs", 1.0, lo))
         self.clips.extend(clips)
-        return CueResult(pose_from_displacement(g, clipped), clipped, tuple(clips))
+        displacement = np.array(clipped)
+        return CueResult(pose_from_displacement(g, displacement), displacement, tuple(clips))
 
-    def _legs_fit(self, displacement: Vec) -> bool:
+    def _legs_fit(self, displacement: Sequence[float]) -> bool:
         g = self.geometry
-        legs = inverse_kinematics(g, pose_from_displacement(g, displacement))
-        return bool(
-            np.all(legs >= g.leg_min - WORKSPACE_TOLERANCE)
-            and np.all(legs <= g.leg_max + WORKSPACE_TOLERANCE)
-        )
+        x, y, z, roll, pitch, yaw = displacement
+        legs = leg_lengths_floats(g, (x, y, g.home_height + z), rpy_to_rows(roll, pitch, yaw))
+        low, high = g.leg_min - WORKSPACE_TOLERANCE, g.leg_max + WORKSPACE_TOLERANCE
+        return all(low <= length <= high for length in legs)

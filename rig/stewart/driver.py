@@ -11,6 +11,7 @@ does, with a simulation clock, so runs are reproducible).
 
 from __future__ import annotations
 
+import math
 import threading
 import time
 from collections.abc import Callable
@@ -21,8 +22,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hil.frames import Pose
+from rig import vec3
 from rig._periodic import BackgroundLoop
-from rig.stewart.geometry import DEFAULT_GEOMETRY, StewartGeometry, workspace_violations
+from rig.stewart.geometry import DEFAULT_GEOMETRY, StewartGeometry, workspace_violations_floats
 from rig.stewart.interface import PlatformFault, PlatformState, PlatformStatus
 from rig.stewart.protocol import (
     COUNTER_MODULO,
@@ -33,7 +35,7 @@ from rig.stewart.protocol import (
     legs_from_signals,
     pending_frames,
     pose_from_signals,
-    pose_signals,
+    pose_signals_floats,
 )
 
 DEFAULT_CHANNEL = "vms-hil-stewart"
@@ -114,16 +116,17 @@ class CanStewartPlatform:
 
     def set_pose(self, pose: Pose) -> None:
         """Pose setpoint (platform in base). Raises ValueError naming the limit if outside the workspace."""
-        if not (np.all(np.isfinite(pose.position)) and np.all(np.isfinite(pose.rotation))):
+        p, R = vec3.vec(pose.position), vec3.mat(pose.rotation)
+        if not all(math.isfinite(v) for v in (*p, *R)):
             raise ValueError("pose must be finite")
-        violations = workspace_violations(self.geometry, pose)
+        violations = workspace_violations_floats(self.geometry, p, R)
         if violations:
             v = violations[0]
             raise ValueError(
                 f"pose outside the workspace: {v.name} = {v.value:.4g} not in [{v.lower}, {v.upper}]"
             )
         with self._lock:
-            self._mode, self._setpoint = 0, ("PoseSetpoint", pose_signals(pose))
+            self._mode, self._setpoint = 0, ("PoseSetpoint", pose_signals_floats(p, R))
 
     def set_leg_lengths(self, lengths: NDArray[np.float64]) -> None:
         """Leg-length setpoints (m). Raises ValueError if not 6 finite lengths within the stroke."""

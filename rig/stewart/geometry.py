@@ -10,12 +10,15 @@ l_i = || p + R P_i - B_i ||. Row i of the anchor arrays is leg i: the pairing is
 
 from __future__ import annotations
 
+import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
 
-from hil.frames import Pose, skew
+from hil.frames import Pose
+from rig import vec3
 
 Vec = NDArray[np.float64]
 
@@ -32,46 +35,46 @@ POSE_AXES = ("x", "y", "z", "roll", "pitch", "yaw")
 def rpy_to_matrix(rpy: Vec) -> Vec:
     """R = Rz(yaw) Ry(pitch) Rx(roll): the convention of hil.frames.Pose.from_rpy, written out because scipy's
     Rotation costs tens of microseconds per call and the platform converts poses every 33 Hz cycle."""
-    cr, cp, cy = np.cos(rpy)
-    sr, sp, sy = np.sin(rpy)
-    return np.array(
-        [
-            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-            [-sp, cp * sr, cp * cr],
-        ]
+    roll, pitch, yaw = (float(v) for v in rpy)
+    return np.array(rpy_to_rows(roll, pitch, yaw)).reshape(3, 3)
+
+
+def rpy_to_rows(roll: float, pitch: float, yaw: float) -> vec3.M3:
+    """:func:`rpy_to_matrix` on floats: R as a row-major 9-tuple (rig.vec3)."""
+    cr, cp, cy = math.cos(roll), math.cos(pitch), math.cos(yaw)
+    sr, sp, sy = math.sin(roll), math.sin(pitch), math.sin(yaw)
+    return (
+        cy * cp,
+        cy * sp * sr - sy * cr,
+        cy * sp * cr + sy * sr,
+        sy * cp,
+        sy * sp * sr + cy * cr,
+        sy * sp * cr - cy * sr,
+        -sp,
+        cp * sr,
+        cp * cr,
     )
 
 
 def matrix_to_rpy(R: Vec) -> Vec:
     """[roll, pitch, yaw] of R (inverse of :func:`rpy_to_matrix`, as hil.frames.Pose.rpy; pitch in
     [-pi/2, pi/2])."""
-    cos_pitch = float(np.hypot(R[0, 0], R[1, 0]))
-    pitch = np.arctan2(-R[2, 0], cos_pitch)  # well conditioned near +-pi/2, unlike arcsin
+    return np.array(rows_to_rpy(vec3.mat(np.asarray(R, dtype=float))))
+
+
+def rows_to_rpy(R: Sequence[float]) -> vec3.V3:
+    """:func:`matrix_to_rpy` of a row-major 9-tuple (rig.vec3)."""
+    cos_pitch = math.hypot(R[0], R[3])
+    pitch = math.atan2(-R[6], cos_pitch)  # well conditioned near +-pi/2, unlike arcsin
     if cos_pitch > 1e-12:
-        return np.array([np.arctan2(R[2, 1], R[2, 2]), pitch, np.arctan2(R[1, 0], R[0, 0])])
+        return (math.atan2(R[7], R[8]), pitch, math.atan2(R[3], R[0]))
     # gimbal lock: yaw and roll share one axis; put it all in yaw as scipy does
-    return np.array([0.0, pitch, np.arctan2(-R[0, 1], R[1, 1])])
+    return (0.0, pitch, math.atan2(-R[1], R[4]))
 
 
 def rotation_from_rotvec(theta: Vec) -> Vec:
-    """exp([theta]x) by Rodrigues' formula."""
-    angle = float(np.sqrt(theta @ theta))
-    if angle < 1e-12:
-        return np.eye(3) + skew(theta)
-    K = skew(theta / angle)
-    return np.eye(3) + np.sin(angle) * K + (1.0 - np.cos(angle)) * (K @ K)
-
-
-def _cross_rows(a: Vec, b: Vec) -> Vec:
-    """Row-wise a x b of two (n, 3) arrays (np.cross is several times slower on small arrays)."""
-    return np.column_stack(
-        [
-            a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1],
-            a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2],
-            a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0],
-        ]
-    )
+    """exp([theta]x) by Rodrigues' formula (rig.vec3.exp3)."""
+    return np.array(vec3.exp3(tuple(float(v) for v in theta))).reshape(3, 3)
 
 
 def _circle_points(radius: float, angles_rad: Vec) -> Vec:
@@ -121,6 +124,15 @@ class StewartGeometry:
             if value.shape != (6,) or not np.all(np.isfinite(value)):
                 raise ValueError(f"{name} must be a finite 6-vector [x, y, z, roll, pitch, yaw]")
             object.__setattr__(self, name, value)
+        # The anchors and limits as Python floats, for the per-cycle kinematics (rig.vec3's reason).
+        rows = tuple(
+            (tuple(P.tolist()), tuple(B.tolist()))
+            for P, B in zip(self.platform_anchors, self.base_anchors, strict=True)
+        )
+        object.__setattr__(self, "_anchor_rows", rows)
+        object.__setattr__(
+            self, "_pose_limits", (tuple(self.pose_min.tolist()), tuple(self.pose_max.tolist()))
+        )
         if not np.all(self.pose_min <= 0.0) or not np.all(self.pose_max >= 0.0):
             raise ValueError("pose_min must be <= 0 and pose_max >= 0 on every axis (home is inside)")
         for name in ("home_height", "leg_min", "leg_max", "leg_rate_max"):
@@ -195,8 +207,34 @@ class StewartGeometry:
 
 def inverse_kinematics(geometry: StewartGeometry, pose: Pose) -> Vec:
     """Leg lengths l_i = || p + R P_i - B_i || (6,) of the platform at ``pose`` (platform in base)."""
-    legs = pose.position + geometry.platform_anchors @ pose.rotation.T - geometry.base_anchors
-    return np.linalg.norm(legs, axis=1)
+    return np.array(leg_lengths_floats(geometry, vec3.vec(pose.position), vec3.mat(pose.rotation)))
+
+
+def leg_lengths_floats(geometry: StewartGeometry, p: Sequence[float], R: Sequence[float]) -> list[float]:
+    """:func:`inverse_kinematics` of a pose as floats (position 3-tuple, row-major rotation 9-tuple)."""
+    return [length for _, _, length in _legs(geometry, p, R)]
+
+
+def _legs(
+    geometry: StewartGeometry, p: Sequence[float], R: Sequence[float]
+) -> list[tuple[vec3.V3, vec3.V3, float]]:
+    """Per leg: the platform anchor's arm R P_i, the leg vector p + R P_i - B_i and its length."""
+    px, py, pz = p
+    r0, r1, r2, r3, r4, r5, r6, r7, r8 = R
+    out = []
+    for (ax, ay, az), (bx, by, bz) in geometry._anchor_rows:  # type: ignore[attr-defined]
+        arm = (r0 * ax + r1 * ay + r2 * az, r3 * ax + r4 * ay + r5 * az, r6 * ax + r7 * ay + r8 * az)
+        leg = (px + arm[0] - bx, py + arm[1] - by, pz + arm[2] - bz)
+        out.append((arm, leg, math.sqrt(leg[0] * leg[0] + leg[1] * leg[1] + leg[2] * leg[2])))
+    return out
+
+
+def _jacobian_rows(legs: list[tuple[vec3.V3, vec3.V3, float]]) -> list[list[float]]:
+    rows = []
+    for arm, leg, length in legs:
+        n = (leg[0] / length, leg[1] / length, leg[2] / length)
+        rows.append([n[0], n[1], n[2], *vec3.cross(arm, n)])
+    return rows
 
 
 def leg_jacobian(geometry: StewartGeometry, pose: Pose) -> Vec:
@@ -205,10 +243,7 @@ def leg_jacobian(geometry: StewartGeometry, pose: Pose) -> Vec:
     v is the velocity of the platform origin and w the platform's angular velocity, both in base axes;
     n_i is the unit vector of leg i from base to platform anchor. (d/dt l_i = n_i . (v + w x R P_i).)
     """
-    arm = geometry.platform_anchors @ pose.rotation.T  # R P_i, rows
-    legs = pose.position + arm - geometry.base_anchors
-    n = legs / np.linalg.norm(legs, axis=1, keepdims=True)
-    return np.hstack([n, _cross_rows(arm, n)])
+    return np.array(_jacobian_rows(_legs(geometry, vec3.vec(pose.position), vec3.mat(pose.rotation))))
 
 
 def displace(pose: Pose, twist_step: Vec) -> Pose:
@@ -236,34 +271,56 @@ def forward_kinematics(
     lengths = np.asarray(leg_lengths, dtype=float)
     if lengths.shape != (6,) or not np.all(np.isfinite(lengths)) or np.any(lengths <= 0.0):
         raise ValueError(f"leg_lengths must be 6 positive finite lengths, got {lengths!r}")
-    pose = geometry.home_pose() if initial is None else initial
+    start = geometry.home_pose() if initial is None else initial
+    p, R = forward_kinematics_floats(
+        geometry, lengths.tolist(), vec3.vec(start.position), vec3.mat(start.rotation), tol, max_iterations
+    )
+    return vec3.pose(p, R)
+
+
+def forward_kinematics_floats(
+    geometry: StewartGeometry,
+    lengths: Sequence[float],
+    p: vec3.V3,
+    R: vec3.M3,
+    tol: float = 1e-12,
+    max_iterations: int = 30,
+) -> tuple[vec3.V3, vec3.M3]:
+    """:func:`forward_kinematics` on floats (the 33 Hz cycle's): from the pose (p, R), the pose (p, R) with
+    the given leg lengths (validated by the caller). Raises ForwardKinematicsError as it does."""
     for _ in range(max_iterations):
-        residual = lengths - inverse_kinematics(geometry, pose)
-        if np.max(np.abs(residual)) < tol:
-            return pose
-        J = leg_jacobian(geometry, pose)
+        legs = _legs(geometry, p, R)
+        residual = [target - length for target, (_, _, length) in zip(lengths, legs, strict=True)]
+        if max(abs(r) for r in residual) < tol:
+            return p, R
+        J = np.array(_jacobian_rows(legs))  # LAPACK's 6x6 solve beats one on Python floats
         try:
-            step = np.linalg.solve(J, residual)
+            step = np.linalg.solve(J, residual).tolist()
         except np.linalg.LinAlgError:  # singular on the way: take the least-squares step
-            step, *_ = np.linalg.lstsq(J, residual, rcond=None)
-        pose = displace(pose, step)
-    residual = lengths - inverse_kinematics(geometry, pose)
-    if np.max(np.abs(residual)) < tol:
-        return pose
+            step = np.linalg.lstsq(J, np.array(residual), rcond=None)[0].tolist()
+        p = (p[0] + step[0], p[1] + step[1], p[2] + step[2])
+        R = vec3.mm(vec3.exp3((step[3], step[4], step[5])), R)
+    residual = [
+        target - length for target, length in zip(lengths, leg_lengths_floats(geometry, p, R), strict=True)
+    ]
+    worst = max(abs(r) for r in residual)
+    if worst < tol:
+        return p, R
     raise ForwardKinematicsError(
-        f"forward kinematics did not converge in {max_iterations} iterations "
-        f"(residual {np.max(np.abs(residual)):.3g} m)"
+        f"forward kinematics did not converge in {max_iterations} iterations (residual {worst:.3g} m)"
     )
 
 
 def pose_displacement(geometry: StewartGeometry, pose: Pose) -> Vec:
     """[x, y, z, roll, pitch, yaw] of ``pose`` relative to home (home has no rotation)."""
-    return np.concatenate([pose.position - geometry.home_pose().position, matrix_to_rpy(pose.rotation)])
+    x, y, z = pose.position.tolist()
+    return np.array([x, y, z - geometry.home_height, *rows_to_rpy(vec3.mat(pose.rotation))])
 
 
 def pose_from_displacement(geometry: StewartGeometry, displacement: Vec) -> Pose:
     """Inverse of :func:`pose_displacement`."""
-    return Pose(geometry.home_pose().position + displacement[:3], rpy_to_matrix(displacement[3:]))
+    x, y, z, roll, pitch, yaw = (float(v) for v in displacement)
+    return vec3.pose((x, y, geometry.home_height + z), rpy_to_rows(roll, pitch, yaw))
 
 
 @dataclass(frozen=True)
@@ -280,12 +337,20 @@ def workspace_violations(
     geometry: StewartGeometry, pose: Pose, tolerance: float = WORKSPACE_TOLERANCE
 ) -> list[WorkspaceViolation]:
     """Every pose-limit and leg-stroke limit ``pose`` violates by more than ``tolerance`` (m or rad)."""
+    return workspace_violations_floats(geometry, vec3.vec(pose.position), vec3.mat(pose.rotation), tolerance)
+
+
+def workspace_violations_floats(
+    geometry: StewartGeometry, p: Sequence[float], R: Sequence[float], tolerance: float = WORKSPACE_TOLERANCE
+) -> list[WorkspaceViolation]:
+    """:func:`workspace_violations` of a pose as floats (position 3-tuple, row-major rotation 9-tuple)."""
     out: list[WorkspaceViolation] = []
-    d = pose_displacement(geometry, pose)
-    for axis, value, lo, hi in zip(POSE_AXES, d, geometry.pose_min, geometry.pose_max, strict=True):
+    d = (p[0], p[1], p[2] - geometry.home_height, *rows_to_rpy(R))
+    lows, highs = geometry._pose_limits  # type: ignore[attr-defined]
+    for axis, value, lo, hi in zip(POSE_AXES, d, lows, highs, strict=True):
         if not lo - tolerance <= value <= hi + tolerance:
             out.append(WorkspaceViolation(axis, float(value), float(lo), float(hi)))
-    for i, length in enumerate(inverse_kinematics(geometry, pose)):
+    for i, length in enumerate(leg_lengths_floats(geometry, p, R)):
         if not geometry.leg_min - tolerance <= length <= geometry.leg_max + tolerance:
             out.append(WorkspaceViolation(f"leg{i + 1}", float(length), geometry.leg_min, geometry.leg_max))
     return out

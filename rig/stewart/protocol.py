@@ -7,9 +7,11 @@ value that spans two messages is taken only when both carry the same counter.
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+import math
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import can
 import cantools
@@ -17,7 +19,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hil.frames import Pose
-from rig.stewart.geometry import StewartGeometry, matrix_to_rpy, rpy_to_matrix
+from rig import vec3
+from rig.stewart.geometry import StewartGeometry, rows_to_rpy, rpy_to_rows
 
 DBC_PATH = Path(__file__).with_name("stewart.dbc")
 COUNTER_MODULO = 16
@@ -49,34 +52,181 @@ class DecodedFrame:
     counter: int
 
 
+@dataclass(frozen=True)
+class _SignalLayout:
+    """One signal of a little-endian (Intel) message: where its raw bits sit in the payload read as a
+    little-endian integer, and cantools' own conversion (scale, offset) and range for it."""
+
+    name: str
+    shift: int
+    length: int
+    signed: bool
+    conversion: Any  # the signal's cantools conversion object: the same scaling as cantools' encode/decode
+    choices: frozenset[int]
+    minimum: float | None
+    maximum: float | None
+    encode_low: float  # cantools' strict range check: [min - |scale| 1e-6, max + |scale| 1e-6]
+    encode_high: float
+    decode_low: float  # this protocol's check of a received value: [min - 1e-9, max + 1e-9]
+    decode_high: float
+
+
+class MessageLayout:
+    """The bit layout of one DBC message, read from cantools' Message once, to pack and unpack payloads
+    without cantools' per-call bookkeeping (its encode validates and rebuilds dictionaries on every call:
+    ~20 us a frame here, against ~3 us for the shifts). Bit-exact with ``message.encode(values, strict=True)``
+    and ``message.decode(data, decode_choices=False)`` (tests/rig/stewart); only plain little-endian integer
+    signals qualify (:meth:`of` returns None otherwise, and the codec uses cantools itself)."""
+
+    def __init__(self, message: Any, signals: tuple[_SignalLayout, ...]) -> None:
+        self.message = message
+        self.name: str = message.name
+        self.frame_id: int = message.frame_id
+        self.length: int = message.length
+        self.signals = signals
+        self.names = frozenset(s.name for s in signals)
+        # per signal, the plain values the loops below use (no attribute look-ups per frame)
+        self._pack_plan = [
+            (
+                s.name,
+                s.conversion.numeric_scaled_to_raw,
+                s.choices,
+                s.encode_low,
+                s.encode_high,
+                -(1 << (s.length - 1)) if s.signed else 0,
+                (1 << (s.length - 1)) - 1 if s.signed else (1 << s.length) - 1,
+                (1 << s.length) - 1,
+                s.shift,
+            )
+            for s in signals
+        ]
+        self._unpack_plan = [
+            (
+                s.name,
+                s.conversion.raw_to_scaled,
+                s.shift,
+                (1 << s.length) - 1,
+                1 << (s.length - 1) if s.signed else 1 << s.length,
+                1 << s.length,
+            )
+            for s in signals
+        ]
+
+    @classmethod
+    def of(cls, message: Any) -> MessageLayout | None:
+        if message.is_container or message.is_multiplexed():
+            return None
+        signals = []
+        for s in message.signals:
+            if s.byte_order != "little_endian" or s.conversion.is_float:
+                return None
+            minimum = -math.inf if s.minimum is None else s.minimum
+            maximum = math.inf if s.maximum is None else s.maximum
+            tolerance = abs(s.conversion.scale) * 1e-6
+            signals.append(
+                _SignalLayout(
+                    s.name,
+                    s.start,
+                    s.length,
+                    s.is_signed,
+                    s.conversion,
+                    frozenset(s.conversion.choices or ()),
+                    s.minimum,
+                    s.maximum,
+                    minimum - tolerance,
+                    maximum + tolerance,
+                    minimum - 1e-9,
+                    maximum + 1e-9,
+                )
+            )
+        return cls(message, tuple(signals))
+
+    def pack(self, values: dict[str, float]) -> int:
+        """The payload (as a little-endian integer) of physical values; EncodeError as cantools' strict
+        encode raises it (a missing, unknown or out-of-range signal)."""
+        if values.keys() != self.names:
+            unknown = set(values) - self.names
+            if unknown:
+                raise cantools.database.EncodeError(f"signals not in {self.name}: {unknown}")
+            raise KeyError(", ".join(sorted(self.names - set(values))))
+        data = 0
+        for name, to_raw, choices, low, high, raw_min, raw_max, mask, shift in self._pack_plan:
+            value = values[name]
+            raw = to_raw(value)
+            if not low <= value <= high and raw not in choices:
+                raise cantools.database.EncodeError(
+                    f"signal {name} value {value} outside its DBC range in message {self.name}"
+                )
+            if not raw_min <= raw <= raw_max:
+                raise cantools.database.EncodeError(f"{self.name}.{name}: raw {raw} does not fit")
+            data |= (raw & mask) << shift
+        return data
+
+    def unpack(self, data: bytes) -> dict[str, Any]:
+        """The physical values of a payload of the right length (cantools' decode, choices not decoded)."""
+        bits = int.from_bytes(data, "little")
+        out = {}
+        for name, to_scaled, shift, mask, sign, full in self._unpack_plan:
+            raw = (bits >> shift) & mask
+            if raw >= sign:  # two's complement (never for an unsigned signal: sign = 2^length)
+                raw -= full
+            out[name] = to_scaled(raw, False)
+        return out
+
+
 class StewartCanCodec:
-    """Encodes and decodes the DBC's messages, with counter and checksum."""
+    """Encodes and decodes the DBC's messages, with counter and checksum.
+
+    The DBC is read once (cantools); each message's bit layout is taken from it then (:class:`MessageLayout`)
+    and frames are packed and unpacked with it, so the 33 Hz cycle's eight frames do not go through
+    cantools' per-call validation."""
 
     def __init__(self, dbc_path: Path = DBC_PATH) -> None:
         self.db = cantools.database.load_file(str(dbc_path))
         self._by_id = {m.frame_id: m for m in self.db.messages}
+        self._layouts = {m.name: MessageLayout.of(m) for m in self.db.messages}
+        self._layouts_by_id = {m.frame_id: self._layouts[m.name] for m in self.db.messages}
+        self._pair_signals = {
+            pair: [
+                (
+                    name,
+                    [
+                        s.name
+                        for s in self.db.get_message_by_name(name).signals
+                        if s.name not in _FRAMING_SIGNALS
+                    ],
+                )
+                for name in names
+            ]
+            for pair, names in PAIRS.items()
+        }
 
     def encode(self, name: str, signals: dict[str, float], counter: int) -> can.Message:
         """A frame of message ``name`` from physical signal values (m, rad); ValueError if out of range."""
-        message = self.db.get_message_by_name(name)
+        layout = self._layouts.get(name)
         values = dict(signals, Counter=counter % COUNTER_MODULO, Checksum=0)
         try:
-            payload = bytearray(message.encode(values, strict=True))
+            if layout is not None:
+                frame_id = layout.frame_id
+                payload = bytearray(layout.pack(values).to_bytes(layout.length, "little"))
+            else:
+                message = self.db.get_message_by_name(name)
+                frame_id = message.frame_id
+                payload = bytearray(message.encode(values, strict=True))
         except (cantools.database.EncodeError, KeyError) as exc:
             raise ValueError(f"cannot encode {name} {signals}: {exc}") from exc
-        payload[7] = checksum(message.frame_id, bytes(payload))
-        return can.Message(arbitration_id=message.frame_id, data=bytes(payload), is_extended_id=False)
+        payload[7] = checksum(frame_id, payload)
+        return can.Message(arbitration_id=frame_id, data=payload, is_extended_id=False)
 
     def encode_pair(self, pair: str, signals: dict[str, float], counter: int) -> list[can.Message]:
         """The two frames of the two-message value ``pair`` (a key of PAIRS), each with its DBC signals out of
         ``signals``; ValueError if a signal is missing or out of range."""
         frames = []
-        for name in PAIRS[pair]:
-            wanted = [sig.name for sig in self.db.get_message_by_name(name).signals]
-            missing = [n for n in wanted if n not in signals and n not in _FRAMING_SIGNALS]
+        for name, wanted in self._pair_signals[pair]:
+            missing = [n for n in wanted if n not in signals]
             if missing:
                 raise ValueError(f"cannot encode {pair}: no signal {', '.join(missing)}")
-            frames.append(self.encode(name, {n: signals[n] for n in wanted if n in signals}, counter))
+            frames.append(self.encode(name, {n: signals[n] for n in wanted}, counter))
         return frames
 
     def decode(self, frame: can.Message) -> DecodedFrame | None:
@@ -95,11 +245,25 @@ class StewartCanCodec:
             raise MalformedFrame(f"{message.name}: {len(data)} bytes, expected {message.length}")
         if data[7] != checksum(message.frame_id, data):
             raise MalformedFrame(f"{message.name}: bad checksum")
+        layout = self._layouts_by_id[frame.arbitration_id]
+        if layout is None:
+            return self._decode_with_cantools(message, data)
+        values = layout.unpack(data)
+        signals = {}
+        for s in layout.signals:  # the DBC's [min|max] is part of the contract (e.g. Mode is 0 or 1)
+            value = float(values[s.name])
+            if not s.decode_low <= value <= s.decode_high:
+                raise MalformedFrame(f"{message.name}.{s.name} = {value} outside [{s.minimum}, {s.maximum}]")
+            if s.name not in _FRAMING_SIGNALS:
+                signals[s.name] = value
+        return DecodedFrame(message.name, signals, int(values["Counter"]))
+
+    def _decode_with_cantools(self, message: Any, data: bytes) -> DecodedFrame:
         try:
             values = message.decode(data, decode_choices=False, scaling=True)
         except Exception as exc:  # cantools raises several types on bad content
             raise MalformedFrame(f"{message.name}: {exc}") from exc
-        for signal in message.signals:  # the DBC's [min|max] is part of the contract (e.g. Mode is 0 or 1)
+        for signal in message.signals:
             value = float(values[signal.name])
             low = -np.inf if signal.minimum is None else signal.minimum - 1e-9
             high = np.inf if signal.maximum is None else signal.maximum + 1e-9
@@ -136,17 +300,24 @@ def check_geometry_fits(codec: StewartCanCodec, geometry: StewartGeometry) -> No
 
 def pose_signals(pose: Pose) -> dict[str, float]:
     """The signals of a pose (PoseSetpoint, PoseFeedback): X, Y, Z (m) and Roll, Pitch, Yaw (rad)."""
-    x, y, z = (float(v) for v in pose.position)
-    roll, pitch, yaw = (float(v) for v in matrix_to_rpy(pose.rotation))
-    return {"X": x, "Y": y, "Z": z, "Roll": roll, "Pitch": pitch, "Yaw": yaw}
+    return pose_signals_floats(vec3.vec(pose.position), vec3.mat(pose.rotation))
+
+
+def pose_signals_floats(p: Sequence[float], R: Sequence[float]) -> dict[str, float]:
+    """:func:`pose_signals` of a pose as floats (position 3-tuple, row-major rotation 9-tuple, rig.vec3)."""
+    roll, pitch, yaw = rows_to_rpy(R)
+    return {"X": p[0], "Y": p[1], "Z": p[2], "Roll": roll, "Pitch": pitch, "Yaw": yaw}
 
 
 def pose_from_signals(signals: dict[str, float]) -> Pose:
     """The pose of a PoseSetpoint or PoseFeedback value (inverse of :func:`pose_signals`)."""
-    return Pose(
-        np.array([signals["X"], signals["Y"], signals["Z"]]),
-        rpy_to_matrix(np.array([signals["Roll"], signals["Pitch"], signals["Yaw"]])),
-    )
+    return vec3.pose(*pose_floats_from_signals(signals))
+
+
+def pose_floats_from_signals(signals: dict[str, float]) -> tuple[vec3.V3, vec3.M3]:
+    """:func:`pose_from_signals` as floats: (position 3-tuple, row-major rotation 9-tuple)."""
+    p = (signals["X"], signals["Y"], signals["Z"])
+    return p, rpy_to_rows(signals["Roll"], signals["Pitch"], signals["Yaw"])
 
 
 def leg_signals(lengths: NDArray[np.float64]) -> dict[str, float]:

@@ -13,6 +13,7 @@ co-simulation engine calls it, deterministically); :meth:`start` runs it at 33 H
 from __future__ import annotations
 
 import functools
+import math
 import threading
 
 import can
@@ -20,13 +21,14 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hil.frames import Pose
+from rig import vec3
 from rig._periodic import BackgroundLoop
 from rig.stewart.geometry import (
     DEFAULT_GEOMETRY,
     ForwardKinematicsError,
     StewartGeometry,
-    forward_kinematics,
-    inverse_kinematics,
+    forward_kinematics_floats,
+    leg_lengths_floats,
 )
 from rig.stewart.interface import PlatformFault, PlatformState
 from rig.stewart.protocol import (
@@ -37,8 +39,8 @@ from rig.stewart.protocol import (
     leg_signals,
     legs_from_signals,
     pending_frames,
-    pose_from_signals,
-    pose_signals,
+    pose_floats_from_signals,
+    pose_signals_floats,
 )
 
 MAX_FRAMES_PER_STEP = 256
@@ -72,9 +74,12 @@ class SimulatedStewartController:
         self.mode = 0
         self.setpoint_clamped = False
         self.time_s = 0.0
-        self._legs = geometry.home_leg_lengths()
-        self._target = self._legs.copy()
-        self._pose = geometry.home_pose()
+        # the actuators and the pose on floats (the 33 Hz cycle's; rig.vec3's reason), numpy at the API
+        self._legs: list[float] = geometry.home_leg_lengths().tolist()
+        self._target = list(self._legs)
+        home = geometry.home_pose()
+        self._pose_floats: tuple[vec3.V3, vec3.M3] = (vec3.vec(home.position), vec3.mat(home.rotation))
+        self._pose: Pose | None = home
         self._last_command_s: float | None = None
         self._tx_counter = 0
         self._reader = FrameReader(self.codec)
@@ -87,7 +92,7 @@ class SimulatedStewartController:
     def leg_lengths(self) -> NDArray[np.float64]:
         """The true (simulated) leg lengths, m."""
         with self._lock:
-            return self._legs.copy()
+            return np.array(self._legs)
 
     @property
     def malformed_frames(self) -> int:
@@ -98,6 +103,8 @@ class SimulatedStewartController:
     def pose(self) -> Pose:
         """The true platform pose in the base frame (FK of the true legs) - what the world physics carries."""
         with self._lock:
+            if self._pose is None:
+                self._pose = vec3.pose(*self._pose_floats)
             return self._pose
 
     def step(self, dt: float) -> None:
@@ -129,18 +136,18 @@ class SimulatedStewartController:
             elif self.state == PlatformState.DISABLED:
                 self.state = PlatformState.ENABLED
             if self.state != PlatformState.ENABLED:
-                self._target = self._legs.copy()  # hold where the legs are
+                self._target = list(self._legs)  # hold where the legs are
             self.mode = int(s["Mode"])
         elif self.state == PlatformState.ENABLED:  # setpoints count only while enabled
             if decoded.name == "PoseSetpoint":
-                self._set_target(inverse_kinematics(self.geometry, pose_from_signals(s)))
+                self._set_target(leg_lengths_floats(self.geometry, *pose_floats_from_signals(s)))
             elif decoded.name == "LegSetpoint":
-                self._set_target(legs_from_signals(s))
+                self._set_target(legs_from_signals(s).tolist())
 
-    def _set_target(self, legs: NDArray[np.float64]) -> None:
+    def _set_target(self, legs: list[float]) -> None:
         g = self.geometry
-        clamped = np.clip(legs, g.leg_min, g.leg_max)
-        self.setpoint_clamped = bool(np.any(clamped != legs))
+        clamped = [min(max(length, g.leg_min), g.leg_max) for length in legs]
+        self.setpoint_clamped = clamped != legs
         self._target = clamped
 
     def _watchdog(self) -> None:
@@ -148,21 +155,27 @@ class SimulatedStewartController:
             return
         if self.time_s - self._last_command_s > self.watchdog_s:
             self.state, self.fault = PlatformState.FAULT, PlatformFault.SETPOINT_TIMEOUT
-            self._target = self._legs.copy()
+            self._target = list(self._legs)
 
     def _move_actuators(self, dt: float) -> None:
         """First-order lag towards the target (exact discretisation), rate-limited, within the stroke."""
         g = self.geometry
-        step = (1.0 - np.exp(-dt / self.time_constant_s)) * (self._target - self._legs)
+        gain = 1.0 - math.exp(-dt / self.time_constant_s)
         max_step = g.leg_rate_max * dt
-        step = np.clip(step, -max_step, max_step)
-        for leg in self.stuck_legs:
-            step[leg] = 0.0
-        self._legs = np.clip(self._legs + step, g.leg_min, g.leg_max)
+        legs = []
+        for i, (length, target) in enumerate(zip(self._legs, self._target, strict=True)):
+            step = 0.0 if i in self.stuck_legs else min(max(gain * (target - length), -max_step), max_step)
+            legs.append(min(max(length + step, g.leg_min), g.leg_max))
+        self._legs = legs
+        p, R = self._pose_floats
         try:
-            self._pose = forward_kinematics(g, self._legs, initial=self._pose, tol=1e-10)
+            self._pose_floats = forward_kinematics_floats(g, legs, p, R, tol=1e-10)
         except ForwardKinematicsError:
-            self._pose = forward_kinematics(g, self._legs, tol=1e-10)
+            home = g.home_pose()
+            self._pose_floats = forward_kinematics_floats(
+                g, legs, vec3.vec(home.position), vec3.mat(home.rotation), tol=1e-10
+            )
+        self._pose = None  # made when asked (the pose property)
 
     def _feedback_frames(self) -> list[can.Message]:
         counter = self._tx_counter
@@ -176,7 +189,7 @@ class SimulatedStewartController:
         return [
             self.codec.encode("Status", status, counter),
             *self.codec.encode_pair("LegFeedback", leg_signals(self._legs), counter),
-            *self.codec.encode_pair("PoseFeedback", pose_signals(self._pose), counter),
+            *self.codec.encode_pair("PoseFeedback", pose_signals_floats(*self._pose_floats), counter),
         ]
 
     def start(self) -> None:

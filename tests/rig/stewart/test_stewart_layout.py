@@ -1,0 +1,104 @@
+"""The codec's precomputed bit layouts (rig.stewart.protocol.MessageLayout) against cantools itself."""
+
+import random
+
+import cantools
+import pytest
+
+from rig.stewart.protocol import COUNTER_MODULO, MalformedFrame, MessageLayout, StewartCanCodec, checksum
+
+CODEC = StewartCanCodec()
+MESSAGES = CODEC.db.messages
+
+
+def _random_values(message: cantools.database.can.Message, rng: random.Random) -> dict[str, float]:
+    """Values over each signal's whole DBC range, its limits included."""
+    values: dict[str, float] = {}
+    for s in message.signals:
+        pick = rng.random()
+        if pick < 0.1:
+            values[s.name] = s.minimum
+        elif pick < 0.2:
+            values[s.name] = s.maximum
+        elif s.conversion.scale == 1:
+            values[s.name] = rng.randint(int(s.minimum), int(s.maximum))
+        else:
+            values[s.name] = rng.uniform(s.minimum, s.maximum)
+    return values
+
+
+def test_every_message_of_the_dbc_has_a_layout():
+    # the DBC's signals are all little-endian integers: none falls back to cantools' per-call path
+    assert all(MessageLayout.of(m) is not None for m in MESSAGES)
+
+
+@pytest.mark.parametrize("message", MESSAGES, ids=lambda m: m.name)
+def test_layout_packs_and_unpacks_bit_exactly_as_cantools(message):
+    # the expected bytes and values are cantools' own encode (strict) and decode of the same values
+    layout = MessageLayout.of(message)
+    assert layout is not None
+    rng = random.Random(message.frame_id)
+    for _ in range(300):
+        values = _random_values(message, rng)
+        expected = message.encode(values, strict=True)
+        packed = layout.pack(values).to_bytes(message.length, "little")
+        assert packed == expected
+        assert layout.unpack(expected) == message.decode(expected, decode_choices=False, scaling=True)
+
+
+@pytest.mark.parametrize("message", MESSAGES, ids=lambda m: m.name)
+def test_layout_rejects_what_cantools_rejects(message):
+    # just beyond each end of every signal's range (by 1e-3 of the range plus one step): cantools'
+    # strict encode raises, and so does the layout
+    layout = MessageLayout.of(message)
+    assert layout is not None
+    base = {s.name: s.minimum for s in message.signals}
+    for s in message.signals:
+        margin = 1e-3 * (s.maximum - s.minimum) + abs(s.conversion.scale)
+        for value in (s.minimum - margin, s.maximum + margin):
+            values = dict(base, **{s.name: value})
+            with pytest.raises(cantools.database.EncodeError):
+                message.encode(values, strict=True)
+            with pytest.raises(cantools.database.EncodeError):
+                layout.pack(values)
+    with pytest.raises(cantools.database.EncodeError):
+        layout.pack(dict(base, NotASignal=0.0))
+    missing = dict(base)
+    missing.pop(message.signals[0].name)
+    with pytest.raises(KeyError):
+        layout.pack(missing)
+
+
+def test_codec_frames_equal_cantools_frames_with_counter_and_checksum():
+    # the codec's frame = cantools' encode of the values with the counter, byte 7 = the checksum
+    rng = random.Random(7)
+    for message in MESSAGES:
+        for counter in range(COUNTER_MODULO + 2):
+            values = {
+                k: v for k, v in _random_values(message, rng).items() if k not in ("Counter", "Checksum")
+            }
+            frame = CODEC.encode(message.name, values, counter)
+            expected = bytearray(
+                message.encode(dict(values, Counter=counter % COUNTER_MODULO, Checksum=0), strict=True)
+            )
+            expected[7] = checksum(message.frame_id, expected)
+            assert frame.arbitration_id == message.frame_id
+            assert bytes(frame.data) == bytes(expected)
+            decoded = CODEC.decode(frame)
+            assert decoded is not None and decoded.counter == counter % COUNTER_MODULO
+            reference = message.decode(bytes(expected), decode_choices=False)
+            assert decoded.signals == {
+                k: float(v) for k, v in reference.items() if k not in ("Counter", "Checksum")
+            }
+
+
+def test_decode_rejects_a_value_outside_the_dbc_range():
+    # Status.Mode is 2 bits (raw 0..3) but the DBC allows [0|1]: raw 3 decodes and is out of range
+    message = CODEC.db.get_message_by_name("Status")
+    payload = bytearray(8)
+    payload[0] = 0x30  # Mode (bits 4-5) = 3
+    payload[7] = checksum(message.frame_id, payload)
+    import can
+
+    with pytest.raises(MalformedFrame, match="Mode"):
+        CODEC.decode(can.Message(arbitration_id=message.frame_id, data=payload, is_extended_id=False))
