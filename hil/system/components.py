@@ -185,13 +185,18 @@ class FtSensorComponent(Component):
         self._truth = np.zeros(6)
         self.sensor = SimulatedNetFt(lambda t: self._truth, rate_hz=rate_hz, seed=seed)
         self.faults = faults or FaultSchedule()
+        kinds = {f.kind for f in self.faults.faults}
         self._values = SignalFaults(self.faults)
+        # value faults (NaN, spikes) applied only when the run has any: SignalFaults.apply copies the signals
+        self._value_faults = bool(kinds & {"nan", "noise_spike"})
         self.driver: NetFtDriver | None = None
         self.relay: LossyUdpRelay | None = None
         if transport == "rdt":
-            # fault injection (ft_loss) on the wire: the driver talks to a lossy UDP relay on 127.0.0.1
-            self.relay = LossyUdpRelay(("127.0.0.1", self.sensor.port), self.faults, "ft_loss")
-            self.driver = NetFtDriver(self.relay.host, self.relay.port, calibration=self.sensor.calibration)
+            address = ("127.0.0.1", self.sensor.port)
+            if "ft_loss" in kinds:  # fault injection on the wire: the driver talks to a lossy UDP relay
+                self.relay = LossyUdpRelay(address, self.faults, "ft_loss")
+                address = (self.relay.host, self.relay.port)
+            self.driver = NetFtDriver(*address, calibration=self.sensor.calibration)
             self.driver.start()
         self._received = 0
         self._dt = _dt(rate_hz)
@@ -204,21 +209,27 @@ class FtSensorComponent(Component):
     def step(self, t_ns: int, inputs: dict[str, Any]) -> dict[str, Any]:
         """Output ``stamp``: t when a new reading arrived (the safety watchdog's F/T stream)."""
         self._truth = self.world.ft_wrench()
-        if self.driver is None or self.relay is None:
+        driver = self.driver
+        if driver is None:
             if self._values.drops("ft", t_ns):
                 return {}
             wrench = self.sensor.raw_reading(t_ns / NS_PER_S)
-            return {"wrench": self._values.apply(t_ns, {"wrench_ft": wrench})["wrench_ft"], "stamp": t_ns}
-        self.relay.pump(t_ns)
-        self.sensor.step(self._dt)
-        self.relay.pump(t_ns)
-        self.driver.poll()
-        received = self.driver.stats().received
-        if received == self._received:  # nothing new (lost, or not yet there): hold the last reading
-            return {}
-        self._received = received
-        wrench = self.driver.read_sample().wrench.copy()
-        return {"wrench": self._values.apply(t_ns, {"wrench_ft": wrench})["wrench_ft"], "stamp": t_ns}
+        else:
+            if self.relay is not None:
+                self.relay.pump(t_ns)
+            self.sensor.step(self._dt)  # the twin sends this tick's record (loopback: delivered by sendto)
+            if self.relay is not None:
+                self.relay.pump(t_ns)
+            driver.poll()
+            if driver.received == self._received:  # nothing new (lost, or not there): hold the last reading
+                return {}
+            self._received = driver.received
+            latest = driver.latest
+            assert latest is not None
+            wrench = latest.wrench.copy()
+        if self._value_faults:
+            wrench = self._values.apply(t_ns, {"wrench_ft": wrench})["wrench_ft"]
+        return {"wrench": wrench, "stamp": t_ns}
 
     def close(self) -> None:
         if self.driver is not None:

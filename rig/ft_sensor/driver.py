@@ -8,6 +8,7 @@ record by rdt_sequence: a gap in the sequence counts as lost records, a record o
 
 from __future__ import annotations
 
+import select
 import socket
 import time
 from collections.abc import Callable
@@ -76,12 +77,15 @@ class NetFtDriver:
         self.calibration = calibration or read_calibration(
             host, calibration_port, timeout_s=max(timeout_s, 1.0)
         )
-        self._scale = self.calibration.si_per_count()
+        self._scale = self.calibration.si_per_count_floats
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         # Room for a burst (a slow control cycle at 7 kHz streaming); the kernel caps it at rmem_max.
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
         self.sock.bind(("0.0.0.0" if host not in ("127.0.0.1", "localhost") else "127.0.0.1", 0))
         self.sock.setblocking(False)
+        self._poller = select.poll() if hasattr(select, "poll") else None
+        if self._poller is not None:
+            self._poller.register(self.sock, select.POLLIN)
         self._latest: FtSample | None = None
         self._missing: dict[int, None] = {}  # insertion-ordered set of lost sequence numbers
         self.received = 0
@@ -124,13 +128,15 @@ class NetFtDriver:
                 self._missing.pop(next(iter(self._missing)))
             self.lost += delta - 1
         self.received += 1
-        wrench = np.asarray(record.counts, dtype=float) * self._scale
+        wrench = np.array([c * s for c, s in zip(record.counts, self._scale, strict=True)])
         self._latest = FtSample(wrench, record.rdt_sequence, record.ft_sequence, record.status, self.clock())
 
     def poll(self, max_datagrams: int = MAX_DATAGRAMS_PER_READ) -> int:
         """Take every datagram waiting (at most ``max_datagrams``, no blocking); returns how many."""
         taken = 0
         for _ in range(max_datagrams):  # bounded in reads, ICMP errors included
+            if self._poller is not None and not self._poller.poll(0):
+                break  # nothing waiting (a poll(2) costs a third of a failing recv)
             try:
                 data = self.sock.recv(RECORD.size + 64)
             except (BlockingIOError, InterruptedError):
@@ -164,6 +170,11 @@ class NetFtDriver:
         if self._latest is not None and self._latest.rdt_sequence != before:
             return self._latest
         raise TimeoutError(f"no new F/T record from {self.address[0]}:{self.address[1]} in time")
+
+    @property
+    def latest(self) -> FtSample | None:
+        """The newest record taken so far (by :meth:`poll`), without reading the socket; None before any."""
+        return self._latest
 
     def read_sample(self) -> FtSample:
         """The newest record after taking what arrived; waits up to ``timeout_s`` if none ever arrived."""

@@ -13,6 +13,7 @@ RdtDecodeError (a ValueError) on anything malformed, never another exception typ
 
 from __future__ import annotations
 
+import functools
 import struct
 from dataclasses import dataclass
 
@@ -86,18 +87,27 @@ class Calibration:
 
     def si_per_count(self) -> NDArray[np.float64]:
         """Factor per axis from counts to N (forces) and N m (torques)."""
+        return np.array(self.si_per_count_floats)
+
+    @functools.cached_property
+    def si_per_count_floats(self) -> tuple[float, float, float, float, float, float]:
+        """:meth:`si_per_count` as Python floats (computed once: the record path runs at the sensor rate)."""
         force = FORCE_UNITS[self.force_units] / self.counts_per_force
         torque = TORQUE_UNITS[self.torque_units] / self.counts_per_torque
-        return np.array([force] * 3 + [torque] * 3)
+        return (force, force, force, torque, torque, torque)
 
     def to_si(self, counts: NDArray[np.float64] | tuple[int, ...]) -> NDArray[np.float64]:
         """Wrench [Fx, Fy, Fz, Tx, Ty, Tz] in N and N m from counts."""
         return np.asarray(counts, dtype=float) * self.si_per_count()
 
     def to_counts(self, wrench: NDArray[np.float64]) -> tuple[int, int, int, int, int, int]:
-        """Counts (rounded, saturated to int32) of a wrench in N and N m: the sensor side of to_si."""
-        counts = np.clip(np.rint(np.asarray(wrench, dtype=float) / self.si_per_count()), INT32_MIN, INT32_MAX)
-        return tuple(int(c) for c in counts)  # type: ignore[return-value]
+        """Counts (rounded half to even, saturated to int32) of a wrench in N and N m: the sensor side of
+        to_si. ValueError for a NaN."""
+        counts = []
+        for w, s in zip(np.asarray(wrench, dtype=float).tolist(), self.si_per_count_floats, strict=True):
+            q = w / s
+            counts.append(INT32_MAX if q >= INT32_MAX else INT32_MIN if q <= INT32_MIN else round(q))
+        return tuple(counts)  # type: ignore[return-value]
 
 
 def encode_request(command: int, sample_count: int = 0) -> bytes:

@@ -12,6 +12,7 @@ records due in ``dt`` of sensor time without threads (reproducible co-simulation
 
 from __future__ import annotations
 
+import math
 import select
 import socket
 import threading
@@ -51,6 +52,25 @@ def _vector6(name: str, value: Iterable[float] | float) -> NDArray[np.float64]:
     return out
 
 
+class _ReadinessCheck:
+    """Which of a UDP and a TCP socket have something to read, without blocking: one poll(2) (select(2)
+    where there is no poll)."""
+
+    def __init__(self, udp: socket.socket, tcp: socket.socket) -> None:
+        self.udp, self.tcp = udp, tcp
+        self._poll = select.poll() if hasattr(select, "poll") else None
+        if self._poll is not None:
+            self._poll.register(udp, select.POLLIN)
+            self._poll.register(tcp, select.POLLIN)
+
+    def __call__(self) -> tuple[bool, bool]:
+        if self._poll is None:
+            readable = select.select([self.udp, self.tcp], [], [], 0.0)[0]
+            return self.udp in readable, self.tcp in readable
+        ready = {fd for fd, _ in self._poll.poll(0)}
+        return self.udp.fileno() in ready, self.tcp.fileno() in ready
+
+
 class SimulatedNetFt:
     """A simulated Net F/T server bound to 127.0.0.1 (ephemeral ports by default)."""
 
@@ -79,6 +99,9 @@ class SimulatedNetFt:
         self.noise_std = _vector6("noise_std", noise_std)
         if np.any(self.noise_std < 0.0):
             raise ValueError("noise_std must be >= 0")
+        self._bias = tuple(self.bias_offset.tolist())
+        self._drift = tuple(self.drift_per_s.tolist())
+        self._noise_std = tuple(self.noise_std.tolist())
         self.calibration = calibration
         self.rng = np.random.default_rng(seed)
         self.drop_sequences = frozenset(drop_sequences)
@@ -91,14 +114,15 @@ class SimulatedNetFt:
         self.tcp.bind((host, calibration_port))
         self.tcp.listen(4)
         self.tcp.setblocking(False)
+        self._readable = _ReadinessCheck(self.udp, self.tcp)
         self.port = self.udp.getsockname()[1]
         self.calibration_port = self.tcp.getsockname()[1]
         self.time_ns = 0  # sensor time; record k is sampled at round(k * 1e9 / rate_hz) ns
         self._next_record = 0
         self._rdt_sequence = 0
         self._ft_sequence = 0
-        self._tare = np.zeros(6)
-        self._last_raw = self.bias_offset.copy()
+        self._tare = [0.0] * 6
+        self._last_raw = list(self._bias)
         self._client: tuple[str, int] | None = None
         self._remaining: int | None = None  # records left of a finite request; None = until stopped
         self._held: bytes | None = None
@@ -115,9 +139,23 @@ class SimulatedNetFt:
         """The transducer at sensor time ``t`` before the software bias: load + bias + drift + noise.
 
         Raises ValueError if the wrench source gives something other than 6 finite numbers."""
-        load = _vector6("wrench_source(t)", self.wrench_source(t))
-        noise = self.rng.normal(0.0, 1.0, 6) * self.noise_std
-        return load + self.bias_offset + self.drift_per_s * t + noise
+        return np.array(self._raw_floats(t))
+
+    def _raw_floats(self, t: float) -> list[float]:
+        # raw_reading on floats (a record per tick: numpy's per-call cost on 6-vectors was most of it), the
+        # same operations in the same order as the numpy expression, so the same numbers
+        load = self.wrench_source(t)
+        if isinstance(load, np.ndarray) and load.shape == (6,):
+            values = load.astype(float).tolist()
+            if not all(math.isfinite(v) for v in values):
+                raise ValueError("wrench_source(t) must be finite")
+        else:
+            values = _vector6("wrench_source(t)", load).tolist()
+        noise = self.rng.normal(0.0, 1.0, 6).tolist()
+        return [
+            w + b + d * t + n * s
+            for w, b, d, n, s in zip(values, self._bias, self._drift, noise, self._noise_std, strict=True)
+        ]
 
     def handle_request(self, data: bytes, sender: tuple[str, int]) -> None:
         try:
@@ -131,16 +169,22 @@ class SimulatedNetFt:
         elif request.command == CMD_STOP_STREAMING:
             self._client = None
         elif request.command == CMD_SET_SOFTWARE_BIAS:
-            self._tare = self._last_raw.copy()
+            self._tare = list(self._last_raw)
 
     def _serve_requests(self) -> None:
+        udp_ready, tcp_ready = self._readable()  # one readiness check instead of two failing calls
+        if udp_ready:
+            self._serve_udp()
+        if tcp_ready:
+            self._serve_calibration()
+
+    def _serve_udp(self) -> None:
         for _ in range(MAX_REQUESTS_PER_STEP):
             try:
                 data, sender = self.udp.recvfrom(64)
             except (BlockingIOError, InterruptedError, ConnectionRefusedError):
                 break
             self.handle_request(data, sender)
-        self._serve_calibration()
 
     def _serve_calibration(self) -> None:
         try:
@@ -166,7 +210,7 @@ class SimulatedNetFt:
 
     def _emit_record(self, t: float) -> None:
         try:
-            raw, status = self.raw_reading(t), 0
+            raw, status = self._raw_floats(t), 0
         except ValueError:  # a broken load (NaN, inf, wrong shape): flag it as the sensor flags a fault
             raw, status = self._last_raw, STATUS_SOURCE_FAULT
         self._last_raw = raw
@@ -177,7 +221,7 @@ class SimulatedNetFt:
             return
         self._rdt_sequence = (self._rdt_sequence + 1) & 0xFFFFFFFF
         sequence = self._rdt_sequence
-        counts = self.calibration.to_counts(raw - self._tare)
+        counts = self.calibration.to_counts([r - t for r, t in zip(raw, self._tare, strict=True)])
         packet = encode_record(RdtRecord(sequence, self._ft_sequence, status, counts))
         if self._remaining is not None:
             self._remaining -= 1
@@ -204,7 +248,7 @@ class SimulatedNetFt:
 
     def step(self, dt: float) -> int:
         """Handle pending requests, then emit the records sampled in [t, t + dt) of sensor time."""
-        if not np.isfinite(dt) or dt <= 0.0:
+        if not math.isfinite(dt) or dt <= 0.0:
             raise ValueError(f"dt must be a positive finite number, got {dt!r}")
         with self._lock:
             self._serve_requests()
