@@ -8,20 +8,23 @@ State x = [p (6); v (6)] (a filterpy column vector), over a step dt:
     F = [[I, dt I], [0, I]],    Q = [[dt^3/3, dt^2/2], [dt^2/2, dt]] (kron) diag(q),
     z = p + noise,  H = [I, 0],  R = diag(sigma^2).
 
-The filter is predicted at the arm's 125 Hz ticks and updated with camera measurements stamped with their
-*capture* time, which arrive later (latency ~50 ms, plus detection). Latency handling: the filter keeps the
-posterior (x, P) of each tick and every accepted measurement over the last ``history_s``; a measurement
-captured at t_c is fused by going back to the last stored tick before t_c, predicting to t_c, updating, and
-re-running the later ticks and any later-captured measurements up to now. This equals the filter that
-received every measurement on time (exactly so for this model: it is linear and Q composes), including
-measurements that arrive out of order. Measurements older than the history are rejected and counted.
+The filter is asked for its estimate at the arm's 125 Hz ticks and updated with camera measurements stamped
+with their *capture* time, which arrive later (latency ~50 ms, plus detection). The state only changes at a
+measurement: the filter keeps the posterior (x, P) after each accepted measurement (and at the reset) over
+the last ``history_s``, and an estimate at a tick is the newest posterior predicted to it (F and Q over the
+whole interval: for this model predicting in one step equals predicting tick by tick, since it is linear
+and Q composes, so nothing is stored per tick). A measurement captured at t_c is fused by going back to the
+last posterior before t_c, predicting to t_c, updating, and re-fusing any later-captured measurements. This
+equals the filter that received every measurement on time, including measurements that arrive out of
+order. Measurements captured more than ``history_s`` before the filter's time are rejected and counted.
 A chi-square gate on the innovation rejects outliers (e.g. a flipped tag pose).
 """
 
 from __future__ import annotations
 
 import bisect
-from dataclasses import dataclass, field
+from collections.abc import Callable
+from dataclasses import dataclass
 
 import numpy as np
 from filterpy.kalman import KalmanFilter
@@ -79,21 +82,45 @@ class BaseMotionFilterParams:
             raise ValueError(f"gate_probability must be in (0, 1], got {self.gate_probability!r}")
 
 
-@dataclass(frozen=True)
 class BaseMotionEstimate:
-    """The filter's estimate at ``t_ns``: displacement p_v (6: xyz m, rpy rad) and its rate (6)."""
+    """The filter's estimate at ``t_ns``: displacement p_v (6: xyz m, rpy rad), its rate (6), and the 12x12
+    covariance of [p_v; rate] (computed when first asked: the arm's tick uses p_v only)."""
 
-    t_ns: int
-    position: np.ndarray
-    velocity: np.ndarray
-    covariance: np.ndarray = field(repr=False)
+    __slots__ = ("t_ns", "position", "velocity", "_covariance", "_covariance_of")
+
+    def __init__(
+        self,
+        t_ns: int,
+        position: np.ndarray,
+        velocity: np.ndarray,
+        covariance: np.ndarray | Callable[[], np.ndarray],
+    ) -> None:
+        self.t_ns = t_ns
+        self.position = position
+        self.velocity = velocity
+        self._covariance = covariance if isinstance(covariance, np.ndarray) else None
+        self._covariance_of = None if isinstance(covariance, np.ndarray) else covariance
+
+    @property
+    def covariance(self) -> np.ndarray:
+        if self._covariance is None:
+            assert self._covariance_of is not None
+            self._covariance = self._covariance_of()
+        return self._covariance
+
+    def __repr__(self) -> str:
+        return f"BaseMotionEstimate(t_ns={self.t_ns}, position={self.position!r}, velocity={self.velocity!r})"
 
 
 @dataclass
-class _Snapshot:
+class _Posterior:
+    """The state after fusing every accepted measurement captured at or before ``t_ns``; ``z`` is the
+    measurement fused at ``t_ns`` (None at the reset)."""
+
     t_ns: int
     x: np.ndarray
     P: np.ndarray
+    z: np.ndarray | None
 
 
 class BaseMotionFilter:
@@ -145,124 +172,128 @@ class BaseMotionFilter:
         x = np.zeros((2 * N_AXES, 1))
         if displacement is not None:
             x[:N_AXES, 0] = _finite6(displacement, "displacement")
-        self._kf.x = x
         variances = np.r_[
             np.full(N_AXES, p.initial_std_position**2), np.full(N_AXES, p.initial_std_velocity**2)
         ]
-        self._kf.P = np.diag(variances)
         self._t_ns = int(t_ns)
-        self._snapshots: list[_Snapshot] = [_Snapshot(self._t_ns, x.copy(), self._kf.P.copy())]
-        self._measurements: list[tuple[int, np.ndarray]] = []  # (t_capture_ns, z), sorted by capture time
+        # sorted by time; the newest is the state every estimate is predicted from
+        self._posteriors: list[_Posterior] = [_Posterior(self._t_ns, x, np.diag(variances), None)]
 
     def predict(self, t_ns: int) -> BaseMotionEstimate:
-        """Advance the estimate to ``t_ns`` (an arm tick; not earlier than the last one) and store it."""
+        """The estimate at ``t_ns`` (an arm tick; not earlier than the filter's time), which becomes the
+        filter's time."""
         t_ns = int(t_ns)
         if t_ns < self._t_ns:
             raise ValueError(f"t_ns {t_ns} is before the filter's time {self._t_ns}")
-        self._advance(t_ns)
-        self._store_snapshot()
+        self._t_ns = t_ns
         self._prune()
         return self.estimate
 
     def update(self, t_capture_ns: int, displacement: np.ndarray) -> bool:
         """Fuse a displacement measurement (6: xyz m, rpy rad) captured at ``t_capture_ns``.
 
-        Returns True if fused; False (and counts why) if it is not finite, older than the history, or fails
-        the innovation gate. A capture time after the filter's time advances the filter to it.
+        Returns True if fused; False (and counts why) if it is not finite, captured more than ``history_s``
+        before the filter's time, or fails the innovation gate. A capture time after the filter's time
+        advances the filter to it.
         """
         z = np.asarray(displacement, dtype=float).reshape(-1)
         if z.shape != (N_AXES,) or not np.all(np.isfinite(z)):
             self.rejected_invalid += 1
             return False
         t_c = int(t_capture_ns)
-        if t_c >= self._t_ns:  # on time (or early): no history to re-run
-            self._advance(t_c)
-            if not self._fuse(z):
+        posteriors = self._posteriors
+        if t_c >= self._t_ns:  # on time (or early): fused onto the newest state, nothing to re-run
+            fused = self._fuse_from(posteriors[-1], t_c, z)
+            if fused is None:
                 return False
-            self._insert_measurement(t_c, z)
-            self._store_snapshot()
+            posteriors.append(fused)
+            self._t_ns = t_c
             return True
-        # Late: restore the last snapshot strictly before t_c and replay everything after it.
-        i = bisect.bisect_left([s.t_ns for s in self._snapshots], t_c) - 1
-        if i < 0:
+        # Late: restore the last posterior strictly before t_c and re-fuse the later measurements after it.
+        i = bisect.bisect_left([s.t_ns for s in posteriors], t_c) - 1
+        if i < 0 or t_c < self._t_ns - self._history_ns:
             self.rejected_stale += 1
             return False
-        base = self._snapshots[i]
-        replay_ticks = [s.t_ns for s in self._snapshots[i + 1 :]]
-        saved = (self._kf.x.copy(), self._kf.P.copy(), self._t_ns, self._snapshots, self._measurements)
-        self._kf.x, self._kf.P, self._t_ns = base.x.copy(), base.P.copy(), base.t_ns
-        self._snapshots = self._snapshots[: i + 1]
-        later = [(t, m) for t, m in saved[4] if t > base.t_ns]
-        # At equal times a measurement goes before the tick's snapshot (a snapshot at t includes t_c <= t).
-        events = [(t, 0, m) for t, m in later] + [(t_c, 0, None)] + [(t, 1, None) for t in replay_ticks]
-        events.sort(key=lambda e: (e[0], e[1]))
-        fused_new = False
-        for t, kind, m in events:
-            self._advance(t)
-            if kind == 1:
-                self._store_snapshot()
-            elif m is not None:
-                self._fuse(m, count=False)
-            else:
-                fused_new = self._fuse(z)
-        if not fused_new:  # the replay without the rejected measurement is the old history: restore it
-            self._kf.x, self._kf.P, self._t_ns, self._snapshots, self._measurements = saved
+        later = posteriors[i + 1 :]  # captured at or after t_c
+        same_time = 0  # at equal capture times, the measurement that came first is fused first
+        while same_time < len(later) and later[same_time].t_ns == t_c:
+            same_time += 1
+        base, replayed = posteriors[i], []
+        for old in later[:same_time]:
+            base = self._refuse(base, old)
+            replayed.append(base)
+        fused = self._fuse_from(base, t_c, z)
+        if fused is None:  # the history without the rejected measurement stays as it was
             return False
-        self._insert_measurement(t_c, z)
+        replayed.append(fused)
+        base = fused
+        for old in later[same_time:]:
+            base = self._refuse(base, old)
+            replayed.append(base)
+        del posteriors[i + 1 :]
+        posteriors.extend(replayed)
         return True
 
     @property
     def estimate(self) -> BaseMotionEstimate:
         """The current estimate (at the filter's time)."""
-        x = self._kf.x[:, 0]
-        return BaseMotionEstimate(self._t_ns, x[:N_AXES].copy(), x[N_AXES:].copy(), self._kf.P.copy())
+        newest = self._posteriors[-1]
+        dt_ns = self._t_ns - newest.t_ns
+        x = newest.x[:, 0]
+        if dt_ns == 0:
+            return BaseMotionEstimate(self._t_ns, x[:N_AXES].copy(), x[N_AXES:].copy(), newest.P.copy())
+        dt = dt_ns * 1e-9
+        velocity = x[N_AXES:].copy()
+        return BaseMotionEstimate(
+            self._t_ns, x[:N_AXES] + dt * velocity, velocity, lambda: self._predicted(newest, dt_ns)[1]
+        )
 
     # --- internals -----------------------------------------------------------------------------------
-    def _advance(self, t_ns: int) -> None:
-        if t_ns > self._t_ns:
-            F, Q = self.transition(t_ns - self._t_ns)
-            self._kf.predict(F=F, Q=Q)
-            self._t_ns = t_ns
+    def _predicted(self, state: _Posterior, dt_ns: int) -> tuple[np.ndarray, np.ndarray]:
+        """(x, P) of ``state`` predicted over ``dt_ns`` >= 0 (filterpy's predict)."""
+        kf = self._kf
+        kf.x, kf.P = state.x, state.P
+        if dt_ns > 0:
+            F, Q = self.transition(dt_ns)
+            kf.predict(F=F, Q=Q)
+        return kf.x, kf.P
 
-    def _fuse(self, z: np.ndarray, count: bool = True) -> bool:
-        innovation = z - (self._H @ self._kf.x)[:, 0]
-        S = self._H @ self._kf.P @ self._H.T + self._R
-        if innovation @ np.linalg.solve(S, innovation) > self._gate:
-            if count:
-                self.rejected_outlier += 1
-            return False
+    def _fuse_from(self, state: _Posterior, t_c: int, z: np.ndarray) -> _Posterior | None:
+        """``state`` predicted to t_c and updated with z (counted as accepted), or None (counted as an
+        outlier) if z fails the gate."""
+        x, P = self._predicted(state, t_c - state.t_ns)
+        if not self._passes_gate(x, P, z):
+            self.rejected_outlier += 1
+            return None
         self._kf.update(z.reshape(N_AXES, 1))
-        if count:
-            self.accepted += 1
-        return True
+        self.accepted += 1
+        return _Posterior(t_c, self._kf.x, self._kf.P, z.copy())
 
-    def _store_snapshot(self) -> None:
-        if self._snapshots and self._snapshots[-1].t_ns == self._t_ns:
-            self._snapshots[-1] = _Snapshot(self._t_ns, self._kf.x.copy(), self._kf.P.copy())
-        else:
-            self._snapshots.append(_Snapshot(self._t_ns, self._kf.x.copy(), self._kf.P.copy()))
+    def _refuse(self, state: _Posterior, old: _Posterior) -> _Posterior:
+        """A measurement fused before, fused again after an earlier-captured one (gated again, not counted
+        again); if it now fails the gate, the state is carried over without it (a later re-run retries it)."""
+        assert old.z is not None
+        x, P = self._predicted(state, old.t_ns - state.t_ns)
+        if self._passes_gate(x, P, old.z):
+            self._kf.update(old.z.reshape(N_AXES, 1))
+            x, P = self._kf.x, self._kf.P
+        return _Posterior(old.t_ns, x, P, old.z)
 
-    def _insert_measurement(self, t_c: int, z: np.ndarray) -> None:
-        k = bisect.bisect_right([t for t, _ in self._measurements], t_c)
-        self._measurements.insert(k, (t_c, z.copy()))
+    def _passes_gate(self, x: np.ndarray, P: np.ndarray, z: np.ndarray) -> bool:
+        innovation = z - x[:N_AXES, 0]
+        S = P[:N_AXES, :N_AXES] + self._R  # H P H^T + R for H = [I, 0]
+        return not innovation @ np.linalg.solve(S, innovation) > self._gate
 
     def _prune(self) -> None:
-        # Both lists are sorted by time and lose entries only at the front: drop them there (no list is
-        # rebuilt at 125 Hz). Keep one snapshot at or before the horizon, the start of any replay.
+        # Sorted by time, losing entries only at the front: keep the last posterior before the horizon (the
+        # start of any replay) and the later ones.
         horizon = self._t_ns - self._history_ns
-        snapshots = self._snapshots
+        posteriors = self._posteriors
         n = 0
-        while n + 1 < len(snapshots) and snapshots[n + 1].t_ns < horizon:
+        while n + 1 < len(posteriors) and posteriors[n + 1].t_ns < horizon:
             n += 1
         if n:
-            del snapshots[:n]
-        oldest = snapshots[0].t_ns
-        measurements = self._measurements
-        n = 0
-        while n < len(measurements) and measurements[n][0] <= oldest:
-            n += 1
-        if n:
-            del measurements[:n]
+            del posteriors[:n]
 
 
 def _finite6(value: np.ndarray, name: str) -> np.ndarray:

@@ -43,7 +43,7 @@ from rig.ft_sensor.simulated import SimulatedNetFt
 from rig.objects import ContactDetector
 from rig.stewart.cueing import MotionCueing
 from rig.stewart.driver import CanStewartPlatform
-from rig.stewart.geometry import inverse_kinematics, matrix_to_rpy, rpy_to_matrix
+from rig.stewart.geometry import inverse_kinematics, rows_to_rpy, rpy_to_rows
 from rig.stewart.simulated import SimulatedStewartController
 from rig.world import FollowedPlatform, World
 from vehicle_models.base import VehicleInputs, VehicleModel
@@ -279,7 +279,7 @@ class EstimatorComponent(Component):
         )
         self.kf = kf
         self.arm_mount = arm_mount
-        self._R_f, self._p_f = arm_mount.rotation, arm_mount.position
+        self._R_f, self._p_f = vec3.mat(arm_mount.rotation), vec3.vec(arm_mount.position)
         self._last: TagMeasurement | None = None
         kf.reset(0, start)  # the platform's start displacement (measured before the run)
 
@@ -296,12 +296,15 @@ class EstimatorComponent(Component):
 
     def _in_arm_base(self, d: Vec) -> Vec:
         """rig.camera.frames.displacement_in_frame (F^-1 D F for the fixed mount F) with the closed-form rpy
-        conversions of rig.stewart.geometry: scipy's Rotation cost ~1 ms a tick here (tested equal)."""
+        conversions of rig.stewart.geometry, on floats: scipy's Rotation cost ~1 ms a tick here, numpy's
+        per-call cost on 3-vectors most of the rest (tested equal)."""
         R_f, p_f = self._R_f, self._p_f
-        R_d = rpy_to_matrix(d[3:])
-        R = R_f.T @ R_d @ R_f
-        p = R_f.T @ (R_d @ p_f + d[:3] - p_f)
-        return np.concatenate([p, matrix_to_rpy(R)])
+        x, y, z, roll, pitch, yaw = d.tolist()
+        R_d = rpy_to_rows(roll, pitch, yaw)
+        R_ft = (R_f[0], R_f[3], R_f[6], R_f[1], R_f[4], R_f[7], R_f[2], R_f[5], R_f[8])
+        R = vec3.mm(R_ft, vec3.mm(R_d, R_f))
+        p = vec3.mv(R_ft, vec3.sub(vec3.add(vec3.mv(R_d, p_f), (x, y, z)), p_f))
+        return np.array([*p, *rows_to_rpy(R)])
 
 
 class ArmControllerComponent(Component):

@@ -18,6 +18,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 from hil.frames import Pose
+from rig.stewart.geometry import rows_to_rpy
 
 
 @dataclass(frozen=True)
@@ -38,8 +39,11 @@ class TagMeasurement:
     displacement: Pose
 
     def displacement_vector(self) -> np.ndarray:
-        """The displacement as 6 numbers: position (m, nominal platform axes) then roll, pitch, yaw (rad)."""
-        return np.concatenate([self.displacement.position, self.displacement.rpy()])
+        """The displacement as 6 numbers: position (m, nominal platform axes) then roll, pitch, yaw (rad;
+        hil.frames.Pose.rpy's convention, in the closed form of rig.stewart.geometry: scipy's Rotation
+        costs ~100 us a call, at the camera's 30 Hz)."""
+        rpy = rows_to_rpy(self.displacement.rotation.ravel().tolist())
+        return np.array([*self.displacement.position.tolist(), *rpy])
 
 
 @runtime_checkable

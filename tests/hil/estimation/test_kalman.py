@@ -66,10 +66,51 @@ def test_late_and_out_of_order_measurements_equal_on_time_ones():
     np.testing.assert_allclose(late.estimate.covariance, on_time.estimate.covariance, atol=1e-15)
 
 
+def test_filter_equals_filterpy_stepped_tick_by_tick():
+    # The reference is filterpy's KalmanFilter itself, predicted at every 125 Hz tick with the model's F and
+    # Q and updated at each capture time (on time): the filter, which predicts from its newest posterior
+    # over whole intervals and gets the measurements 50-70 ms late, gives the same estimate at every tick.
+    from filterpy.kalman import KalmanFilter
+
+    params = BaseMotionFilterParams(gate_probability=1.0)
+    kf = BaseMotionFilter(params)
+    ref = KalmanFilter(dim_x=12, dim_z=6)
+    ref.x = np.zeros((12, 1))
+    ref.P = np.diag([params.initial_std_position**2] * 6 + [params.initial_std_velocity**2] * 6)
+    ref.H = np.hstack([np.eye(6), np.zeros((6, 6))])
+    ref.R = np.diag([params.meas_std_linear**2] * 3 + [params.meas_std_angular**2] * 3)
+    rng = np.random.default_rng(3)
+    captures = {k * FRAME_NS + 500_000: rng.normal(0, 0.01, 6) for k in range(20)}
+    pending = sorted((t + 50_000_000 + k * 2_000_000, t) for k, t in enumerate(captures) if k % 3)
+    last_arrival = max(arrival for arrival, _ in pending)
+    t_ref = 0
+    for k in range(1, 130):
+        t = k * TICK_NS
+        for tc in sorted(captures):  # the reference: on time, tick by tick
+            if t - TICK_NS < tc <= t:
+                F, Q = kf.transition(tc - t_ref)
+                ref.predict(F=F, Q=Q)
+                ref.update(captures[tc].reshape(6, 1))
+                t_ref = tc
+        F, Q = kf.transition(t - t_ref)
+        ref.predict(F=F, Q=Q)
+        t_ref = t
+        for arrival, tc in pending:  # the filter: the same measurements late (every third one on time)
+            if t - TICK_NS < arrival <= t:
+                assert kf.update(tc, captures[tc])
+        for tc in captures:
+            if t - TICK_NS < tc <= t and (tc - 500_000) // FRAME_NS % 3 == 0:
+                assert kf.update(tc, captures[tc])
+        estimate = kf.predict(t)
+        if t >= last_arrival:  # every measurement in: both filters have seen the same ones
+            np.testing.assert_allclose(estimate.position, ref.x[:6, 0], atol=1e-12)
+            np.testing.assert_allclose(estimate.velocity, ref.x[6:, 0], atol=1e-12)
+            np.testing.assert_allclose(estimate.covariance, ref.P, atol=1e-15)
+
+
 def test_history_edge_after_pruning():
-    # history 0.1 s, filter at tick 39 (312 ms): the horizon is 212 ms; the pruned history starts at the last
-    # tick before it (208 ms), so a frame captured at 213 ms (99 ms old) is fused and one at 207 ms (105 ms
-    # old, before every kept tick) is stale.
+    # history 0.1 s, filter at tick 39 (312 ms): the horizon is 212 ms, so a frame captured at 213 ms (99 ms
+    # old) is fused and one at 207 ms (105 ms old) is stale.
     kf = BaseMotionFilter(BaseMotionFilterParams(history_s=0.1))
     for k in range(1, 40):
         kf.predict(k * TICK_NS)

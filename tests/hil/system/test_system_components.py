@@ -75,3 +75,20 @@ def test_position_integral_picks_the_position_channels_of_the_reset_pi(task, exp
     n = len(controller.reset_pi.integral)
     controller.reset_pi._x = [0.1 * (i + 1) for i in range(n)]  # distinct values per integrator slot
     np.testing.assert_allclose(ArmControllerComponent(controller, 125.0).position_integral(), expected)
+
+
+def test_estimator_s_arm_base_conversion_equals_rig_camera_s_displacement_in_frame():
+    # the expected p_v is rig.camera.frames.displacement_in_frame (Pose algebra with scipy's rpy) of the same
+    # displacement for the runner's arm mount; the component computes it on floats in closed form
+    from hil.estimation.kalman import BaseMotionFilter
+    from hil.system.components import EstimatorComponent
+    from rig.camera.frames import displacement_in_frame
+    from rig.world import DEFAULT_ARM_MOUNT
+
+    component = EstimatorComponent(BaseMotionFilter(), 125.0, DEFAULT_ARM_MOUNT)
+    rng = np.random.default_rng(5)
+    for _ in range(50):
+        d = np.r_[rng.uniform(-0.2, 0.2, 3), rng.uniform(-0.3, 0.3, 3)]
+        np.testing.assert_allclose(
+            component._in_arm_base(d), displacement_in_frame(d, DEFAULT_ARM_MOUNT), rtol=0, atol=1e-14
+        )
