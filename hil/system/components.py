@@ -18,6 +18,7 @@ A built system runs once: the components hold the state of one run (``reset`` is
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -625,18 +626,42 @@ class TaskReferenceComponent(Component):
         return {"reference": self.poses(s), "progress": s}
 
 
-@dataclass
 class MonitorSample:
     """One 125 Hz sample of the monitor: the contact point (tcp) and its reference in the world, their
-    error (world axes, m), the directional index o (eq. (8)) and sigma_min at the current configuration."""
+    error (world axes, m), the directional index o (eq. (8)) and sigma_min at the current configuration.
 
-    t_ns: int
-    vehicle: Pose
-    tcp: Pose
-    reference: Pose
-    error: Vec
-    o: float
-    sigma_min: float
+    ``o`` and ``sigma_min`` (NaN outside a trajectory) are computed from the sample's joint angles when first
+    read (a Jacobian, eq. (8) and an SVD: most of the monitor's tick, and only the log reads them at every
+    tick)."""
+
+    __slots__ = ("t_ns", "vehicle", "tcp", "reference", "error", "_index", "_index_of")
+
+    def __init__(
+        self,
+        t_ns: int,
+        vehicle: Pose,
+        tcp: Pose,
+        reference: Pose,
+        error: Vec,
+        index: tuple[float, float] | Callable[[], tuple[float, float]] = (math.nan, math.nan),
+    ) -> None:
+        self.t_ns, self.vehicle, self.tcp, self.reference, self.error = t_ns, vehicle, tcp, reference, error
+        self._index = index if isinstance(index, tuple) else None
+        self._index_of = None if isinstance(index, tuple) else index
+
+    def _values(self) -> tuple[float, float]:
+        if self._index is None:
+            assert self._index_of is not None
+            self._index = self._index_of()
+        return self._index
+
+    @property
+    def o(self) -> float:
+        return self._values()[0]
+
+    @property
+    def sigma_min(self) -> float:
+        return self._values()[1]
 
 
 class MonitorComponent(Component):
@@ -698,14 +723,17 @@ class MonitorComponent(Component):
         self.errors.append(error)
         self.wrenches.append(np.asarray(inputs["f_m"], dtype=float))
         self.in_task.append(progress > 0.0)
-        o = sigma = math.nan
+        index: tuple[float, float] | Callable[[], tuple[float, float]] = (math.nan, math.nan)
         if self.weights is not None and progress > 0.0:
-            o, sigma = self._index(self.world.arm.q)
+            q = self.world.arm.q.copy()
+            index = functools.partial(self._index, q)  # computed where it is used (the log, the points)
             last = self.n_points - 1
             while self._next_point <= last and progress >= self._next_point / last - 1e-12:
-                self.o_points.append(o)
+                if not isinstance(index, tuple):
+                    index = index()
+                self.o_points.append(index[0])
                 self._next_point += 1
-        return {"sample": MonitorSample(t_ns, inputs["vehicle_pose"], tcp, reference, error, o, sigma)}
+        return {"sample": MonitorSample(t_ns, inputs["vehicle_pose"], tcp, reference, error, index)}
 
     @property
     def o_total(self) -> float | None:
