@@ -19,6 +19,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from hil.frames import Pose
+from rig import vec3
 
 #: Rotation camera <- optical (columns: the optical x, y, z axes in camera axes). ROS REP 103 / REP 105.
 R_CAMERA_OPTICAL = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
@@ -118,10 +119,25 @@ class CameraRig:
     camera_in_platform: Pose = field(default_factory=lambda: Pose(np.array([0.20, 0.0, 0.10])))
     tag_in_world: Pose = field(default_factory=_default_tag_in_world)
 
+    def __post_init__(self) -> None:
+        # the fixed poses as floats (rig.vec3): the fast camera converts one pose per frame
+        for name in ("platform_nominal", "camera_in_platform", "tag_in_world"):
+            pose = getattr(self, name)
+            object.__setattr__(self, f"_{name}", (vec3.vec(pose.position), vec3.mat(pose.rotation)))
+
     def tag_in_camera(self, platform_in_world: Pose) -> Pose:
         """camera -> tag for a platform pose (the truth the simulated cameras measure)."""
-        camera_in_world = platform_in_world @ self.camera_in_platform
-        return camera_in_world.inverse() @ self.tag_in_world
+        p = vec3.vec(platform_in_world.position)
+        return vec3.pose(*self.tag_in_camera_floats(p, vec3.mat(platform_in_world.rotation)))
+
+    def tag_in_camera_floats(self, p: vec3.V3, R: vec3.M3) -> tuple[vec3.V3, vec3.M3]:
+        """:meth:`tag_in_camera` of world -> platform (p, R) as floats (3-tuple, row-major 9-tuple)."""
+        p_c, R_c = self._camera_in_platform  # type: ignore[attr-defined]
+        p_t, R_t = self._tag_in_world  # type: ignore[attr-defined]
+        R_cw = vec3.mm(R, R_c)  # world -> camera = (world -> platform) (platform -> camera)
+        p_cw = vec3.add(vec3.mv(R, p_c), p)
+        R_cwt = _transposed(R_cw)
+        return vec3.mv(R_cwt, vec3.sub(p_t, p_cw)), vec3.mm(R_cwt, R_t)
 
     def platform_displacement(self, tag_in_camera: Pose) -> Pose:
         """nominal_platform -> platform from a measured camera -> tag pose.
@@ -129,8 +145,24 @@ class CameraRig:
         world -> platform = (world -> tag) (tag -> camera) (camera -> platform); the displacement is that
         pose seen from the nominal platform pose.
         """
-        platform_in_world = self.tag_in_world @ tag_in_camera.inverse() @ self.camera_in_platform.inverse()
-        return self.platform_nominal.inverse() @ platform_in_world
+        p = vec3.vec(tag_in_camera.position)
+        return vec3.pose(*self.platform_displacement_floats(p, vec3.mat(tag_in_camera.rotation)))
+
+    def platform_displacement_floats(self, p: vec3.V3, R: vec3.M3) -> tuple[vec3.V3, vec3.M3]:
+        """:meth:`platform_displacement` of camera -> tag (p, R) as floats (3-tuple, row-major 9-tuple)."""
+        p_c, R_c = self._camera_in_platform  # type: ignore[attr-defined]
+        p_t, R_t = self._tag_in_world  # type: ignore[attr-defined]
+        p_n, R_n = self._platform_nominal  # type: ignore[attr-defined]
+        R_wc = vec3.mmt(R_t, R)  # world -> camera = (world -> tag) (tag -> camera)
+        p_wc = vec3.sub(p_t, vec3.mv(R_wc, p))
+        R_wp = vec3.mmt(R_wc, R_c)  # world -> platform = (world -> camera) (camera -> platform)
+        p_wp = vec3.sub(p_wc, vec3.mv(R_wp, p_c))
+        R_nt = _transposed(R_n)
+        return vec3.mv(R_nt, vec3.sub(p_wp, p_n)), vec3.mm(R_nt, R_wp)
+
+
+def _transposed(R: vec3.M3) -> vec3.M3:
+    return (R[0], R[3], R[6], R[1], R[4], R[7], R[2], R[5], R[8])
 
 
 def displacement_in_frame(displacement: np.ndarray, frame_in_platform: Pose) -> np.ndarray:

@@ -14,7 +14,10 @@ import cv2
 import numpy as np
 
 from hil.frames import Pose
-from rig.camera.frames import CameraIntrinsics, TagSpec, optical_from_camera, texture_in_optical
+from rig import vec3
+from rig.camera.frames import R_CAMERA_OPTICAL, CameraIntrinsics, TagSpec, texture_in_optical
+
+_OPTICAL_FROM_CAMERA = vec3.mat(R_CAMERA_OPTICAL.T)
 
 #: Texels per tag cell in the master texture (the warp samples it with bilinear interpolation).
 TEXELS_PER_CELL = 16
@@ -97,18 +100,27 @@ class TagRenderer:
 
     def visible(self, tag_in_camera: Pose, margin_px: float = 2.0) -> bool:
         """True if the whole printed tag (white border included) is in front of and inside the image."""
-        pose = optical_from_camera(tag_in_camera)
-        corners = self.tag.outline() @ pose.rotation.T + pose.position
-        if np.any(corners[:, 2] <= 0.05):
-            return False
-        px = self.intrinsics.project(corners)
-        w, h = self.intrinsics.width, self.intrinsics.height
-        return bool(
-            px[:, 0].min() >= margin_px
-            and px[:, 1].min() >= margin_px
-            and px[:, 0].max() <= w - 1 - margin_px
-            and px[:, 1].max() <= h - 1 - margin_px
-        )
+        p = vec3.vec(tag_in_camera.position)
+        return self.visible_floats(p, vec3.mat(tag_in_camera.rotation), margin_px)
+
+    def visible_floats(self, p: vec3.V3, R: vec3.M3, margin_px: float = 2.0) -> bool:
+        """:meth:`visible` of camera -> tag (p, R) as floats (3-tuple, row-major 9-tuple)."""
+        R_oc = _OPTICAL_FROM_CAMERA
+        R_o, p_o = vec3.mm(R_oc, R), vec3.mv(R_oc, p)  # the tag in the optical frame
+        k = self.intrinsics
+        low_u, low_v = margin_px, margin_px
+        high_u, high_v = k.width - 1 - margin_px, k.height - 1 - margin_px
+        h = 0.5 * self.tag.size * 10.0 / 8.0  # TagSpec.outline's corners (+-h, +-h, 0)
+        for cx, cy in ((-h, -h), (h, -h), (h, h), (-h, h)):
+            x = R_o[0] * cx + R_o[1] * cy + p_o[0]
+            y = R_o[3] * cx + R_o[4] * cy + p_o[1]
+            z = R_o[6] * cx + R_o[7] * cy + p_o[2]
+            if not z > 0.05:
+                return False
+            u, v = k.fx * x / z + k.cx, k.fy * y / z + k.cy
+            if not (low_u <= u <= high_u and low_v <= v <= high_v):
+                return False
+        return True
 
     def render(self, tag_in_camera: Pose) -> np.ndarray:
         """The grey frame (height x width, uint8)."""

@@ -13,9 +13,9 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from hil.frames import Pose
+from rig import vec3
 from rig.camera.detect import DetectorSettings, TagDetection, TagPoseDetector
 from rig.camera.frames import CameraRig, displacement_covariance
 from rig.camera.interface import TagMeasurement, check_rate_latency
@@ -84,13 +84,22 @@ class FastCamera:
 
     def capture(self, t_ns: int) -> TagMeasurement | None:
         """The noisy tag pose at ``t_ns``; None if the tag is not fully in view."""
-        truth = self.rig.tag_in_camera(self.platform_pose(t_ns))
-        if not self._fov.visible(truth):
+        # on floats (rig.vec3: numpy's per-call cost on 3-vectors was most of a frame), Poses at the end
+        platform = self.platform_pose(t_ns)
+        rig = self.rig
+        p, R = rig.tag_in_camera_floats(vec3.vec(platform.position), vec3.mat(platform.rotation))
+        if not self._fov.visible_floats(p, R):
             return None
-        noise = Rotation.from_rotvec(self._rng.normal(0.0, self.rotation_std, 3)).as_matrix()
-        measured = Pose(truth.position + self._rng.normal(0.0, self.position_std, 3), noise @ truth.rotation)
-        detection = TagDetection(self.rig.tag.tag_id, measured, np.zeros((4, 2)), np.inf, 0.0)
-        return measurement_from_detection(self.rig, detection, t_ns, t_ns + round(self.latency_s * 1e9))
+        noise = vec3.exp3(self._rng.normal(0.0, self.rotation_std, 3).tolist())  # a rotation vector
+        p = vec3.add(p, self._rng.normal(0.0, self.position_std, 3).tolist())
+        R = vec3.mm(noise, R)
+        return TagMeasurement(
+            t_capture_ns=int(t_ns),
+            t_available_ns=int(t_ns) + round(self.latency_s * 1e9),
+            tag_id=rig.tag.tag_id,
+            tag_in_camera=vec3.pose(p, R),
+            displacement=vec3.pose(*rig.platform_displacement_floats(p, R)),
+        )
 
     def measurement_covariance(self) -> np.ndarray:
         """The 6x6 covariance of this camera's displacement vector at the nominal pose (the KF's R)."""
