@@ -467,7 +467,7 @@ class PlatformComponent(Component):
         cue = self.cueing.cue(Pose(vehicle.position + offset, vehicle.rotation), t_s)
         pose_cmd = self._safe_stop.platform(bool(inputs["hold"]), cue.pose)  # safe stop: last setpoint
         self.driver.set_pose(pose_cmd)
-        self.driver.tick()
+        self.driver.send_cycle()  # the cycle's read is the poll after the controller's step below
         self._stuck.apply(t_ns, self.controller)  # fault injection: stuck_leg
         self.controller.step(self._dt)
         self.driver.poll()
