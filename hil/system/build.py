@@ -330,7 +330,12 @@ def build_system(scenario: Scenario, *, realtime: bool = False) -> tuple[System,
     driver_bus, controller_bus = open_bus("virtual", bus_name), open_bus("virtual", bus_name)
     platform_clock = [0.0]  # the platform component's sim time, the driver's clock
     faults = FaultSchedule(scenario.faults, scenario.seed)  # fault injection (hil.safety), none by default
-    host_bus = ImpairedCanBus(driver_bus, faults, clock=lambda: round(platform_clock[0] * 1e9))
+    can_faults = any(f.kind in ("can_loss", "can_delay") for f in faults.faults)  # else no wrapper to pass
+    host_bus = (
+        ImpairedCanBus(driver_bus, faults, clock=lambda: round(platform_clock[0] * 1e9))
+        if can_faults
+        else driver_bus
+    )
     driver = CanStewartPlatform(host_bus, HIL_PLATFORM_GEOMETRY, clock=lambda: platform_clock[0])
     stewart = SimulatedStewartController(controller_bus, HIL_PLATFORM_GEOMETRY)
     stewart_base_in_world = NOMINAL_PLATFORM_POSE @ HIL_PLATFORM_GEOMETRY.home_pose().inverse()
