@@ -28,6 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from filterpy.kalman import KalmanFilter
+from scipy.linalg.lapack import dgesv
 from scipy.stats import chi2
 
 N_AXES = 6
@@ -282,7 +283,10 @@ class BaseMotionFilter:
     def _passes_gate(self, x: np.ndarray, P: np.ndarray, z: np.ndarray) -> bool:
         innovation = z - x[:N_AXES, 0]
         S = P[:N_AXES, :N_AXES] + self._R  # H P H^T + R for H = [I, 0]
-        return not innovation @ np.linalg.solve(S, innovation) > self._gate
+        _, _, x, info = dgesv(S, innovation)  # np.linalg.solve's LAPACK routine, without its overhead
+        if info != 0:
+            raise np.linalg.LinAlgError("the innovation covariance is singular")
+        return not innovation @ x > self._gate
 
     def _prune(self) -> None:
         # Sorted by time, losing entries only at the front: keep the last posterior before the horizon (the
