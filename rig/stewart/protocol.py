@@ -100,6 +100,8 @@ class MessageLayout:
             )
             for s in signals
         ]
+        # (name, decode range, whether it is the framing: Counter, Checksum) for the decoder's check
+        self.check_plan = [(s.name, s.decode_low, s.decode_high, s.name in _FRAMING_SIGNALS) for s in signals]
         self._unpack_plan = [
             (
                 s.name,
@@ -111,6 +113,9 @@ class MessageLayout:
             )
             for s in signals
         ]
+
+    def signal(self, name: str) -> _SignalLayout:
+        return next(s for s in self.signals if s.name == name)
 
     @classmethod
     def of(cls, message: Any) -> MessageLayout | None:
@@ -185,7 +190,10 @@ class StewartCanCodec:
         self.db = cantools.database.load_file(str(dbc_path))
         self._by_id = {m.frame_id: m for m in self.db.messages}
         self._layouts = {m.name: MessageLayout.of(m) for m in self.db.messages}
-        self._layouts_by_id = {m.frame_id: self._layouts[m.name] for m in self.db.messages}
+        # the messages with a layout by id (the others decode through cantools)
+        self._layouts_by_id = {
+            layout.frame_id: layout for layout in self._layouts.values() if layout is not None
+        }
         self._pair_signals = {
             pair: [
                 (
@@ -237,28 +245,31 @@ class StewartCanCodec:
         """
         if frame.is_error_frame or frame.is_remote_frame or frame.is_extended_id:
             return None
-        message = self._by_id.get(frame.arbitration_id)
-        if message is None:
-            return None
+        layout = self._layouts_by_id.get(frame.arbitration_id)
+        if layout is None:
+            message = self._by_id.get(frame.arbitration_id)
+            return None if message is None else self._decode_with_cantools(message, bytes(frame.data))
         data = bytes(frame.data)
+        if len(data) != layout.length:
+            raise MalformedFrame(f"{layout.name}: {len(data)} bytes, expected {layout.length}")
+        if data[7] != checksum(layout.frame_id, data):
+            raise MalformedFrame(f"{layout.name}: bad checksum")
+        values = layout.unpack(data)
+        signals = {}
+        for name, low, high, framing in layout.check_plan:  # the DBC's [min|max] is part of the contract
+            value = float(values[name])
+            if not low <= value <= high:
+                s = layout.signal(name)
+                raise MalformedFrame(f"{layout.name}.{name} = {value} outside [{s.minimum}, {s.maximum}]")
+            if not framing:
+                signals[name] = value
+        return DecodedFrame(layout.name, signals, int(values["Counter"]))
+
+    def _decode_with_cantools(self, message: Any, data: bytes) -> DecodedFrame:
         if len(data) != message.length:
             raise MalformedFrame(f"{message.name}: {len(data)} bytes, expected {message.length}")
         if data[7] != checksum(message.frame_id, data):
             raise MalformedFrame(f"{message.name}: bad checksum")
-        layout = self._layouts_by_id[frame.arbitration_id]
-        if layout is None:
-            return self._decode_with_cantools(message, data)
-        values = layout.unpack(data)
-        signals = {}
-        for s in layout.signals:  # the DBC's [min|max] is part of the contract (e.g. Mode is 0 or 1)
-            value = float(values[s.name])
-            if not s.decode_low <= value <= s.decode_high:
-                raise MalformedFrame(f"{message.name}.{s.name} = {value} outside [{s.minimum}, {s.maximum}]")
-            if s.name not in _FRAMING_SIGNALS:
-                signals[s.name] = value
-        return DecodedFrame(message.name, signals, int(values["Counter"]))
-
-    def _decode_with_cantools(self, message: Any, data: bytes) -> DecodedFrame:
         try:
             values = message.decode(data, decode_choices=False, scaling=True)
         except Exception as exc:  # cantools raises several types on bad content
