@@ -198,3 +198,83 @@ def test_a_command_clamped_at_the_speed_limit_is_accepted():
     arm = SimulatedArm()
     arm.servo(UR3_HOME, -arm.model.qd_max * (1.0 + 1e-12))
     np.testing.assert_allclose(arm.qd_cmd, -arm.model.qd_max)
+
+
+class PinocchioReferenceArm:
+    """The simulated arm's step (module doc of rig.arm.sim) written out on numpy with Pinocchio's ABA: the
+    independent reference of the compiled core. servoJ's filter, the PID + gravity feed-forward joint loop,
+    the implicit damping as Pinocchio's armature, semi-implicit Euler."""
+
+    def __init__(self, arm: SimulatedArm) -> None:
+        self.model, self.data = arm.model.pin_model, arm.model.pin_model.createData()
+        self.cmodel, self.cdata = arm.controller_model.pin_model, arm.controller_model.pin_model.createData()
+        self.tcp_frame = self.model.frames[arm.model.frame_id("tcp")]
+        self.kp, self.kd, self.ki = arm.kp, arm.kd, arm.ki
+        self.tau_max, self.q_min, self.q_max = arm.model.tau_max, arm.model.q_min, arm.model.q_max
+        self.qd_max, self.servo = arm.model.qd_max, arm.servo_params
+        self.q, self.qd, self.e = arm.q, np.zeros(6), np.zeros(6)
+        self.q_r, self.qd_r, self.start, self.goal, self.elapsed = arm.q, np.zeros(6), arm.q, arm.q, T
+
+    def command(self, q_cmd: np.ndarray) -> None:
+        s = min(self.elapsed / self.servo.time, 1.0)
+        self.start, self.goal, self.elapsed = self.start + s * (self.goal - self.start), q_cmd.copy(), 0.0
+
+    def step(self, h: float, wrench: np.ndarray) -> None:
+        p = self.servo
+        self.elapsed += h
+        q_i = self.start + min(self.elapsed / p.time, 1.0) * (self.goal - self.start)
+        qd_r = self.qd_r + h * p.gain * (q_i - (self.q_r + p.lookahead * self.qd_r))
+        self.qd_r = np.clip(qd_r, -self.qd_max, self.qd_max)
+        self.q_r = self.q_r + h * self.qd_r
+        bound = self.tau_max / self.ki
+        self.e = np.clip(self.e + h * (self.q_r - self.q), -bound, bound)
+        g = pin.computeGeneralizedGravity(self.cmodel, self.cdata, self.q)
+        tau = self.kp * (self.q_r - self.q) + self.kd * (self.qd_r - self.qd) + self.ki * self.e + g
+        tau = np.clip(tau, -self.tau_max, self.tau_max)
+        self.model.armature = np.where(np.abs(tau) >= self.tau_max, 0.0, h * self.kd)
+        pin.forwardKinematics(self.model, self.data, self.q)
+        j = self.tcp_frame.parentJoint
+        R = self.data.oMi[j].rotation
+        fext = pin.StdVec_Force()
+        for _ in range(self.model.njoints):
+            fext.append(pin.Force.Zero())
+        # [f; tau] at the tcp in arm_base axes -> the tcp joint's axes, the moment moved to its origin
+        fext[j] = pin.SE3(R.T, self.tcp_frame.placement.translation).act(pin.Force(wrench))
+        qdd = pin.aba(self.model, self.data, self.q, self.qd, tau, fext)
+        self.qd = self.qd + h * qdd
+        self.q = self.q + h * self.qd
+        stopped = (self.q < self.q_min) | (self.q > self.q_max)
+        self.q, self.qd = np.clip(self.q, self.q_min, self.q_max), np.where(stopped, 0.0, self.qd)
+
+
+def test_a_second_of_valve_turning_matches_the_pinocchio_reference():
+    """The arm grasping the valve at its rim in the world while a 125 Hz ramp turns the wrist: the valve's
+    contact wrench of every step is recorded, then a fresh SimulatedArm (the compiled core) and
+    `PinocchioReferenceArm` (Pinocchio's ABA) are stepped 1 s with the same commands and wrenches: their
+    joint trajectories agree to 1e-9 (they differ by round-off only)."""
+    from rig.world import World, valve_at_tcp
+
+    world = World(obj=valve_at_tcp(World()))
+    v = np.array([0.05, -0.05, 0.05, 0.1, -0.1, 0.8])
+    commands, wrenches = {}, []
+    for k in range(1000):
+        if k % 8 == 0:
+            commands[k] = UR3_HOME + v * k * H
+            world.arm.servo(commands[k], v)
+        world.step(H)
+        wrenches.append(world.arm.wrench_tcp.copy())
+    assert np.max(np.abs(np.array(wrenches)[:, :3])) > 1.0  # the valve pushed back (N)
+    assert world.obj.state.angle > 0.3  # and turned (rad)
+
+    arm = SimulatedArm()
+    reference = PinocchioReferenceArm(arm)
+    worst = 0.0
+    for k, wrench in enumerate(wrenches):
+        if k in commands:
+            arm.servo(commands[k], v)
+            reference.command(commands[k])
+        arm.step(H, wrench)
+        reference.step(H, wrench)
+        worst = max(worst, np.max(np.abs(arm.q - reference.q)), np.max(np.abs(arm.qd - reference.qd)) * H)
+    assert worst < 1e-9
+    np.testing.assert_allclose(arm.q, world.arm.q, atol=1e-12)  # the world's closed loop was the same arm
