@@ -30,17 +30,26 @@ from typing import Protocol
 import numpy as np
 
 from hil.frames import Pose, rotation_vector, skew
-from rig import vec3
+from rig import native, vec3
 from rig.arm.interface import Vec
 from rig.arm.model import GRIPPER_BODY_HEIGHT, GRIPPER_MASS, STANDARD_GRAVITY
 from rig.arm.sim import SimulatedArm
 from rig.camera.frames import CameraRig
-from rig.objects import CONTACT_THRESHOLD_N, GraspCoupling, Valve, ValveParams, WorldObject, _HingedBody
+from rig.objects import (
+    CONTACT_THRESHOLD_N,
+    GraspCoupling,
+    HingeState,
+    Pendulum,
+    Valve,
+    ValveParams,
+    WorldObject,
+    _HingedBody,
+)
 
 GRAVITY_WORLD = np.array([0.0, 0.0, -STANDARD_GRAVITY])
-_GRAVITY_WORLD = vec3.vec(GRAVITY_WORLD)
 NOMINAL_PLATFORM_POSE = Pose(np.array([0.0, 0.0, 1.196]))  # paper §3.1: 1.196 m above, parallel to the ground
 DEFAULT_ARM_MOUNT = Pose(np.zeros(3), np.diag([-1.0, -1.0, 1.0]))  # platform -> arm_base: yaw pi
+_PLATFORM_FIELDS = ((0, 3), (3, 12), (12, 15), (15, 18), (18, 21), (21, 24))  # p, R, v, w, a, alpha
 PLATFORM_HISTORY = 256  # sub-steps of platform poses kept for the cameras (0.256 s at 1 kHz)
 LEAD_TOLERANCE_S = 0.01  # a capture this far ahead of the world gets the latest pose
 
@@ -120,69 +129,58 @@ class FollowedPlatform:
     The platform top follows the latest target through a critically damped second-order filter of natural
     frequency ``bandwidth_hz`` (our model of the mechanical smoothing between the actuators' updates; it gives
     a continuous velocity and a bounded acceleration). Rotation: the error is the rotation vector
-    log(R_target R^T) (world axes); the orientation is advanced on SO(3) with exp.
+    log(R_target R^T) (world axes); the orientation is advanced on SO(3) with exp. One semi-implicit Euler
+    step per sample, in the compiled core (`rig.native.PlatformFilter`; the world's core steps the same
+    state within its span). ``state``: the filter's state array (rig.native's platform layout).
     """
 
     def __init__(self, initial: Pose = NOMINAL_PLATFORM_POSE, bandwidth_hz: float = 20.0) -> None:
         if not (np.isfinite(bandwidth_hz) and bandwidth_hz > 0.0):
             raise ValueError(f"bandwidth_hz must be > 0, got {bandwidth_hz}")
         self.omega = 2.0 * np.pi * bandwidth_hz
-        self.set_target(initial)
-        self._state: tuple[vec3.V3, vec3.M3, vec3.V3, vec3.V3, vec3.V3, vec3.V3] | None = None
-        # The state as Python floats (1 kHz; numpy's per-call cost dominates on 3-vectors).
-        self._p, self._R = vec3.vec(initial.position), vec3.mat(initial.rotation)
-        self._v: vec3.V3 = (0.0, 0.0, 0.0)
-        self._w: vec3.V3 = (0.0, 0.0, 0.0)
-        self._a: vec3.V3 = (0.0, 0.0, 0.0)
-        self._alpha: vec3.V3 = (0.0, 0.0, 0.0)
-        self._t: float | None = None
+        self.state = native.platform_state(initial.position, initial.rotation)
+        self._filter = native.PlatformFilter(self.state, self.omega)
+        self._target_pose: Pose | None = initial
+        self._floats: tuple[vec3.V3, vec3.M3, vec3.V3, vec3.V3, vec3.V3, vec3.V3] | None = None
+        self._floats_t = np.nan  # the state's time when _floats were made
 
     def set_target(self, pose: Pose) -> None:
         """A new platform pose set point (world -> platform)."""
-        self._target_pose: Pose | None = pose
-        self._target = (vec3.vec(pose.position), vec3.mat(pose.rotation))
+        self.set_target_floats(pose.position, pose.rotation.ravel())
+        self._target_pose = pose
 
-    def set_target_floats(self, position: vec3.V3, rotation: vec3.M3) -> None:
+    def set_target_floats(self, position: vec3.V3 | Vec, rotation: vec3.M3 | Vec) -> None:
         """`set_target` with the position and the row-major rotation as floats (the 1 kHz path)."""
         self._target_pose = None
-        self._target = (position, rotation)
+        t = native.PLATFORM_TARGET
+        self.state[t : t + 3] = position
+        self.state[t + 3 :] = rotation
 
     @property
     def target(self) -> Pose:
         """The current set point (world -> platform)."""
         if self._target_pose is None:
-            self._target_pose = vec3.pose(*self._target)
+            t = native.PLATFORM_TARGET
+            self._target_pose = Pose(self.state[t : t + 3].copy(), self.state[t + 3 :].reshape(3, 3).copy())
         return self._target_pose
 
     def sample(self, t: float) -> PlatformSample:
-        p, R, v, w, a, alpha = self.advance(t)
-        return PlatformSample(vec3.pose(p, R), np.array(v + w), np.array(a + alpha), (p, R, v, w, a, alpha))
+        self._filter.advance(t)
+        p, R, v, w, a, alpha = floats = self.floats()
+        return PlatformSample(vec3.pose(p, R), np.array(v + w), np.array(a + alpha), floats)
 
-    def advance(self, t: float) -> tuple[vec3.V3, vec3.M3, vec3.V3, vec3.V3, vec3.V3, vec3.V3]:
-        """`sample` as floats (p, R row-major, v, w, a, alpha), without making the PlatformSample."""
-        if self._t is not None and t > self._t:
-            h = t - self._t
-            wn = self.omega
-            k, c = wn * wn, 2.0 * wn
-            p_t, R_t = self._target
-            p, v, w = self._p, self._v, self._w
-            e = vec3.log3(vec3.mmt(R_t, self._R))
-            a = (
-                k * (p_t[0] - p[0]) - c * v[0],
-                k * (p_t[1] - p[1]) - c * v[1],
-                k * (p_t[2] - p[2]) - c * v[2],
-            )
-            alpha = (k * e[0] - c * w[0], k * e[1] - c * w[1], k * e[2] - c * w[2])
-            v = (v[0] + h * a[0], v[1] + h * a[1], v[2] + h * a[2])
-            w = (w[0] + h * alpha[0], w[1] + h * alpha[1], w[2] + h * alpha[2])
-            self._p = (p[0] + h * v[0], p[1] + h * v[1], p[2] + h * v[2])
-            self._R = vec3.mm(vec3.exp3((h * w[0], h * w[1], h * w[2])), self._R)
-            self._v, self._w, self._a, self._alpha = v, w, a, alpha
-            self._state = None
-        self._t = t if self._t is None else max(self._t, t)
-        if self._state is None:
-            self._state = (self._p, self._R, self._v, self._w, self._a, self._alpha)
-        return self._state
+    def advance(self, t: float) -> bool:
+        """Advance the filter to time t (s; non-decreasing); True if the state moved."""
+        return self._filter.advance(t)
+
+    def floats(self) -> tuple[vec3.V3, vec3.M3, vec3.V3, vec3.V3, vec3.V3, vec3.V3]:
+        """The state now as Python floats: (p, R row-major, v, w, a, alpha)."""
+        t = self.state[native.PLATFORM_T]
+        if self._floats is None or t != self._floats_t:
+            x = self.state.tolist()
+            self._floats = tuple(tuple(x[i:j]) for i, j in _PLATFORM_FIELDS)  # type: ignore[assignment]
+            self._floats_t = t
+        return self._floats
 
 
 # --- the sensors' truths ------------------------------------------------------------------------
@@ -226,6 +224,43 @@ class WorldState:
     contact: bool
 
 
+def _hinge_description(obj: WorldObject) -> Vec | None:
+    """A valve's or a pendulum's hinge for the core (rig.native.HINGE_DESCRIPTION floats: the hinge pose, its
+    local axis, the grasp point at angle 0, the weight of a point mass at the grasp point, inertia, Coulomb
+    and viscous friction, the end stops), or None for another object. The core turns the grasp frame by the
+    angle about the local axis (Rodrigues); checked against the object's own grasp_local at a test angle."""
+    if isinstance(obj, Valve):
+        weight = np.zeros(3)
+    elif isinstance(obj, Pendulum):
+        weight = obj.params.mass * obj.params.gravity
+    else:
+        return None
+    hinge = obj.hinge_pose()
+    axis = np.asarray(obj.hinge_axis_local, dtype=float)
+    p0, R0 = obj.grasp_local(0.0)
+    test = 0.7
+    p_l, R_l = obj.grasp_local(test)
+    turn = native.so3_exp(test * axis)
+    if not (np.allclose(R0, np.eye(3).ravel(), atol=1e-12) and np.allclose(turn.ravel(), R_l, atol=1e-12)
+            and np.allclose(turn @ p0, p_l, atol=1e-12)):  # fmt: skip
+        return None
+    limits = obj.limits
+    return np.concatenate(
+        [
+            hinge.position, hinge.rotation.ravel(), axis, p0, weight,
+            [obj.inertia, obj.coulomb, obj.viscous, limits is not None, *(limits or (0.0, 0.0))],
+        ]
+    )  # fmt: skip
+
+
+def _grasp_description(grasp: GraspCoupling) -> Vec:
+    """The grasp coupling for the core (rig.native.GRASP_DESCRIPTION floats: gains, the rest pose)."""
+    rest = grasp.rest
+    return np.concatenate(
+        [[grasp.k_lin, grasp.d_lin, grasp.k_rot, grasp.d_rot], rest.position, rest.rotation.ravel()]
+    )
+
+
 class World:
     """The simulated rig (see the module docstring).
 
@@ -261,78 +296,83 @@ class World:
         self.ft_load = ft_load if ft_load is not None else FtLoad()
         self.max_step = float(max_step)
         self._no_wrench = np.zeros(6)
-        self._mount = (vec3.vec(arm_mount.position), vec3.mat(arm_mount.rotation))
         self._base_pose: Pose | None = None
         self.t_ns = 0
         self.t = 0.0
         self._max_step_ns = max(1, int(round(self.max_step * 1e9)))
-        self._followed = isinstance(self.platform, FollowedPlatform)  # its floats, no PlatformSample per step
+        self._followed = isinstance(self.platform, FollowedPlatform)
         self._sample: PlatformSample | None = self.platform.sample(0.0)
-        self._platform_floats = self._sample.as_floats()
-        self._history: deque[tuple[float, vec3.V3, vec3.M3]] = deque(
-            [(0.0, *self._platform_floats[:2])], maxlen=PLATFORM_HISTORY
+        if isinstance(self.platform, FollowedPlatform):
+            self._platform_state = self.platform.state  # the core steps the platform's own state
+        else:
+            self._platform_state = np.zeros(native.PLATFORM_STATE)
+            self._set_platform_state(self._sample)
+        self._base_state = np.zeros(native.BASE_STATE)
+        self._hinge_state = np.zeros(3)
+        self._core = native.WorldCore(
+            self.arm.core,
+            (arm_mount.position, arm_mount.rotation),
+            GRAVITY_WORLD,
+            self.platform.omega if isinstance(self.platform, FollowedPlatform) else None,
+            self._platform_state,
+            self._base_state,
+            self._hinge_state,
         )
-        self._apply_base_motion()
+        self._core.base_motion()
+        self._native_key: tuple[object, ...] | None = None  # (obj, grasp, hinge pose) the core was given
+        self._native = False  # the core runs the sub-steps (set by _native_ready)
+        p0 = self._platform_state.tolist()
+        self._history: deque[tuple[float, vec3.V3, vec3.M3]] = deque(
+            [(0.0, tuple(p0[0:3]), tuple(p0[3:12]))], maxlen=PLATFORM_HISTORY
+        )
         self.grasp: GraspCoupling | None = None
         if obj is not None and grasped:
             self.attach(grasp)
 
     # --- physics ---------------------------------------------------------------------------------
 
-    def _apply_base_motion(self) -> None:
-        """arm_base pose and velocity in the world from the platform sample; the arm's effective gravity.
-        On Python floats (the 1 kHz path); `base_pose` and `base_velocity` are made when asked."""
-        p_p, R_p, v_p, w, acc, alpha = self._platform_floats
-        p_m, R_m = self._mount
-        r = vec3.mv(R_p, p_m)  # platform origin -> arm_base origin, world axes
-        wr = vec3.cross(w, r)
-        self._base = (vec3.add(p_p, r), vec3.mm(R_p, R_m), vec3.add(v_p, wr), tuple(w))
-        self._base_pose = None
-        self._base_moving = any(self._base[2]) or any(self._base[3])
-        a_base = vec3.add(vec3.add(acc, vec3.cross(alpha, r)), vec3.cross(w, wr))
-        self.arm.set_base_gravity(vec3.mtv(self._base[1], vec3.sub(_GRAVITY_WORLD, a_base)))
+    def _set_platform_state(self, sample: PlatformSample) -> None:
+        """A (fixed or given) platform's sample into the core's platform state."""
+        p, R, v, w, a, alpha = sample.as_floats()
+        self._platform_state[: native.PLATFORM_T] = p + R + tuple(v) + tuple(w) + tuple(a) + tuple(alpha)
 
     @property
     def base_pose(self) -> Pose:
         """world -> arm_base now."""
         if self._base_pose is None:
-            self._base_pose = vec3.pose(self._base[0], self._base[1])
+            b = self._base_state
+            self._base_pose = Pose(b[0:3].copy(), b[3:12].reshape(3, 3).copy())
         return self._base_pose
 
     @property
     def base_velocity(self) -> Vec:
         """arm_base's twist [v; w] now, world axes at its origin."""
-        return np.array(self._base[2] + self._base[3])
-
-    def _tcp_floats(self) -> tuple[vec3.V3, vec3.M3, vec3.V3, vec3.V3]:
-        """world -> tcp (p, R row-major) and its twist (v, w) in world axes, as floats."""
-        p_B, R_B, v_B, w_B = self._base
-        p_base, R_base, v_base, w_base = self.arm.tcp_motion_floats()
-        p = vec3.add(vec3.mv(R_B, p_base), p_B)
-        v = vec3.mv(R_B, v_base)
-        w = vec3.mv(R_B, w_base)
-        if self._base_moving:
-            v = vec3.add(vec3.add(v, v_B), vec3.cross(w_B, vec3.sub(p, p_B)))
-            w = vec3.add(w, w_B)
-        return p, vec3.mm(R_B, R_base), v, w
+        return self._base_state[12:18].copy()
 
     def tcp_in_world(self) -> tuple[Pose, Vec]:
         """world -> tcp, and the tcp twist [v; w] in world axes (the arm's own motion plus the base's)."""
-        p, R, v, w = self._tcp_floats()
-        return vec3.pose(p, R), np.array(v + w)
+        m = self._core.tcp()
+        return Pose(m[0:3], m[3:12].reshape(3, 3)), m[12:18]
+
+    def _native_ready(self) -> bool:
+        """Whether the core can run the sub-steps (a fixed or followed platform; no object, or a valve or a
+        pendulum), the object and the grasp handed to it when they changed."""
+        obj, grasp = self.obj, self.grasp
+        hinge = obj.hinge_pose() if isinstance(obj, _HingedBody) else None
+        key = self._native_key
+        if key is None or key[0] is not obj or key[1] is not grasp or key[2] is not hinge:
+            self._native_key = (obj, grasp, hinge)
+            platform_ok = isinstance(self.platform, FixedPlatform | FollowedPlatform)
+            description = None if obj is None else _hinge_description(obj)
+            self._native = platform_ok and (obj is None or description is not None)
+            if self._native:
+                self._core.set_object(description, None if grasp is None else _grasp_description(grasp))
+        return self._native
 
     def _substep(self, h: float, end_ns: int) -> None:
+        """One sub-step on the objects' Python interfaces (a given platform trajectory, another object)."""
         wrench_base = None
-        if self.grasp is not None and isinstance(self.obj, _HingedBody):  # the fast path, on floats
-            p_t, R_t, v_t, w_t = self._tcp_floats()
-            p_g, R_g, _, _ = self.obj.grasp_frame()
-            v_g, w_g = self.obj.grasp_twist_floats()
-            f, tau, lever = self.grasp.wrench_floats(p_t, R_t, v_t, w_t, p_g, R_g, v_g, w_g)
-            R_B = self._base[1]
-            wrench_base = np.array(vec3.mtv(R_B, f) + vec3.mtv(R_B, tau))
-            np.negative(wrench_base, out=wrench_base)  # on the tcp: -[f; tau], in arm_base axes
-            self.obj.step_floats(h, f + vec3.add(tau, vec3.cross(lever, f)))
-        elif self.grasp is not None:
+        if self.grasp is not None:
             tcp, tcp_twist = self.tcp_in_world()
             coupling = self.grasp.wrench(tcp, tcp_twist, self.obj.grasp_pose(), self.obj.grasp_twist())
             R_t = self.base_pose.rotation.T
@@ -344,24 +384,48 @@ class World:
         self.arm.step(h, wrench_base)
         self.t_ns = end_ns
         self.t = end_ns * 1e-9
-        if self._followed:
-            floats = self.platform.advance(self.t)
-            if floats is not self._platform_floats:
-                self._sample, self._platform_floats = None, floats
-                self._apply_base_motion()
+        if isinstance(self.platform, FollowedPlatform):
+            if self.platform.advance(self.t):
+                self._sample = None
+                self._core.base_motion()
+                self._base_pose = None
         else:
             sample = self.platform.sample(self.t)
             if sample is not self._sample:  # a fixed platform returns the same sample: nothing to update
-                self._sample, self._platform_floats = sample, sample.as_floats()
-                self._apply_base_motion()
-        self._history.append((self.t, self._platform_floats[0], self._platform_floats[1]))
+                self._sample = sample
+                self._set_platform_state(sample)
+                self._core.base_motion()
+                self._base_pose = None
+        p = self._platform_state.tolist()
+        self._history.append((self.t, tuple(p[0:3]), tuple(p[3:12])))
+
+    def _native_span(self, span: int, n: int) -> None:
+        """n sub-steps over span ns in the compiled core, then the Python objects brought up to date."""
+        obj, start = self.obj, self.t_ns
+        if obj is not None:
+            self._hinge_state[:2] = (obj.state.angle, obj.state.rate)
+        rows = self._core.advance(start, span, n)
+        if obj is not None:
+            angle, rate, stuck = self._hinge_state.tolist()
+            obj.state = HingeState(angle, rate, stuck != 0.0)
+        ends = [start + (span * k) // n for k in range(n + 1)]
+        self.arm.stepped_by_core(
+            [(ends[k] - ends[k - 1]) * 1e-9 for k in range(1, n + 1)], self.grasp is not None
+        )
+        self.t_ns = ends[-1]
+        self.t = self.t_ns * 1e-9
+        if self._followed:
+            self._sample = None
+            self._base_pose = None
+        for row in rows:
+            self._history.append((row[0], tuple(row[1:4]), tuple(row[4:13])))
 
     @property
     def _platform(self) -> PlatformSample:
-        """The platform's sample now (made from the floats when asked)."""
+        """The platform's sample now (made from the state when asked)."""
         if self._sample is None:
-            p, R, v, w, a, alpha = self._platform_floats
-            self._sample = PlatformSample(vec3.pose(p, R), np.array(v + w), np.array(a + alpha))
+            x = self._platform_state.tolist()
+            self._sample = PlatformSample(vec3.pose(x[0:3], x[3:12]), np.array(x[12:18]), np.array(x[18:24]))
         return self._sample
 
     def step(self, dt: float) -> None:
@@ -372,17 +436,22 @@ class World:
 
     def advance_to(self, t_ns: int) -> None:
         """Advance to the integer time t_ns in ceil(span / max_step) sub-steps whose ends are rounded to the
-        nanosecond (no float time accumulates). FloatingPointError if the arm's state stops being finite
-        (a diverged simulation is reported, never carried on)."""
+        nanosecond (no float time accumulates): in one call of the compiled core for a fixed or followed
+        platform with no object or a valve or pendulum (`rig.native.WorldCore`), else on the objects'
+        Python interfaces. FloatingPointError if the arm's state stops being finite (a diverged simulation
+        is reported, never carried on)."""
         span = int(t_ns) - self.t_ns
         if span <= 0:
             raise ValueError(f"t_ns must be after the world's time {self.t_ns} ns, got {t_ns}")
         n = -(-span // self._max_step_ns)
-        start = self.t_ns
-        for k in range(1, n + 1):
-            end = start + (span * k) // n
-            self._substep((end - self.t_ns) * 1e-9, end)
-        if not (np.isfinite(self.arm.q).all() and np.isfinite(self.arm.qd).all()):
+        if self._native_ready():
+            self._native_span(span, n)
+        else:
+            start = self.t_ns
+            for k in range(1, n + 1):
+                end = start + (span * k) // n
+                self._substep((end - self.t_ns) * 1e-9, end)
+        if not self.arm.is_finite():
             raise FloatingPointError(f"world physics diverged at t = {self.t:.6f} s: q = {self.arm.q}")
 
     def attach(self, grasp: GraspCoupling | None = None) -> None:

@@ -195,13 +195,10 @@ class SimulatedArm:
         self._q, self._qd, self._qdd, self._tau = q0.copy(), np.zeros(6), np.zeros(6), np.zeros(6)
         self._error_integral = np.zeros(6)
         self._g = GRAVITY_AT_REST.copy()
-        self._g_floats = tuple(self._g.tolist())
         self._model_gravity: tuple[float, ...] | None = None  # what the Pinocchio plant model holds
         self._no_wrench = np.zeros(6)
         self.wrench_tcp = self._no_wrench
         self._wrench_arg: Vec | None = None
-        self._wrench = np.zeros(6)  # the core's copy of the wrench
-        self._wrench_ptr = self._wrench.ctypes.data
         self.qd_cmd = np.zeros(6)
         loop = self.joint_loop
         flags = (
@@ -237,6 +234,7 @@ class SimulatedArm:
                 self._g,
             ),
         )
+        self._wrench = self._core.wrench  # the core's copy of the contact wrench
         self._connected = True
 
     # --- the state (copies: the core updates its arrays in place) -------------------------------------------
@@ -303,11 +301,9 @@ class SimulatedArm:
     def set_base_gravity(self, g_base: Vec | tuple[float, float, float]) -> None:
         """The effective gravity in arm_base axes: R_wb^T (g - a_b) for a base accelerating at a_b (world)."""
         g = tuple(g_base.tolist()) if isinstance(g_base, np.ndarray) else tuple(map(float, g_base))
-        if g != self._g_floats:
-            if len(g) != 3 or not math.isfinite(g[0] + g[1] + g[2]):
-                raise ValueError(f"g_base must be a finite 3-vector, got {g_base}")
-            self._g_floats = g
-            self._g[:] = g
+        if len(g) != 3 or not math.isfinite(g[0] + g[1] + g[2]):
+            raise ValueError(f"g_base must be a finite 3-vector, got {g_base}")
+        self._g[:] = g
 
     def step(self, h: float, wrench_tcp: Vec | None = None) -> None:
         """Advance by h seconds under the environment's wrench on the tcp ([f; tau], arm_base axes).
@@ -321,13 +317,32 @@ class SimulatedArm:
         """
         if wrench_tcp is None:
             self.wrench_tcp, self._wrench_arg = self._no_wrench, None
-            self._core.step(h, None)
+            self._core.step(h, False)
         else:
             w = np.asarray(wrench_tcp, dtype=float)
             self._wrench[:] = w
             self.wrench_tcp = self._wrench_arg = w
-            self._core.step(h, self._wrench_ptr)
+            self._core.step(h, True)
         self.t += h
+
+    @property
+    def core(self) -> native.ArmCore:
+        """The compiled core stepping this arm (rig.native.WorldCore steps it within the world's span)."""
+        return self._core
+
+    def stepped_by_core(self, steps: list[float], contact: bool) -> None:
+        """The world's core (rig.native.WorldCore) has stepped the arm by ``steps`` (s), the last under the
+        contact wrench it left in the core's wrench buffer (``contact``) or none: the time and the wrench."""
+        for h in steps:
+            self.t += h
+        if contact:
+            self.wrench_tcp = self._wrench_arg = self._wrench.copy()
+        else:
+            self.wrench_tcp, self._wrench_arg = self._no_wrench, None
+
+    def is_finite(self) -> bool:
+        """True while the joint state is finite (a diverged simulation is not)."""
+        return math.isfinite(sum(self._q.tolist()) + sum(self._qd.tolist()))
 
     def base_wrench(self) -> Vec:
         """f_b of paper eq. (14) now: the wrench the arm applies on its base, arm_base axes at its origin.
@@ -335,9 +350,10 @@ class SimulatedArm:
         From RNEA (`ArmModel.base_wrench`) with the joint state, the last joint acceleration, the contact
         wrench and the effective gravity (so the base's linear acceleration is included).
         """
-        if self._model_gravity != self._g_floats:
+        g = tuple(self._g.tolist())
+        if self._model_gravity != g:
             self.model.set_gravity(self._g)
-            self._model_gravity = self._g_floats
+            self._model_gravity = g
         return self.model.base_wrench(self._q, self._qd, self._qdd, self._wrench_arg)
 
     def tcp_pose(self) -> Pose:
@@ -347,11 +363,3 @@ class SimulatedArm:
     def tcp_twist(self) -> Vec:
         """tcp twist [v; w] relative to arm_base, arm_base axes at the tcp (J(q) qd)."""
         return self.model.jacobian(self._q, "tcp") @ self._qd
-
-    def tcp_motion_floats(
-        self,
-    ) -> tuple[tuple[float, ...], tuple[float, ...], tuple[float, ...], tuple[float, ...]]:
-        """(position, rotation row-major, v, w) of the tcp in arm_base as Python floats, the twist as
-        `tcp_twist` (LOCAL_WORLD_ALIGNED), from the compiled core (the world's 1 kHz path)."""
-        m = self._core.tcp_motion().tolist()
-        return tuple(m[:3]), tuple(m[3:12]), tuple(m[12:15]), tuple(m[15:])

@@ -1,10 +1,12 @@
-"""The compiled core of the simulated world's 1 kHz step (arm_core.c), and its ctypes binding.
+"""The compiled core of the simulated world's 1 kHz step (arm_core.c, world_core.c), and its ctypes binding.
 
 `Chain` is a serial chain of revolute joints read from a Pinocchio model (its joint placements, axes and
 inertias; the C code knows no robot), with Featherstone's RNEA, CRBA and forward dynamics (CRBA, RNEA's bias
 forces and a Cholesky solve, with a joint armature and external forces) and a frame's pose and velocity.
 `servoj_update` is servoJ's reference (rig.arm.sim.ServoJTracker) and `ArmCore` one step of the simulated
-arm (rig.arm.sim.SimulatedArm.step) on state arrays its owner holds.
+arm (rig.arm.sim.SimulatedArm.step) on state arrays its owner holds. `PlatformFilter` is the followed
+platform's filter (rig.world.FollowedPlatform) and `WorldCore` the world's sub-steps (rig.world.World) for
+a fixed or followed platform and a hinged object, grasped or not, or none.
 
 The library is compiled at first use with the system C compiler (``$CC``, default ``gcc``; -O2, no fused
 multiply-adds) into the user cache directory (``platformdirs.user_cache_dir("vms-hil")/native``, or
@@ -29,11 +31,18 @@ from numpy.typing import NDArray
 from hil.errors import BadInputError
 
 NATIVE_DIR_ENV = "VMS_HIL_NATIVE_DIR"
-SOURCE = Path(__file__).with_name("arm_core.c")
+_HERE = Path(__file__).parent
+SOURCES = (_HERE / "arm_core.c", _HERE / "world_core.c")
+HEADERS = (_HERE / "core.h",)
 MAX_DOF = 12  # arm_core.c's MAX_DOF
 TRACKER_MISC = 3  # servoj_update's state after q_r, qd_r, start, goal: elapsed, stopping, deceleration
 # arm_new's flags
 LOOP_ENABLED, LOOP_INTEGRAL, LOOP_FEEDFORWARD = 1, 2, 4
+# world_core.c's layouts: the platform's state (p, R, v, w, a, alpha, t, the target's p and R), the base's
+# state (p, R, v, w, moving), the hinge's description and a history row (t, the platform's p and R)
+PLATFORM_STATE, PLATFORM_T, PLATFORM_TARGET = 37, 24, 25
+BASE_STATE = 19
+HINGE_DESCRIPTION, GRASP_DESCRIPTION, HISTORY_ROW = 27, 16, 13
 
 Vec = NDArray[np.float64]
 _P = ctypes.c_void_p
@@ -51,7 +60,15 @@ _SIGNATURES: dict[str, tuple[type | None, list[type]]] = {
     "arm_free": (None, [_P]),
     "arm_bind": (None, [_P, _P, _P, _P, _P, _P, _P, _P]),
     "arm_step": (None, [_P, _D, _P]),
-    "arm_tcp_motion": (None, [_P, _P]),
+    "so3_log": (None, [_P, _P]),
+    "so3_exp": (None, [_P, _P]),
+    "platform_follow": (_I, [_P, _D, _D]),
+    "world_new": (_P, [_P, _P, _P, _P, _P, _I, _D, _P, _P, _P]),
+    "world_free": (None, [_P]),
+    "world_set_object": (None, [_P, _I, _P, _I, _P]),
+    "world_tcp": (None, [_P, _P]),
+    "world_base_motion": (None, [_P]),
+    "world_advance": (None, [_P, ctypes.c_int64, ctypes.c_int64, _I, _P]),
 }
 _library: ctypes.CDLL | None = None
 
@@ -69,36 +86,37 @@ def _cache_dir() -> str:
 
 
 def source_digest() -> str:
-    """A digest of the C source and of this builder (their change rebuilds the library)."""
-    h = hashlib.sha256(SOURCE.read_bytes())
-    h.update(Path(__file__).read_bytes())
+    """A digest of the C sources and of this builder (their change rebuilds the library)."""
+    h = hashlib.sha256()
+    for path in (*SOURCES, *HEADERS, Path(__file__)):
+        h.update(path.read_bytes())
     return h.hexdigest()[:12]
 
 
 def _compile_command(cc: str, output: Path) -> list[str]:
     return [
         cc, "-std=c99", "-O2", "-ffp-contract=off", "-fPIC", "-shared", "-Wall", "-Wextra",
-        str(SOURCE), "-o", str(output), "-lm",
+        *map(str, SOURCES), "-o", str(output), "-lm",
     ]  # fmt: skip
 
 
 def ensure_built() -> Path:
     """The path of the compiled core, compiled first if there is none for the current source."""
-    library = build_dir() / f"arm_core-{source_digest()}.so"
+    library = build_dir() / f"core-{source_digest()}.so"
     if library.is_file():
         return library
     cc = os.environ.get("CC", "gcc")
     if shutil.which(cc) is None:
         raise BadInputError(
-            f"no C compiler found: '{cc}' is not on PATH. The simulated world's core (rig/native/arm_core.c) "
+            f"no C compiler found: '{cc}' is not on PATH. The simulated world's core (rig/native/*.c) "
             "is compiled at first use: install gcc (e.g. `apt-get install gcc`), or set CC to a C compiler."
         )
     library.parent.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory(prefix="arm_core-", dir=library.parent) as tmp:
+    with tempfile.TemporaryDirectory(prefix="core-", dir=library.parent) as tmp:
         built = Path(tmp) / library.name
         result = subprocess.run(_compile_command(cc, built), capture_output=True, text=True, timeout=120)
         if result.returncode != 0:
-            raise BadInputError(f"compiling {SOURCE.name} failed:\n{result.stderr.strip()}")
+            raise BadInputError(f"compiling rig/native failed:\n{result.stderr.strip()}")
         built.replace(library)  # atomic: a concurrent process never loads a half-written library
     return library
 
@@ -279,6 +297,9 @@ class ArmCore:
             if array.dtype != np.float64 or array.shape != (size,) or not array.flags.c_contiguous:
                 raise ValueError("state arrays must be C-contiguous float64 of the documented sizes")
         self._state = state
+        self.gravity = state[6]
+        self.wrench = np.zeros(6)  # the contact wrench of a step ([f; tau], base axes at the tcp)
+        self.wrench_address = _pointer(self.wrench)
         tcp_floats = np.concatenate([np.asarray(tcp.rotation).ravel(), tcp.translation])
         handle = self._lib.arm_new(
             plant.handle, controller.handle, flags,
@@ -291,9 +312,6 @@ class ArmCore:
         self.handle = handle
         self._lib.arm_bind(handle, *(_pointer(a) for a in state))
         self._step = self._lib.arm_step
-        self._tcp_motion = self._lib.arm_tcp_motion
-        self._motion = np.empty(18)
-        self._motion_ptr = _pointer(self._motion)
 
     def __del__(self) -> None:
         handle = getattr(self, "handle", None)
@@ -301,12 +319,118 @@ class ArmCore:
             self._lib.arm_free(handle)
             self.handle = None
 
-    def step(self, h: float, wrench: int | None) -> None:
-        """One step of h seconds; wrench: the address of a [f; tau] float64 array (base axes at the tcp)
-        the caller keeps alive, or None. A non-finite state stays non-finite (the owner checks)."""
-        self._step(self.handle, h, wrench)
+    def step(self, h: float, wrench: bool) -> None:
+        """One step of h seconds under the contact wrench in `wrench` (if ``wrench``) or none. A non-finite
+        state stays non-finite (the owner checks)."""
+        self._step(self.handle, h, self.wrench_address if wrench else None)
 
-    def tcp_motion(self) -> Vec:
-        """The tcp's p (3), R (9, row-major), v (3), w (3) in the base now: a view refilled by each call."""
-        self._tcp_motion(self.handle, self._motion_ptr)
-        return self._motion
+
+def so3_log(R: Vec) -> Vec:
+    """The core's SO(3) log map (rig.vec3.log3) of a 3x3 rotation: the rotation vector."""
+    out = np.empty(3)
+    library().so3_log(_pointer(_doubles(R, (3, 3))), _pointer(out))
+    return out
+
+
+def so3_exp(w: Vec) -> Vec:
+    """The core's SO(3) exp map (rig.vec3.exp3) of a rotation vector: a 3x3 rotation."""
+    out = np.empty((3, 3))
+    library().so3_exp(_pointer(_doubles(w, (3,))), _pointer(out))
+    return out
+
+
+def platform_state(position: Vec, rotation: Vec) -> Vec:
+    """A platform state (world_core.c's layout) at rest at a pose, before its first sample (t = NaN), its
+    target the same pose."""
+    state = np.zeros(PLATFORM_STATE)
+    state[0:3], state[3:12] = position, np.asarray(rotation).ravel()
+    state[PLATFORM_T] = np.nan
+    state[PLATFORM_TARGET : PLATFORM_TARGET + 3], state[PLATFORM_TARGET + 3 :] = state[0:3], state[3:12]
+    return state
+
+
+class PlatformFilter:
+    """rig.world.FollowedPlatform's filter in C on a platform state array its owner keeps (`platform_state`):
+    a critically damped second-order filter of natural frequency omega towards the state's target."""
+
+    def __init__(self, state: Vec, omega: float) -> None:
+        if state.dtype != np.float64 or state.shape != (PLATFORM_STATE,) or not state.flags.c_contiguous:
+            raise ValueError(f"state must be a C-contiguous float64 array of {PLATFORM_STATE}")
+        self.state, self.omega = state, float(omega)
+        self._address = _pointer(state)
+        self._follow = library().platform_follow
+
+    def advance(self, t: float) -> bool:
+        """Advance the state to time t (s); True if it moved (t after the state's time)."""
+        return bool(self._follow(self._address, self.omega, t))
+
+
+class WorldCore:
+    """rig.world.World's sub-steps in C: the arm (`ArmCore`), the platform fixed or followed (its state
+    array, `platform_state`'s layout), the arm's base (a BASE_STATE array) and a hinged object (its state:
+    angle, rate, stuck), all arrays the owner keeps."""
+
+    def __init__(
+        self,
+        arm: ArmCore,
+        mount: tuple[Vec, Vec],
+        g_world: Vec,
+        followed_omega: float | None,
+        platform: Vec,
+        base: Vec,
+        hinge_state: Vec,
+    ) -> None:
+        for array, size in ((platform, PLATFORM_STATE), (base, BASE_STATE), (hinge_state, 3)):
+            if array.dtype != np.float64 or array.shape != (size,) or not array.flags.c_contiguous:
+                raise ValueError("state arrays must be C-contiguous float64 of the documented sizes")
+        self._lib = arm._lib
+        self._arrays = (arm, platform, base, hinge_state)  # the core points at them
+        mount_floats = _doubles(np.concatenate([mount[0], np.asarray(mount[1]).ravel()]))
+        handle = self._lib.world_new(
+            arm.handle, _pointer(arm.gravity), arm.wrench_address, _pointer(mount_floats),
+            _pointer(_doubles(g_world, (3,))), followed_omega is not None,
+            0.0 if followed_omega is None else followed_omega,
+            _pointer(platform), _pointer(base), _pointer(hinge_state),
+        )  # fmt: skip
+        if not handle:
+            raise MemoryError("world_new")
+        self.handle = handle
+        self._reserve(8)
+        self._advance = self._lib.world_advance
+
+    def __del__(self) -> None:
+        handle = getattr(self, "handle", None)
+        if handle:
+            self._lib.world_free(handle)
+            self.handle = None
+
+    def set_object(self, hinge: Vec | None, grasp: Vec | None) -> None:
+        """The object: a hinge description (HINGE_DESCRIPTION floats, see world_core.c's world_set_object) or
+        None, held by a grasp (GRASP_DESCRIPTION floats) or not (None)."""
+        h = None if hinge is None else _doubles(hinge, (HINGE_DESCRIPTION,))
+        g = None if grasp is None else _doubles(grasp, (GRASP_DESCRIPTION,))
+        self._lib.world_set_object(
+            self.handle, h is not None, None if h is None else _pointer(h), g is not None,
+            None if g is None else _pointer(g),
+        )  # fmt: skip
+
+    def base_motion(self) -> None:
+        """The base's motion and the arm's effective gravity from the platform's state now."""
+        self._lib.world_base_motion(self.handle)
+
+    def tcp(self) -> Vec:
+        """The tcp in the world now: p (3), R (9, row-major), v (3), w (3)."""
+        out = np.empty(18)
+        self._lib.world_tcp(self.handle, _pointer(out))
+        return out
+
+    def _reserve(self, n: int) -> None:
+        self._history = np.empty((n, HISTORY_ROW))
+        self._history_address = _pointer(self._history)
+
+    def advance(self, t0_ns: int, span_ns: int, n: int) -> list[list[float]]:
+        """n sub-steps from t0_ns over span_ns; the platform's history rows (n of HISTORY_ROW: t, p, R)."""
+        if self._history.shape[0] < n:
+            self._reserve(n)
+        self._advance(self.handle, t0_ns, span_ns, n, self._history_address)
+        return self._history[:n].tolist()

@@ -15,7 +15,7 @@
 #include <stdlib.h>
 #include <string.h>
 
-#define MAX_DOF 12
+#include "core.h"
 
 typedef struct {
     double R[9];
@@ -31,43 +31,6 @@ typedef struct {
     double h[MAX_DOF][3];        /* first moment of mass, mass * com, joint frame */
     double inertia[MAX_DOF][9];  /* rotational inertia about the joint origin, joint frame */
 } chain_t;
-
-/* --- 3-vector algebra ----------------------------------------------------------------------------------- */
-
-static void cross(const double a[3], const double b[3], double out[3]) {
-    double x = a[1] * b[2] - a[2] * b[1], y = a[2] * b[0] - a[0] * b[2], z = a[0] * b[1] - a[1] * b[0];
-    out[0] = x;
-    out[1] = y;
-    out[2] = z;
-}
-
-static void mv(const double R[9], const double x[3], double out[3]) { /* R x */
-    double a = R[0] * x[0] + R[1] * x[1] + R[2] * x[2];
-    double b = R[3] * x[0] + R[4] * x[1] + R[5] * x[2];
-    double c = R[6] * x[0] + R[7] * x[1] + R[8] * x[2];
-    out[0] = a;
-    out[1] = b;
-    out[2] = c;
-}
-
-static void mtv(const double R[9], const double x[3], double out[3]) { /* R^T x */
-    double a = R[0] * x[0] + R[3] * x[1] + R[6] * x[2];
-    double b = R[1] * x[0] + R[4] * x[1] + R[7] * x[2];
-    double c = R[2] * x[0] + R[5] * x[1] + R[8] * x[2];
-    out[0] = a;
-    out[1] = b;
-    out[2] = c;
-}
-
-static void mm(const double A[9], const double B[9], double out[9]) { /* A B */
-    double C[9];
-    for (int i = 0; i < 3; ++i)
-        for (int j = 0; j < 3; ++j)
-            C[3 * i + j] = A[3 * i] * B[j] + A[3 * i + 1] * B[3 + j] + A[3 * i + 2] * B[6 + j];
-    memcpy(out, C, sizeof C);
-}
-
-static double dot(const double a[3], const double b[3]) { return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]; }
 
 /* --- spatial algebra (6-vectors [linear; angular]) ------------------------------------------------------- */
 
@@ -417,7 +380,7 @@ void servoj_update(int n, const double *servo, const double *qd_max, double *sta
 
 enum { LOOP_ENABLED = 1, LOOP_INTEGRAL = 2, LOOP_FEEDFORWARD = 4 };
 
-typedef struct {
+struct arm {
     const chain_t *plant, *controller; /* kept alive by the Python owner */
     int n, flags, tcp_joint;
     placement_t tcp; /* tcp joint frame -> tcp */
@@ -427,7 +390,7 @@ typedef struct {
     double controller_gravity[3];    /* the controller model's gravity (installation, base at rest) */
     /* the state, Python-owned arrays bound by arm_bind */
     double *q, *qd, *qdd, *tau, *integral, *tracker, *gravity;
-} arm_t;
+};
 
 /* gains: kp, kd, ki (n each); limits: tau_max, integral_bound, q_min, q_max, qd_max (n each); servo: time,
  * gain, lookahead; tcp: joint index, then R (9), p (3) of the tcp in that joint's frame. */

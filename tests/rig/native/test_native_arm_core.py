@@ -143,9 +143,9 @@ def test_a_missing_compiler_is_one_clear_error(monkeypatch, tmp_path):
 
 
 def test_the_library_is_built_into_the_cache_named_by_its_source_digest(monkeypatch, tmp_path):
-    """A fresh cache gets arm_core-<digest>.so compiled with gcc; a second call reuses it."""
+    """A fresh cache gets core-<digest>.so compiled with gcc; a second call reuses it."""
     monkeypatch.setenv(native.NATIVE_DIR_ENV, str(tmp_path))
     path = native.ensure_built()
-    assert path == tmp_path / f"arm_core-{native.source_digest()}.so" and path.is_file()
+    assert path == tmp_path / f"core-{native.source_digest()}.so" and path.is_file()
     mtime = path.stat().st_mtime_ns
     assert native.ensure_built() == path and path.stat().st_mtime_ns == mtime

@@ -1,0 +1,51 @@
+/* What the compiled core's two parts share (arm_core.c: the arm; world_core.c: the world around it):
+ * 3-vector and row-major 3x3 algebra, and the arm's entry points the world calls. */
+#ifndef VMS_HIL_CORE_H
+#define VMS_HIL_CORE_H
+
+#include <string.h>
+
+#define MAX_DOF 12
+
+/* --- 3-vector algebra ----------------------------------------------------------------------------------- */
+
+static inline void cross(const double a[3], const double b[3], double out[3]) {
+    double x = a[1] * b[2] - a[2] * b[1], y = a[2] * b[0] - a[0] * b[2], z = a[0] * b[1] - a[1] * b[0];
+    out[0] = x;
+    out[1] = y;
+    out[2] = z;
+}
+
+static inline void mv(const double R[9], const double x[3], double out[3]) { /* R x */
+    double a = R[0] * x[0] + R[1] * x[1] + R[2] * x[2];
+    double b = R[3] * x[0] + R[4] * x[1] + R[5] * x[2];
+    double c = R[6] * x[0] + R[7] * x[1] + R[8] * x[2];
+    out[0] = a;
+    out[1] = b;
+    out[2] = c;
+}
+
+static inline void mtv(const double R[9], const double x[3], double out[3]) { /* R^T x */
+    double a = R[0] * x[0] + R[3] * x[1] + R[6] * x[2];
+    double b = R[1] * x[0] + R[4] * x[1] + R[7] * x[2];
+    double c = R[2] * x[0] + R[5] * x[1] + R[8] * x[2];
+    out[0] = a;
+    out[1] = b;
+    out[2] = c;
+}
+
+static inline void mm(const double A[9], const double B[9], double out[9]) { /* A B */
+    double C[9];
+    for (int i = 0; i < 3; ++i)
+        for (int j = 0; j < 3; ++j)
+            C[3 * i + j] = A[3 * i] * B[j] + A[3 * i + 1] * B[3 + j] + A[3 * i + 2] * B[6 + j];
+    memcpy(out, C, sizeof C);
+}
+
+static inline double dot(const double a[3], const double b[3]) { return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]; }
+
+typedef struct arm arm_t;
+void arm_step(arm_t *a, double h, const double *wrench);
+void arm_tcp_motion(const arm_t *a, double *out);
+
+#endif

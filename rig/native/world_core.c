@@ -1,0 +1,340 @@
+/* The simulated world's sub-steps (rig.world.World.advance_to) in C, for the world of the tasks: the platform
+ * fixed or following its set point (rig.world.FollowedPlatform), the arm (arm_core.c) and a hinged object
+ * (rig.objects: the valve, the pendulum) held by the grasp coupling (rig.objects.GraspCoupling).
+ *
+ * Each function mirrors the Python function named in its comment, operation for operation, so that both
+ * give the same results to round-off. Frames and conventions are rig.world's: poses world -> frame as
+ * (p, R row-major), twists [v; w] in world axes, wrenches [f; tau].
+ */
+#include <math.h>
+#include <stdint.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "core.h"
+
+#ifndef M_PI
+#define M_PI 3.14159265358979323846 /* math.pi */
+#endif
+
+/* --- SO(3) ------------------------------------------------------------------------------------------------ */
+
+static void mmt(const double A[9], const double B[9], double out[9]) { /* A B^T */
+    double C[9];
+    for (int i = 0; i < 3; ++i)
+        for (int j = 0; j < 3; ++j)
+            C[3 * i + j] = A[3 * i] * B[3 * j] + A[3 * i + 1] * B[3 * j + 1] + A[3 * i + 2] * B[3 * j + 2];
+    memcpy(out, C, sizeof C);
+}
+
+/* The rotation vector of R (rig.vec3.log3, with hil.frames.rotation_vector's branch near a half turn). */
+void so3_log(const double R[9], double out[3]) {
+    double cos_angle = (R[0] + R[4] + R[8] - 1.0) / 2.0;
+    cos_angle = cos_angle > 1.0 ? 1.0 : (cos_angle < -1.0 ? -1.0 : cos_angle);
+    double angle = acos(cos_angle);
+    double x = 0.5 * (R[7] - R[5]), y = 0.5 * (R[2] - R[6]), z = 0.5 * (R[3] - R[1]); /* axis sin(angle) */
+    if (angle < 1e-6) {
+        out[0] = x, out[1] = y, out[2] = z;
+        return;
+    }
+    if (angle > M_PI - 1e-6) { /* the antisymmetric part vanishes: the axis from B = (R + I) / 2 */
+        double B[9];
+        for (int i = 0; i < 9; ++i) B[i] = (R[i] + (i % 4 == 0 ? 1.0 : 0.0)) / 2.0;
+        int k = 0;
+        for (int i = 1; i < 3; ++i)
+            if (B[4 * i] > B[4 * k]) k = i;
+        double root = sqrt(B[4 * k]);
+        for (int i = 0; i < 3; ++i) out[i] = B[3 * i + k] / root * angle;
+        return;
+    }
+    double s = angle / sin(angle);
+    out[0] = x * s, out[1] = y * s, out[2] = z * s;
+}
+
+/* exp([w]x) (rig.vec3.exp3: Rodrigues, its Taylor series near 0). */
+void so3_exp(const double w[3], double out[9]) {
+    double x = w[0], y = w[1], z = w[2], t2 = x * x + y * y + z * z, a, b;
+    if (t2 < 1e-12) {
+        a = 1.0 - t2 / 6.0, b = 0.5 - t2 / 24.0;
+    } else {
+        double t = sqrt(t2);
+        a = sin(t) / t, b = (1.0 - cos(t)) / t2;
+    }
+    out[0] = 1.0 - b * (y * y + z * z), out[1] = -a * z + b * x * y, out[2] = a * y + b * x * z;
+    out[3] = a * z + b * x * y, out[4] = 1.0 - b * (x * x + z * z), out[5] = -a * x + b * y * z;
+    out[6] = -a * y + b * x * z, out[7] = a * x + b * y * z, out[8] = 1.0 - b * (x * x + y * y);
+}
+
+/* --- the followed platform (rig.world.FollowedPlatform.advance) ------------------------------------------ */
+
+/* The platform's state: p (3), R (9), v, w, a, alpha (3 each), t (NaN before the first sample), the target's
+ * p (3) and R (9): PLATFORM_STATE doubles. */
+enum { P_P = 0, P_R = 3, P_V = 12, P_W = 15, P_A = 18, P_ALPHA = 21, P_T = 24, P_TARGET_P = 25, P_TARGET_R = 28,
+       PLATFORM_STATE = 37 };
+
+/* Advance the critically damped second-order filter of natural frequency omega towards the target to time t
+ * (one semi-implicit Euler step, the rotation on SO(3)); 1 if the state moved, 0 if t is not later. */
+int platform_follow(double *s, double omega, double t) {
+    if (isnan(s[P_T])) {
+        s[P_T] = t;
+        return 0;
+    }
+    if (!(t > s[P_T])) return 0;
+    double h = t - s[P_T], k = omega * omega, c = 2.0 * omega, Rerr[9], e[3];
+    double *p = s + P_P, *R = s + P_R, *v = s + P_V, *w = s + P_W, *a = s + P_A, *alpha = s + P_ALPHA;
+    const double *p_t = s + P_TARGET_P;
+    mmt(s + P_TARGET_R, R, Rerr);
+    so3_log(Rerr, e);
+    for (int i = 0; i < 3; ++i) {
+        a[i] = k * (p_t[i] - p[i]) - c * v[i];
+        alpha[i] = k * e[i] - c * w[i];
+    }
+    for (int i = 0; i < 3; ++i) {
+        v[i] = v[i] + h * a[i];
+        w[i] = w[i] + h * alpha[i];
+    }
+    for (int i = 0; i < 3; ++i) p[i] = p[i] + h * v[i];
+    double hw[3] = {h * w[0], h * w[1], h * w[2]}, E[9];
+    so3_exp(hw, E);
+    mm(E, R, R);
+    s[P_T] = t;
+    return 1;
+}
+
+/* --- the arm's base on the platform (rig.world.World._apply_base_motion) --------------------------------- */
+
+/* The base's state: p (3), R (9), v (3), w (3), moving (0/1): BASE_STATE doubles. */
+enum { B_P = 0, B_R = 3, B_V = 12, B_W = 15, B_MOVING = 18, BASE_STATE = 19 };
+
+/* arm_base's pose and velocity in the world from the platform's state and the mount (platform -> arm_base),
+ * and the arm's effective gravity R_B^T (g - a_base) in arm_base axes. */
+void base_motion(const double *platform, const double *mount_p, const double *mount_R, const double *g_world,
+                 double *base, double *g_base) {
+    const double *p_p = platform + P_P, *R_p = platform + P_R, *v_p = platform + P_V, *w = platform + P_W;
+    const double *acc = platform + P_A, *alpha = platform + P_ALPHA;
+    double r[3], wr[3], t1[3], t2[3], a_base[3], d[3];
+    mv(R_p, mount_p, r);
+    cross(w, r, wr);
+    for (int i = 0; i < 3; ++i) base[B_P + i] = p_p[i] + r[i];
+    mm(R_p, mount_R, base + B_R);
+    for (int i = 0; i < 3; ++i) {
+        base[B_V + i] = v_p[i] + wr[i];
+        base[B_W + i] = w[i];
+    }
+    int moving = 0;
+    for (int i = 0; i < 3; ++i) moving |= base[B_V + i] != 0.0 || base[B_W + i] != 0.0;
+    base[B_MOVING] = moving;
+    cross(alpha, r, t1);
+    cross(w, wr, t2);
+    for (int i = 0; i < 3; ++i) {
+        a_base[i] = (acc[i] + t1[i]) + t2[i];
+        d[i] = g_world[i] - a_base[i];
+    }
+    mtv(base + B_R, d, g_base);
+}
+
+/* --- the hinged object and the grasp (rig.objects) -------------------------------------------------------- */
+
+typedef struct {
+    double p[3], R[9];       /* world -> hinge frame */
+    double axis_local[3];    /* the hinge axis, hinge frame (unit) */
+    double axis[3];          /* the same in world axes */
+    double grasp0[3];        /* the grasp point in the hinge frame at angle 0 (the grasp frame = the hinge
+                                frame turned by the angle about the axis, at the turned point) */
+    double weight[3];        /* m g of a point mass at the grasp point (world axes; zero for the valve) */
+    double inertia, coulomb, viscous;
+    int has_limits;
+    double low, high;
+} hinge_t;
+
+typedef struct {
+    double k_lin, d_lin, k_rot, d_rot;
+    double rest_p[3], rest_R[9]; /* grasp frame -> attachment frame a (the tcp's pose at grasping) */
+} grasp_t;
+
+/* The grasp frame at an angle: (p, R) in the world and the lever r from the hinge origin
+ * (rig.objects._HingedBody.grasp_frame with Valve/Pendulum.grasp_local). */
+static void grasp_frame(const hinge_t *o, double angle, double p[3], double R[9], double r[3]) {
+    const double *u = o->axis_local;
+    double s = sin(angle), c = cos(angle), v = 1.0 - c, p_l[3];
+    double R_l[9] = {
+        c + v * u[0] * u[0],        v * u[0] * u[1] - s * u[2], v * u[0] * u[2] + s * u[1],
+        v * u[0] * u[1] + s * u[2], c + v * u[1] * u[1],        v * u[1] * u[2] - s * u[0],
+        v * u[0] * u[2] - s * u[1], v * u[1] * u[2] + s * u[0], c + v * u[2] * u[2],
+    };
+    mv(R_l, o->grasp0, p_l);
+    mv(o->R, p_l, r);
+    for (int i = 0; i < 3; ++i) p[i] = o->p[i] + r[i];
+    mm(o->R, R_l, R);
+}
+
+/* The spring-damper law (rig.objects.GraspCoupling.wrench_floats): (f, tau), the wrench on the object at
+ * the attachment point a, and the lever grasp point -> a. */
+static void grasp_wrench(const grasp_t *g, const double p_t[3], const double R_t[9], const double v_t[3],
+                         const double w_t[3], const double p_g[3], const double R_g[9], const double v_g[3],
+                         const double w_g[3], double f[3], double tau[3], double lever[3]) {
+    double p_a[3], R_a[9], v_a[3], t[3], E[9], e[3];
+    mv(R_g, g->rest_p, lever);
+    for (int i = 0; i < 3; ++i) p_a[i] = p_g[i] + lever[i];
+    mm(R_g, g->rest_R, R_a);
+    cross(w_g, lever, t);
+    for (int i = 0; i < 3; ++i) v_a[i] = v_g[i] + t[i];
+    for (int i = 0; i < 3; ++i) f[i] = g->k_lin * (p_t[i] - p_a[i]) + g->d_lin * (v_t[i] - v_a[i]);
+    mmt(R_t, R_a, E);
+    so3_log(E, e);
+    for (int i = 0; i < 3; ++i) tau[i] = g->k_rot * e[i] + g->d_rot * (w_t[i] - w_g[i]);
+}
+
+/* One semi-implicit Euler step of the hinge under the wrench [f; tau] at the grasp point
+ * (rig.objects._HingedBody.step_floats): viscous friction implicit, Coulomb friction a velocity-level
+ * impulse, inelastic end stops. state: angle, rate, stuck (0/1); r: the lever at the current angle. */
+static void hinge_step(const hinge_t *o, double *state, const double r[3], double h, const double wrench[6]) {
+    double theta = state[0], omega = state[1], J = o->inertia, rf[3], rw[3];
+    cross(r, wrench, rf);
+    double axial = o->axis[0] * (wrench[3] + rf[0]) + o->axis[1] * (wrench[4] + rf[1]) +
+                   o->axis[2] * (wrench[5] + rf[2]);
+    cross(r, o->weight, rw);
+    double torque = axial + dot(o->axis, rw); /* + a . (r x m g), the point mass's gravity torque */
+    double implicit = 1.0 + h * o->viscous / J;
+    double omega_free = (omega + h * torque / J) / implicit;
+    double friction_limit = h * o->coulomb / J / implicit; /* the largest rate change friction can cause */
+    int stuck = fabs(omega_free) <= friction_limit;
+    double omega_new = stuck ? 0.0 : omega_free - copysign(friction_limit, omega_free);
+    double theta_new = theta + h * omega_new;
+    if (o->has_limits && (theta_new < o->low || theta_new > o->high)) {
+        theta_new = theta_new < o->low ? o->low : o->high;
+        omega_new = 0.0;
+    }
+    state[0] = theta_new, state[1] = omega_new, state[2] = stuck;
+}
+
+/* --- the world ------------------------------------------------------------------------------------------- */
+
+typedef struct {
+    arm_t *arm;
+    double *arm_gravity, *arm_wrench; /* the arm's bound arrays (its effective gravity, its wrench buffer) */
+    double mount_p[3], mount_R[9], g_world[3];
+    int followed;
+    double omega;
+    double *platform, *base, *hinge_state; /* Python-owned state */
+    int has_hinge, grasped;
+    hinge_t hinge;
+    grasp_t grasp;
+} world_t;
+
+/* mount: p (3), R (9) of platform -> arm_base; g_world (3); followed: 1 for a followed platform (natural
+ * frequency omega), 0 for a fixed one; the state arrays (platform: PLATFORM_STATE, base: BASE_STATE, the
+ * hinge: angle, rate, stuck), and the arm's gravity (3) and wrench buffer (6) it is bound to. */
+world_t *world_new(arm_t *arm, double *arm_gravity, double *arm_wrench, const double *mount,
+                   const double *g_world, int followed, double omega, double *platform, double *base,
+                   double *hinge_state) {
+    world_t *w = calloc(1, sizeof *w);
+    if (w == NULL) return NULL;
+    w->arm = arm, w->arm_gravity = arm_gravity, w->arm_wrench = arm_wrench;
+    memcpy(w->mount_p, mount, 3 * sizeof(double));
+    memcpy(w->mount_R, mount + 3, 9 * sizeof(double));
+    memcpy(w->g_world, g_world, 3 * sizeof(double));
+    w->followed = followed, w->omega = omega;
+    w->platform = platform, w->base = base, w->hinge_state = hinge_state;
+    return w;
+}
+
+void world_free(world_t *w) { free(w); }
+
+/* The object: none (has_hinge 0), or a hinge: p (3), R (9) world -> hinge frame, axis_local (3), grasp0 (3),
+ * weight (3), inertia, coulomb, viscous, has_limits, low, high (27 doubles), grasped or not; the grasp:
+ * k_lin, d_lin, k_rot, d_rot, rest p (3), rest R (9) (16 doubles). */
+void world_set_object(world_t *w, int has_hinge, const double *hinge, int grasped, const double *grasp) {
+    w->has_hinge = has_hinge, w->grasped = has_hinge && grasped;
+    if (!has_hinge) return;
+    hinge_t *o = &w->hinge;
+    memcpy(o->p, hinge, 3 * sizeof(double));
+    memcpy(o->R, hinge + 3, 9 * sizeof(double));
+    memcpy(o->axis_local, hinge + 12, 3 * sizeof(double));
+    mv(o->R, o->axis_local, o->axis);
+    memcpy(o->grasp0, hinge + 15, 3 * sizeof(double));
+    memcpy(o->weight, hinge + 18, 3 * sizeof(double));
+    o->inertia = hinge[21], o->coulomb = hinge[22], o->viscous = hinge[23];
+    o->has_limits = hinge[24] != 0.0, o->low = hinge[25], o->high = hinge[26];
+    grasp_t *g = &w->grasp;
+    if (!w->grasped) return;
+    g->k_lin = grasp[0], g->d_lin = grasp[1], g->k_rot = grasp[2], g->d_rot = grasp[3];
+    memcpy(g->rest_p, grasp + 4, 3 * sizeof(double));
+    memcpy(g->rest_R, grasp + 7, 9 * sizeof(double));
+}
+
+/* The tcp's pose and twist in the world (rig.world.World._tcp_floats): the arm's own motion in arm_base
+ * moved by the base's pose, plus the base's motion when it moves. */
+static void tcp_in_world(const world_t *w, double p[3], double R[9], double v[3], double om[3]) {
+    const double *b = w->base, *p_B = b + B_P, *R_B = b + B_R;
+    double m[18];
+    arm_tcp_motion(w->arm, m);
+    mv(R_B, m, p);
+    for (int i = 0; i < 3; ++i) p[i] += p_B[i];
+    mv(R_B, m + 12, v);
+    mv(R_B, m + 15, om);
+    if (b[B_MOVING] != 0.0) {
+        double d[3], t[3];
+        for (int i = 0; i < 3; ++i) d[i] = p[i] - p_B[i];
+        cross(b + B_W, d, t);
+        for (int i = 0; i < 3; ++i) {
+            v[i] = (v[i] + b[B_V + i]) + t[i];
+            om[i] = om[i] + b[B_W + i];
+        }
+    }
+    mm(R_B, m + 3, R);
+}
+
+/* The world's tcp now: p (3), R (9), v (3), w (3), world axes. */
+void world_tcp(const world_t *w, double *out) { tcp_in_world(w, out, out + 3, out + 12, out + 15); }
+
+/* The base's motion and the arm's effective gravity from the platform's state now. */
+void world_base_motion(world_t *w) {
+    base_motion(w->platform, w->mount_p, w->mount_R, w->g_world, w->base, w->arm_gravity);
+}
+
+/* The grasp's wrench now and the hinge's step of h seconds under it (rig.world.World._substep's first half):
+ * the wrench from the tcp's and the grasp frame's poses and twists, on the tcp (-[f; tau], arm_base axes)
+ * into the arm's wrench buffer, on the object at its grasp point ([f; tau + lever x f]) into its step. */
+static void grasp_and_hinge(world_t *w, double h) {
+    double p_t[3], R_t[9], v_t[3], w_t[3], p_g[3], R_g[9], r[3], v_g[3], w_g[3], f[3], tau[3], lever[3];
+    tcp_in_world(w, p_t, R_t, v_t, w_t);
+    grasp_frame(&w->hinge, w->hinge_state[0], p_g, R_g, r);
+    for (int i = 0; i < 3; ++i) w_g[i] = w->hinge_state[1] * w->hinge.axis[i];
+    cross(w_g, r, v_g);
+    grasp_wrench(&w->grasp, p_t, R_t, v_t, w_t, p_g, R_g, v_g, w_g, f, tau, lever);
+    double *wrench = w->arm_wrench, on_object[6], t[3];
+    mtv(w->base + B_R, f, wrench);
+    mtv(w->base + B_R, tau, wrench + 3);
+    for (int i = 0; i < 6; ++i) wrench[i] = -wrench[i];
+    cross(lever, f, t);
+    for (int i = 0; i < 3; ++i) on_object[i] = f[i], on_object[3 + i] = tau[i] + t[i];
+    hinge_step(&w->hinge, w->hinge_state, r, h, on_object);
+}
+
+/* Advance from t0_ns by span_ns in n sub-steps ending at t0 + span k / n (integer ns), each one
+ * rig.world.World._substep: the grasped hinge and the arm under the grasp's wrench (opposite signs; the
+ * ungrasped hinge under none), then the platform to the sub-step's end and the base's motion. history:
+ * n rows of t, the platform's p (3) and R (9) at each sub-step's end (13 doubles a row). */
+void world_advance(world_t *w, int64_t t0_ns, int64_t span_ns, int n, double *history) {
+    int64_t now = t0_ns;
+    for (int k = 1; k <= n; ++k) {
+        int64_t end = t0_ns + (span_ns * k) / n;
+        double h = (double)(end - now) * 1e-9;
+        if (w->grasped) {
+            grasp_and_hinge(w, h);
+        } else if (w->has_hinge) {
+            double r[3], p_g[3], R_g[9], none[6] = {0, 0, 0, 0, 0, 0};
+            grasp_frame(&w->hinge, w->hinge_state[0], p_g, R_g, r);
+            hinge_step(&w->hinge, w->hinge_state, r, h, none);
+        }
+        arm_step(w->arm, h, w->grasped ? w->arm_wrench : NULL);
+        now = end;
+        double t_s = (double)end * 1e-9;
+        if (w->followed && platform_follow(w->platform, w->omega, t_s)) world_base_motion(w);
+        double *row = history + 13 * (k - 1);
+        row[0] = t_s;
+        memcpy(row + 1, w->platform + P_P, 3 * sizeof(double));
+        memcpy(row + 4, w->platform + P_R, 9 * sizeof(double));
+    }
+}

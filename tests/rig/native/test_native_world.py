@@ -1,0 +1,153 @@
+"""The world's sub-steps in the compiled core (rig.native.WorldCore) against the world's Python path.
+
+rig.world.World runs its sub-steps in C for a fixed or followed platform and a valve or pendulum (or no
+object); any other object goes through the objects' Python interfaces (GraspCoupling.wrench, the object's
+grasp_pose / grasp_twist / step, rig.objects' float code) with the arm stepped alone. The reference here is
+that Python path, reached by handing the world the same object behind a plain `WorldObject` wrapper: both
+worlds then integrate the same model, and must agree to round-off over a second of a valve turn on a moving
+platform (1e-9; the two differ in the order of a few additions).
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from hil.frames import Pose
+from rig import vec3
+from rig.arm.sim import UR3_HOME
+from rig.objects import HingeState, Pendulum, PendulumParams, Valve
+from rig.world import NOMINAL_PLATFORM_POSE, FixedPlatform, FollowedPlatform, World, valve_at_tcp
+
+H_NS = 1_000_000
+
+
+class Wrapped:
+    """An object seen only through the WorldObject protocol (the world's Python path)."""
+
+    def __init__(self, obj: Valve | Pendulum) -> None:
+        self.obj = obj
+
+    def grasp_pose(self) -> Pose:
+        return self.obj.grasp_pose()
+
+    def grasp_twist(self) -> np.ndarray:
+        return self.obj.grasp_twist()
+
+    def step(self, dt: float, wrench: np.ndarray) -> HingeState:
+        return self.obj.step(dt, wrench)
+
+    @property
+    def state(self) -> HingeState:
+        return self.obj.state
+
+
+def platform_target(t: float) -> tuple[vec3.V3, vec3.M3]:
+    """A platform set point moving in all six directions (a few cm and degrees, periods 0.3-0.5 s)."""
+    p = (
+        0.02 * math.sin(2 * math.pi * t / 0.5),
+        0.01 * math.cos(2 * math.pi * t / 0.3),
+        1.196 + 0.02 * math.sin(2 * math.pi * t / 0.4),
+    )
+    return p, vec3.exp3(
+        (0.05 * math.sin(2 * math.pi * t / 0.45), 0.03 * math.sin(2 * math.pi * t / 0.35), 0.04)
+    )
+
+
+def make_world(kind: str, platform: str, python_path: bool) -> World:
+    motion = FollowedPlatform(NOMINAL_PLATFORM_POSE) if platform == "followed" else FixedPlatform()
+    world = World(platform=motion)
+    if kind == "none":
+        return world
+    if kind == "valve":
+        obj: Valve | Pendulum = valve_at_tcp(world)
+    else:
+        tcp, _ = world.tcp_in_world()
+        obj = Pendulum(
+            Pose(tcp.position + np.array([0.0, 0.0, 0.26]), np.eye(3)), PendulumParams(mass=2.0), 0.1
+        )
+    grasped = kind != "ungrasped valve"
+    return World(arm=world.arm, platform=motion, obj=Wrapped(obj) if python_path else obj, grasped=grasped)
+
+
+def trajectory(world: World, seconds: float, span_ns: int) -> np.ndarray:
+    """A 125 Hz joint ramp turning the wrist (and the valve), the platform's target moved every step."""
+    rows = []
+    v = np.array([0.05, -0.05, 0.05, 0.1, -0.1, 0.8])
+    for k in range(round(seconds * 1e9 / span_ns)):
+        t = world.t
+        if k * span_ns % 8_000_000 < span_ns:
+            world.arm.servo(UR3_HOME + v * t, v)
+        if isinstance(world.platform, FollowedPlatform):
+            world.platform.set_target_floats(*platform_target(t))
+        world.advance_to(world.t_ns + span_ns)
+        state = world.state()
+        obj = world.obj.state if world.obj is not None else HingeState(0.0, 0.0)
+        rows.append(
+            np.concatenate(
+                [
+                    state.q,
+                    state.qd,
+                    state.tau,
+                    state.wrench_tcp,
+                    state.wrench_ft,
+                    state.base_wrench,
+                    state.tcp.position,
+                    state.tcp.rotation.ravel(),
+                    state.arm_base.position,
+                    world.base_velocity,
+                    [obj.angle, obj.rate],
+                    world.platform_pose(world.t_ns).position,
+                ]
+            )  # fmt: skip
+        )
+    return np.array(rows)
+
+
+@pytest.mark.parametrize(
+    ("kind", "platform", "span_ns"),
+    [
+        ("valve", "followed", H_NS),  # the valve task's world: one sub-step per engine tick
+        ("valve", "fixed", 4 * H_NS),  # several sub-steps in one call
+        ("pendulum", "followed", 4 * H_NS),
+        ("ungrasped valve", "followed", H_NS),
+    ],
+)
+def test_the_core_equals_the_python_path(kind, platform, span_ns):
+    native = make_world(kind, platform, python_path=False)
+    python = make_world(kind, platform, python_path=True)
+    assert native._native_ready() and not python._native_ready()
+    got, expected = trajectory(native, 1.0, span_ns), trajectory(python, 1.0, span_ns)
+    scale = np.maximum(np.abs(expected).max(axis=0), 1e-3)
+    assert np.max(np.abs(got - expected) / scale) < 1e-9
+    if kind == "valve":
+        assert expected[-1, -5] > 0.3  # the valve turned (rad) ...
+        assert np.abs(expected[:, 18:21]).max() > 1.0  # ... against the grasp's force (N)
+
+
+def test_the_core_without_an_object_equals_the_python_path_with_a_free_one():
+    """No object (the core) and an ungrasped object on the Python path: the same arm and platform."""
+    native = make_world("none", "followed", python_path=False)
+    python = make_world("ungrasped valve", "followed", python_path=True)
+    got, expected = trajectory(native, 0.5, H_NS), trajectory(python, 0.5, H_NS)
+    np.testing.assert_allclose(got[:, :24], expected[:, :24], rtol=0, atol=1e-9)
+
+
+def test_a_new_grasp_reaches_the_core():
+    """detach / attach between spans: the core follows the world's grasp (no wrench once detached; after the
+    new grasp, the wrench of rig.objects.GraspCoupling.wrench at the step's start state, in arm_base axes)."""
+    world = make_world("valve", "fixed", python_path=False)
+    world.arm.servo(UR3_HOME + 0.05, np.zeros(6))
+    world.step(0.05)
+    assert np.linalg.norm(world.arm.wrench_tcp) > 0.1
+    world.detach()
+    world.step(0.01)
+    np.testing.assert_array_equal(world.arm.wrench_tcp, np.zeros(6))
+    world.attach()
+    tcp, twist = world.tcp_in_world()
+    coupling = world.grasp.wrench(tcp, twist, world.obj.grasp_pose(), world.obj.grasp_twist())
+    R = world.base_pose.rotation
+    expected = np.concatenate([R.T @ coupling.on_tcp[:3], R.T @ coupling.on_tcp[3:]])
+    world.step(0.001)
+    assert np.linalg.norm(expected) > 0.1  # the arm still moves: the damper acts
+    np.testing.assert_allclose(world.arm.wrench_tcp, expected, rtol=0, atol=1e-12)
