@@ -22,7 +22,6 @@ of the platform; the camera (rig.camera.frames.CameraRig) looks along +x at a ta
 from __future__ import annotations
 
 import time
-from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Protocol
@@ -317,14 +316,13 @@ class World:
             self._platform_state,
             self._base_state,
             self._hinge_state,
+            PLATFORM_HISTORY,
         )
         self._core.base_motion()
+        self._core.record(0.0)
         self._native_key: tuple[object, ...] | None = None  # (obj, grasp, hinge pose) the core was given
         self._native = False  # the core runs the sub-steps (set by _native_ready)
-        p0 = self._platform_state.tolist()
-        self._history: deque[tuple[float, vec3.V3, vec3.M3]] = deque(
-            [(0.0, tuple(p0[0:3]), tuple(p0[3:12]))], maxlen=PLATFORM_HISTORY
-        )
+        self._hinge_written: HingeState | None = None  # the hinge state the core holds
         self.grasp: GraspCoupling | None = None
         if obj is not None and grasped:
             self.attach(grasp)
@@ -396,29 +394,31 @@ class World:
                 self._set_platform_state(sample)
                 self._core.base_motion()
                 self._base_pose = None
-        p = self._platform_state.tolist()
-        self._history.append((self.t, tuple(p[0:3]), tuple(p[3:12])))
+        self._core.record(self.t)
 
-    def _native_span(self, span: int, n: int) -> None:
-        """n sub-steps over span ns in the compiled core, then the Python objects brought up to date."""
+    def _native_span(self, span: int, n: int) -> bool:
+        """n sub-steps over span ns in the compiled core, then the Python objects brought up to date; False if
+        the arm's state stopped being finite."""
         obj, start = self.obj, self.t_ns
-        if obj is not None:
-            self._hinge_state[:2] = (obj.state.angle, obj.state.rate)
-        rows = self._core.advance(start, span, n)
+        if obj is not None and obj.state is not self._hinge_written:  # set from outside since the last span
+            hinge = self._hinge_state
+            hinge[0], hinge[1] = obj.state.angle, obj.state.rate
+        finite = self._core.advance(start, span, n)
         if obj is not None:
             angle, rate, stuck = self._hinge_state.tolist()
-            obj.state = HingeState(angle, rate, stuck != 0.0)
-        ends = [start + (span * k) // n for k in range(n + 1)]
-        self.arm.stepped_by_core(
-            [(ends[k] - ends[k - 1]) * 1e-9 for k in range(1, n + 1)], self.grasp is not None
-        )
-        self.t_ns = ends[-1]
+            obj.state = self._hinge_written = HingeState(angle, rate, stuck != 0.0)
+        if n == 1:
+            steps = [span * 1e-9]
+        else:
+            ends = [start + (span * k) // n for k in range(n + 1)]
+            steps = [(ends[k] - ends[k - 1]) * 1e-9 for k in range(1, n + 1)]
+        self.arm.stepped_by_core(steps, self.grasp is not None)
+        self.t_ns = start + span
         self.t = self.t_ns * 1e-9
         if self._followed:
             self._sample = None
             self._base_pose = None
-        for row in rows:
-            self._history.append((row[0], tuple(row[1:4]), tuple(row[4:13])))
+        return finite
 
     @property
     def _platform(self) -> PlatformSample:
@@ -445,13 +445,14 @@ class World:
             raise ValueError(f"t_ns must be after the world's time {self.t_ns} ns, got {t_ns}")
         n = -(-span // self._max_step_ns)
         if self._native_ready():
-            self._native_span(span, n)
+            finite = self._native_span(span, n)
         else:
             start = self.t_ns
             for k in range(1, n + 1):
                 end = start + (span * k) // n
                 self._substep((end - self.t_ns) * 1e-9, end)
-        if not self.arm.is_finite():
+            finite = self.arm.is_finite()
+        if not finite:
             raise FloatingPointError(f"world physics diverged at t = {self.t:.6f} s: q = {self.arm.q}")
 
     def attach(self, grasp: GraspCoupling | None = None) -> None:
@@ -481,11 +482,13 @@ class World:
         of the world (a camera ticking between two world steps) gets the latest pose. ValueError for a time
         outside that window (the caller is out of step with the world)."""
         t = t_ns * 1e-9
-        oldest, newest = self._history[0][0], self._history[-1][0]
+        history = self._core.history()
+        times = history[:, 0]
+        oldest, newest = times[0], times[-1]
         if t < oldest - 1e-9 or t > newest + LEAD_TOLERANCE_S:
             raise ValueError(f"t_ns = {t_ns} is outside the recorded [{oldest:.6f}, {newest:.6f}] s")
-        _, p, R = min(self._history, key=lambda entry: abs(entry[0] - t))  # 30 Hz x 256 entries: cheap
-        return vec3.pose(p, R)
+        row = history[int(np.argmin(np.abs(times - t)))]  # the first (oldest) of equally near ones
+        return Pose(row[1:4], row[4:13].reshape(3, 3))
 
     def ft_wrench(self) -> Vec:
         """The ideal F/T reading: contact wrench + the load beyond the sensor in the effective gravity, sensor

@@ -63,12 +63,14 @@ _SIGNATURES: dict[str, tuple[type | None, list[type]]] = {
     "so3_log": (None, [_P, _P]),
     "so3_exp": (None, [_P, _P]),
     "platform_follow": (_I, [_P, _D, _D]),
-    "world_new": (_P, [_P, _P, _P, _P, _P, _I, _D, _P, _P, _P]),
+    "world_new": (_P, [_P, _P, _P, _P, _P, _I, _D, _P, _P, _P, _P, _I]),
+    "world_record": (ctypes.c_int64, [_P, _D]),
+    "world_history_count": (ctypes.c_int64, [_P]),
     "world_free": (None, [_P]),
     "world_set_object": (None, [_P, _I, _P, _I, _P]),
     "world_tcp": (None, [_P, _P]),
     "world_base_motion": (None, [_P]),
-    "world_advance": (None, [_P, ctypes.c_int64, ctypes.c_int64, _I, _P]),
+    "world_advance": (_I, [_P, ctypes.c_int64, ctypes.c_int64, _I]),
 }
 _library: ctypes.CDLL | None = None
 
@@ -368,7 +370,8 @@ class PlatformFilter:
 class WorldCore:
     """rig.world.World's sub-steps in C: the arm (`ArmCore`), the platform fixed or followed (its state
     array, `platform_state`'s layout), the arm's base (a BASE_STATE array) and a hinged object (its state:
-    angle, rate, stuck), all arrays the owner keeps."""
+    angle, rate, stuck), all arrays the owner keeps; and a ring of the last ``history`` platform poses (t, p,
+    R) for the cameras."""
 
     def __init__(
         self,
@@ -379,23 +382,26 @@ class WorldCore:
         platform: Vec,
         base: Vec,
         hinge_state: Vec,
+        history: int,
     ) -> None:
+        if history < 1:
+            raise ValueError(f"history must be >= 1 rows, got {history}")
         for array, size in ((platform, PLATFORM_STATE), (base, BASE_STATE), (hinge_state, 3)):
             if array.dtype != np.float64 or array.shape != (size,) or not array.flags.c_contiguous:
                 raise ValueError("state arrays must be C-contiguous float64 of the documented sizes")
         self._lib = arm._lib
-        self._arrays = (arm, platform, base, hinge_state)  # the core points at them
+        self._ring = np.zeros((history, HISTORY_ROW))
+        self._arrays = (arm, platform, base, hinge_state, self._ring)  # the core points at them
         mount_floats = _doubles(np.concatenate([mount[0], np.asarray(mount[1]).ravel()]))
         handle = self._lib.world_new(
             arm.handle, _pointer(arm.gravity), arm.wrench_address, _pointer(mount_floats),
             _pointer(_doubles(g_world, (3,))), followed_omega is not None,
             0.0 if followed_omega is None else followed_omega,
-            _pointer(platform), _pointer(base), _pointer(hinge_state),
+            _pointer(platform), _pointer(base), _pointer(hinge_state), _pointer(self._ring), history,
         )  # fmt: skip
         if not handle:
             raise MemoryError("world_new")
         self.handle = handle
-        self._reserve(8)
         self._advance = self._lib.world_advance
 
     def __del__(self) -> None:
@@ -424,13 +430,20 @@ class WorldCore:
         self._lib.world_tcp(self.handle, _pointer(out))
         return out
 
-    def _reserve(self, n: int) -> None:
-        self._history = np.empty((n, HISTORY_ROW))
-        self._history_address = _pointer(self._history)
+    def advance(self, t0_ns: int, span_ns: int, n: int) -> bool:
+        """n sub-steps from t0_ns over span_ns, each end's platform pose recorded; True while the arm's state
+        is finite."""
+        return bool(self._advance(self.handle, t0_ns, span_ns, n))
 
-    def advance(self, t0_ns: int, span_ns: int, n: int) -> list[list[float]]:
-        """n sub-steps from t0_ns over span_ns; the platform's history rows (n of HISTORY_ROW: t, p, R)."""
-        if self._history.shape[0] < n:
-            self._reserve(n)
-        self._advance(self.handle, t0_ns, span_ns, n, self._history_address)
-        return self._history[:n].tolist()
+    def record(self, t: float) -> None:
+        """Record the platform's pose now, at time t (s)."""
+        self._lib.world_record(self.handle, t)
+
+    def history(self) -> Vec:
+        """The recorded rows (t, p (3), R (9)), oldest first: a copy."""
+        count = self._lib.world_history_count(self.handle)
+        capacity = self._ring.shape[0]
+        if count <= capacity:
+            return self._ring[:count].copy()
+        start = count % capacity
+        return np.concatenate([self._ring[start:], self._ring[:start]])

@@ -201,6 +201,31 @@ static void rnea_local(const chain_t *c, const placement_t *local, const double 
     }
 }
 
+/* RNEA at rest: the generalised gravity g(q) (a_i = X_i a_parent from the base's -g, f_i = I_i a_i). */
+static void gravity_local(const chain_t *c, const placement_t *local, const double gravity[3], double *tau) {
+    int n = c->n;
+    double a[MAX_DOF][6], f[MAX_DOF][6];
+    for (int i = 0; i < n; ++i) {
+        double ap[6] = {0};
+        if (c->parent[i] < 0) {
+            ap[0] = -gravity[0], ap[1] = -gravity[1], ap[2] = -gravity[2];
+        } else {
+            memcpy(ap, a[c->parent[i]], sizeof ap);
+        }
+        motion_to_child(&local[i], ap, a[i]);
+        inertia_times(c->mass[i], c->h[i], c->inertia[i], a[i], f[i]);
+    }
+    for (int i = n - 1; i >= 0; --i) {
+        tau[i] = dot(c->axis[i], f[i] + 3);
+        int p = c->parent[i];
+        if (p >= 0) {
+            double fp[6];
+            force_to_parent(&local[i], f[i], fp);
+            for (int k = 0; k < 6; ++k) f[p][k] += fp[k];
+        }
+    }
+}
+
 /* CRBA on given local placements: the joint-space inertia M(q), n x n row-major, full. Featherstone (2008),
  * table 6.2, with the composite inertias as (m, h, I about the origin). */
 static void crba_local(const chain_t *c, const placement_t *local, double *M) {
@@ -320,13 +345,11 @@ static void velocities(const chain_t *c, const placement_t *local, const double 
 
 /* A frame fixed to joint j at placement F: its pose in the base and its velocity [v; w] in base axes at its
  * origin (Pinocchio's LOCAL_WORLD_ALIGNED). out: p (3), R (9, row-major), v (3), w (3). */
-static void frame_motion(const chain_t *c, const double *q, const double *qd, int j, const placement_t *F,
-                         double out[18]) {
-    kinematics_t k;
+static void frame_motion(const chain_t *c, const kinematics_t *k, const double *qd, int j,
+                         const placement_t *F, double out[18]) {
     double v[MAX_DOF][6], t[3], lin[3];
-    kinematics(c, q, &k);
-    velocities(c, k.local, qd, v);
-    const placement_t *B = &k.base[j];
+    velocities(c, k->local, qd, v);
+    const placement_t *B = &k->base[j];
     mv(B->R, F->p, t);
     for (int i = 0; i < 3; ++i) out[i] = B->p[i] + t[i];
     mm(B->R, F->R, out + 3);
@@ -341,7 +364,9 @@ void chain_frame_motion(const chain_t *c, const double *q, const double *qd, int
     placement_t F;
     memcpy(F.R, frame_R, sizeof F.R);
     memcpy(F.p, frame_p, sizeof F.p);
-    frame_motion(c, q, qd, joint, &F, out);
+    kinematics_t k;
+    kinematics(c, q, &k);
+    frame_motion(c, &k, qd, joint, &F, out);
 }
 
 /* --- servoJ's reference (rig.arm.sim.ServoJTracker) ------------------------------------------------------ */
@@ -388,9 +413,25 @@ struct arm {
     double q_min[MAX_DOF], q_max[MAX_DOF], qd_max[MAX_DOF];
     double servo[3];                 /* servoJ time, gain, lookahead */
     double controller_gravity[3];    /* the controller model's gravity (installation, base at rest) */
+    int shared_geometry; /* the controller's chain has the plant's joints: its placements are the plant's */
     /* the state, Python-owned arrays bound by arm_bind */
     double *q, *qd, *qdd, *tau, *integral, *tracker, *gravity;
+    /* the plant's kinematics at kinematics_q (the tcp's motion and the step at the same q share them) */
+    kinematics_t kinematics;
+    double kinematics_q[MAX_DOF];
+    int kinematics_valid;
 };
+
+/* The plant's kinematics at the arm's q, computed once per configuration. */
+static const kinematics_t *arm_kinematics(arm_t *a) {
+    size_t size = (size_t)a->n * sizeof(double);
+    if (!a->kinematics_valid || memcmp(a->kinematics_q, a->q, size) != 0) {
+        kinematics(a->plant, a->q, &a->kinematics);
+        memcpy(a->kinematics_q, a->q, size);
+        a->kinematics_valid = 1;
+    }
+    return &a->kinematics;
+}
 
 /* gains: kp, kd, ki (n each); limits: tau_max, integral_bound, q_min, q_max, qd_max (n each); servo: time,
  * gain, lookahead; tcp: joint index, then R (9), p (3) of the tcp in that joint's frame. */
@@ -419,6 +460,9 @@ arm_t *arm_new(const chain_t *plant, const chain_t *controller, int flags, const
     memcpy(a->qd_max, limits + 4 * n, sz);
     memcpy(a->servo, servo, 3 * sizeof(double));
     memcpy(a->controller_gravity, controller_gravity, 3 * sizeof(double));
+    a->shared_geometry = memcmp(plant->parent, controller->parent, sizeof plant->parent) == 0 &&
+                         memcmp(plant->joint, controller->joint, sizeof plant->joint) == 0 &&
+                         memcmp(plant->axis, controller->axis, sizeof plant->axis) == 0;
     return a;
 }
 
@@ -451,16 +495,18 @@ void arm_step(arm_t *a, double h, const double *wrench) {
             a->integral[i] = e;
         }
     }
-    kinematics_t k;
-    kinematics(a->plant, q, &k);
+    const kinematics_t *k = arm_kinematics(a);
     double tau[MAX_DOF] = {0}, armature[MAX_DOF] = {0};
     if (enabled) {
         double g[MAX_DOF];
-        if (a->flags & LOOP_FEEDFORWARD) {
-            double zero[MAX_DOF] = {0};
-            kinematics_t kc;
-            kinematics(a->controller, q, &kc);
-            rnea_local(a->controller, kc.local, zero, NULL, a->controller_gravity, NULL, g);
+        if (a->flags & LOOP_FEEDFORWARD) { /* the controller's gravity model at q */
+            if (a->shared_geometry) {
+                gravity_local(a->controller, k->local, a->controller_gravity, g);
+            } else {
+                kinematics_t kc;
+                kinematics(a->controller, q, &kc);
+                gravity_local(a->controller, kc.local, a->controller_gravity, g);
+            }
         }
         for (int i = 0; i < n; ++i) {
             double t = a->kp[i] * (q_r[i] - q[i]) + a->kd[i] * (qd_r[i] - qd[i]);
@@ -478,7 +524,7 @@ void arm_step(arm_t *a, double h, const double *wrench) {
     double fext[MAX_DOF * 6] = {0}, *fx = NULL;
     if (wrench) { /* [f; tau] at the tcp, base axes -> the tcp joint's axes, the moment moved to its origin */
         int j = a->tcp_joint;
-        const placement_t *B = &k.base[j];
+        const placement_t *B = &k->base[j];
         double *fj = fext + 6 * j, t[3];
         mtv(B->R, wrench, fj);
         mtv(B->R, wrench + 3, fj + 3);
@@ -487,7 +533,7 @@ void arm_step(arm_t *a, double h, const double *wrench) {
         fx = fext;
     }
     double qdd[MAX_DOF];
-    if (forward_dynamics_local(a->plant, k.local, qd, tau, a->gravity, fx, armature, qdd) != 0)
+    if (forward_dynamics_local(a->plant, k->local, qd, tau, a->gravity, fx, armature, qdd) != 0)
         for (int i = 0; i < n; ++i) qdd[i] = NAN;
     for (int i = 0; i < n; ++i) {
         a->tau[i] = tau[i] - armature[i] * qdd[i]; /* what the servo applied */
@@ -501,5 +547,12 @@ void arm_step(arm_t *a, double h, const double *wrench) {
     }
 }
 
+/* 1 while the joint state is finite (a diverged simulation is not). */
+int arm_finite(const arm_t *a) {
+    double sum = 0.0;
+    for (int i = 0; i < a->n; ++i) sum += a->q[i] + a->qd[i];
+    return isfinite(sum);
+}
+
 /* The tcp's pose in the base and its velocity at the current state (chain_frame_motion's layout). */
-void arm_tcp_motion(const arm_t *a, double *out) { frame_motion(a->plant, a->q, a->qd, a->tcp_joint, &a->tcp, out); }
+void arm_tcp_motion(arm_t *a, double *out) { frame_motion(a->plant, arm_kinematics(a), a->qd, a->tcp_joint, &a->tcp, out); }

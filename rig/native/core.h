@@ -46,6 +46,7 @@ static inline double dot(const double a[3], const double b[3]) { return a[0] * b
 
 typedef struct arm arm_t;
 void arm_step(arm_t *a, double h, const double *wrench);
-void arm_tcp_motion(const arm_t *a, double *out);
+void arm_tcp_motion(arm_t *a, double *out);
+int arm_finite(const arm_t *a);
 
 #endif

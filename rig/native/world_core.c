@@ -104,6 +104,8 @@ int platform_follow(double *s, double omega, double t) {
 /* --- the arm's base on the platform (rig.world.World._apply_base_motion) --------------------------------- */
 
 /* The base's state: p (3), R (9), v (3), w (3), moving (0/1): BASE_STATE doubles. */
+enum { HISTORY_ROW = 13 };
+
 enum { B_P = 0, B_R = 3, B_V = 12, B_W = 15, B_MOVING = 18, BASE_STATE = 19 };
 
 /* arm_base's pose and velocity in the world from the platform's state and the mount (platform -> arm_base),
@@ -217,6 +219,9 @@ typedef struct {
     int followed;
     double omega;
     double *platform, *base, *hinge_state; /* Python-owned state */
+    double *history;                       /* a ring of history_capacity rows: t, the platform's p, R */
+    int history_capacity;
+    int64_t history_count;                 /* rows ever recorded */
     int has_hinge, grasped;
     hinge_t hinge;
     grasp_t grasp;
@@ -224,10 +229,12 @@ typedef struct {
 
 /* mount: p (3), R (9) of platform -> arm_base; g_world (3); followed: 1 for a followed platform (natural
  * frequency omega), 0 for a fixed one; the state arrays (platform: PLATFORM_STATE, base: BASE_STATE, the
- * hinge: angle, rate, stuck), and the arm's gravity (3) and wrench buffer (6) it is bound to. */
+ * hinge: angle, rate, stuck), the arm's gravity (3) and wrench buffer (6) it is bound to, and the ring of
+ * the platform's poses for the cameras (history_capacity rows of HISTORY_ROW). */
 world_t *world_new(arm_t *arm, double *arm_gravity, double *arm_wrench, const double *mount,
                    const double *g_world, int followed, double omega, double *platform, double *base,
-                   double *hinge_state) {
+                   double *hinge_state, double *history, int history_capacity) {
+    if (history_capacity < 1) return NULL;
     world_t *w = calloc(1, sizeof *w);
     if (w == NULL) return NULL;
     w->arm = arm, w->arm_gravity = arm_gravity, w->arm_wrench = arm_wrench;
@@ -236,6 +243,7 @@ world_t *world_new(arm_t *arm, double *arm_gravity, double *arm_wrench, const do
     memcpy(w->g_world, g_world, 3 * sizeof(double));
     w->followed = followed, w->omega = omega;
     w->platform = platform, w->base = base, w->hinge_state = hinge_state;
+    w->history = history, w->history_capacity = history_capacity;
     return w;
 }
 
@@ -265,7 +273,7 @@ void world_set_object(world_t *w, int has_hinge, const double *hinge, int graspe
 
 /* The tcp's pose and twist in the world (rig.world.World._tcp_floats): the arm's own motion in arm_base
  * moved by the base's pose, plus the base's motion when it moves. */
-static void tcp_in_world(const world_t *w, double p[3], double R[9], double v[3], double om[3]) {
+static void tcp_in_world(world_t *w, double p[3], double R[9], double v[3], double om[3]) {
     const double *b = w->base, *p_B = b + B_P, *R_B = b + B_R;
     double m[18];
     arm_tcp_motion(w->arm, m);
@@ -285,8 +293,19 @@ static void tcp_in_world(const world_t *w, double p[3], double R[9], double v[3]
     mm(R_B, m + 3, R);
 }
 
+/* Record the platform's pose now at time t in the history ring; the number of rows ever recorded. */
+int64_t world_record(world_t *w, double t) {
+    double *row = w->history + HISTORY_ROW * (w->history_count % w->history_capacity);
+    row[0] = t;
+    memcpy(row + 1, w->platform + P_P, 3 * sizeof(double));
+    memcpy(row + 4, w->platform + P_R, 9 * sizeof(double));
+    return ++w->history_count;
+}
+
+int64_t world_history_count(const world_t *w) { return w->history_count; }
+
 /* The world's tcp now: p (3), R (9), v (3), w (3), world axes. */
-void world_tcp(const world_t *w, double *out) { tcp_in_world(w, out, out + 3, out + 12, out + 15); }
+void world_tcp(world_t *w, double *out) { tcp_in_world(w, out, out + 3, out + 12, out + 15); }
 
 /* The base's motion and the arm's effective gravity from the platform's state now. */
 void world_base_motion(world_t *w) {
@@ -314,9 +333,9 @@ static void grasp_and_hinge(world_t *w, double h) {
 
 /* Advance from t0_ns by span_ns in n sub-steps ending at t0 + span k / n (integer ns), each one
  * rig.world.World._substep: the grasped hinge and the arm under the grasp's wrench (opposite signs; the
- * ungrasped hinge under none), then the platform to the sub-step's end and the base's motion. history:
- * n rows of t, the platform's p (3) and R (9) at each sub-step's end (13 doubles a row). */
-void world_advance(world_t *w, int64_t t0_ns, int64_t span_ns, int n, double *history) {
+ * ungrasped hinge under none), then the platform to the sub-step's end, the base's motion, and the
+ * platform's pose into the history ring. 1 if the arm's state is still finite, else 0. */
+int world_advance(world_t *w, int64_t t0_ns, int64_t span_ns, int n) {
     int64_t now = t0_ns;
     for (int k = 1; k <= n; ++k) {
         int64_t end = t0_ns + (span_ns * k) / n;
@@ -332,9 +351,7 @@ void world_advance(world_t *w, int64_t t0_ns, int64_t span_ns, int n, double *hi
         now = end;
         double t_s = (double)end * 1e-9;
         if (w->followed && platform_follow(w->platform, w->omega, t_s)) world_base_motion(w);
-        double *row = history + 13 * (k - 1);
-        row[0] = t_s;
-        memcpy(row + 1, w->platform + P_P, 3 * sizeof(double));
-        memcpy(row + 4, w->platform + P_R, 9 * sizeof(double));
+        world_record(w, t_s);
     }
+    return arm_finite(w->arm);
 }
