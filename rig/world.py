@@ -10,6 +10,10 @@ One `World.step(dt)` advances, in fixed sub-steps of at most ``max_step`` (1 ms)
 3. the arm (`rig.arm.sim.SimulatedArm`: servo, ABA with the contact wrench, semi-implicit Euler) and the
    object, each with the same wrench (opposite signs): one semi-implicit step of the coupled system.
 
+The sub-steps run in the compiled core (`rig.native.WorldCore`, rig/native/world_core.c: one C call per
+`advance_to`, docs/native.md) for a fixed or followed platform and a valve, a pendulum or no object; any
+other object or platform motion goes through the objects' Python interfaces with the arm stepped alone.
+
 `World.state()` evaluates the sensor truths only when asked: the wrench at the F/T sensor in its frame
 (contact + the weight of what hangs beyond the sensor, `FtLoad`), the tag pose in the camera on the
 platform, the arm's reaction on its base f_b (paper eq. (14), from RNEA), and contact (|f| > f_th = 2 N).

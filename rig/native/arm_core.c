@@ -32,7 +32,7 @@ typedef struct {
     double inertia[MAX_DOF][9];  /* rotational inertia about the joint origin, joint frame */
 } chain_t;
 
-/* --- spatial algebra (6-vectors [linear; angular]) ------------------------------------------------------- */
+/* --- spatial algebra (6-vectors [linear; angular]) ------------------------------------------------------ */
 
 /* The placement of joint i relative to its parent at angle q: the fixed placement, then the rotation by q
  * about the joint axis (Rodrigues). */
@@ -60,8 +60,8 @@ static void motion_to_child(const placement_t *X, const double m[6], double out[
     mtv(X->R, m + 3, out + 3);
 }
 
-/* A force of the child frame seen in the parent frame (SE3::act on a Force): f_p = R f_c, n_p = R n_c + p x f_p.
- */
+/* A force of the child frame seen in the parent frame (SE3::act on a Force):
+ * f_p = R f_c, n_p = R n_c + p x f_p. */
 static void force_to_parent(const placement_t *X, const double f[6], double out[6]) {
     double fp[3], np[3], t[3];
     mv(X->R, f, fp);
@@ -88,7 +88,7 @@ static void inertia_times(double m, const double h[3], const double I[9], const 
     }
 }
 
-/* --- the chain -------------------------------------------------------------------------------------------- */
+/* --- the chain ------------------------------------------------------------------------------------------ */
 
 /* A chain of n revolute joints. parent: n ints (-1 the base, else < i); joint_R (n x 9, row-major), joint_p
  * (n x 3): the placements at q = 0; axis: n x 3; mass: n; com: n x 3 (joint frame); inertia_com: n x 9, the
@@ -116,7 +116,8 @@ chain_t *chain_new(int n, const int *parent, const double *joint_R, const double
         double xx = dot(x, x);
         for (int r = 0; r < 3; ++r)
             for (int s = 0; s < 3; ++s)
-                c->inertia[i][3 * r + s] = inertia_com[9 * i + 3 * r + s] + m * ((r == s ? xx : 0.0) - x[r] * x[s]);
+                c->inertia[i][3 * r + s] =
+                    inertia_com[9 * i + 3 * r + s] + m * ((r == s ? xx : 0.0) - x[r] * x[s]);
     }
     return c;
 }
@@ -369,14 +370,15 @@ void chain_frame_motion(const chain_t *c, const double *q, const double *qd, int
     frame_motion(c, &k, qd, joint, &F, out);
 }
 
-/* --- servoJ's reference (rig.arm.sim.ServoJTracker) ------------------------------------------------------ */
+/* --- servoJ's reference (rig.arm.sim.ServoJTracker) ----------------------------------------------------- */
 
 /* The tracker's state, n joints: q_r, qd_r, start, goal (n each), then elapsed, stopping (0/1), deceleration.
  * servo: interpolation time, gain, lookahead. One semi-implicit Euler step of h seconds of
  * qdd_r = gain (q_i - (q_r + lookahead qd_r)), q_i interpolated from start to goal, qd_r clamped to qd_max;
  * when stopping, qd_r decelerates to rest and the interpolation holds where the reference is. */
 void servoj_update(int n, const double *servo, const double *qd_max, double *state, double h) {
-    double *q_r = state, *qd_r = state + n, *start = state + 2 * n, *goal = state + 3 * n, *misc = state + 4 * n;
+    double *q_r = state, *qd_r = state + n, *start = state + 2 * n, *goal = state + 3 * n;
+    double *misc = state + 4 * n; /* elapsed, stopping, deceleration */
     if (misc[1] != 0.0) {
         double dv = misc[2] * h;
         for (int i = 0; i < n; ++i) {
@@ -401,7 +403,7 @@ void servoj_update(int n, const double *servo, const double *qd_max, double *sta
     }
 }
 
-/* --- the simulated arm (rig.arm.sim.SimulatedArm.step) --------------------------------------------------- */
+/* --- the simulated arm (rig.arm.sim.SimulatedArm.step) -------------------------------------------------- */
 
 enum { LOOP_ENABLED = 1, LOOP_INTEGRAL = 2, LOOP_FEEDFORWARD = 4 };
 
@@ -555,4 +557,6 @@ int arm_finite(const arm_t *a) {
 }
 
 /* The tcp's pose in the base and its velocity at the current state (chain_frame_motion's layout). */
-void arm_tcp_motion(arm_t *a, double *out) { frame_motion(a->plant, arm_kinematics(a), a->qd, a->tcp_joint, &a->tcp, out); }
+void arm_tcp_motion(arm_t *a, double *out) {
+    frame_motion(a->plant, arm_kinematics(a), a->qd, a->tcp_joint, &a->tcp, out);
+}

@@ -42,7 +42,9 @@ static inline void mm(const double A[9], const double B[9], double out[9]) { /* 
     memcpy(out, C, sizeof C);
 }
 
-static inline double dot(const double a[3], const double b[3]) { return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]; }
+static inline double dot(const double a[3], const double b[3]) {
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
+}
 
 typedef struct arm arm_t;
 void arm_step(arm_t *a, double h, const double *wrench);

@@ -1,10 +1,13 @@
 /* The simulated world's sub-steps (rig.world.World.advance_to) in C, for the world of the tasks: the platform
  * fixed or following its set point (rig.world.FollowedPlatform), the arm (arm_core.c) and a hinged object
- * (rig.objects: the valve, the pendulum) held by the grasp coupling (rig.objects.GraspCoupling).
+ * (rig.objects: the valve, the pendulum) held by the grasp coupling (rig.objects.GraspCoupling), or none.
  *
- * Each function mirrors the Python function named in its comment, operation for operation, so that both
- * give the same results to round-off. Frames and conventions are rig.world's: poses world -> frame as
- * (p, R row-major), twists [v; w] in world axes, wrenches [f; tau].
+ * The followed platform's filter and the base's motion exist only here (rig.world calls them). The SO(3)
+ * maps, the grasp's spring-damper and the hinge's step mirror, operation for operation, the Python functions
+ * named in their comments (rig.vec3, rig.objects: the objects' own interfaces and the world's path for other
+ * objects use those), so that both give the same results to round-off; tests/rig/native compares them.
+ * Frames and conventions are rig.world's: poses world -> frame as (p, R row-major), twists [v; w] in world
+ * axes, wrenches [f; tau].
  */
 #include <math.h>
 #include <stdint.h>
@@ -17,7 +20,7 @@
 #define M_PI 3.14159265358979323846 /* math.pi */
 #endif
 
-/* --- SO(3) ------------------------------------------------------------------------------------------------ */
+/* --- SO(3) ---------------------------------------------------------------------------------------------- */
 
 static void mmt(const double A[9], const double B[9], double out[9]) { /* A B^T */
     double C[9];
@@ -65,12 +68,14 @@ void so3_exp(const double w[3], double out[9]) {
     out[6] = -a * y + b * x * z, out[7] = a * x + b * y * z, out[8] = 1.0 - b * (x * x + y * y);
 }
 
-/* --- the followed platform (rig.world.FollowedPlatform.advance) ------------------------------------------ */
+/* --- the followed platform (rig.world.FollowedPlatform) ------------------------------------------------- */
 
 /* The platform's state: p (3), R (9), v, w, a, alpha (3 each), t (NaN before the first sample), the target's
  * p (3) and R (9): PLATFORM_STATE doubles. */
-enum { P_P = 0, P_R = 3, P_V = 12, P_W = 15, P_A = 18, P_ALPHA = 21, P_T = 24, P_TARGET_P = 25, P_TARGET_R = 28,
-       PLATFORM_STATE = 37 };
+enum {
+    P_P = 0, P_R = 3, P_V = 12, P_W = 15, P_A = 18, P_ALPHA = 21, P_T = 24, P_TARGET_P = 25, P_TARGET_R = 28,
+    PLATFORM_STATE = 37
+};
 
 /* Advance the critically damped second-order filter of natural frequency omega towards the target to time t
  * (one semi-implicit Euler step, the rotation on SO(3)); 1 if the state moved, 0 if t is not later. */
@@ -101,7 +106,7 @@ int platform_follow(double *s, double omega, double t) {
     return 1;
 }
 
-/* --- the arm's base on the platform (rig.world.World._apply_base_motion) --------------------------------- */
+/* --- the arm's base on the platform --------------------------------------------------------------------- */
 
 /* The base's state: p (3), R (9), v (3), w (3), moving (0/1): BASE_STATE doubles. */
 enum { HISTORY_ROW = 13 };
@@ -135,7 +140,7 @@ void base_motion(const double *platform, const double *mount_p, const double *mo
     mtv(base + B_R, d, g_base);
 }
 
-/* --- the hinged object and the grasp (rig.objects) -------------------------------------------------------- */
+/* --- the hinged object and the grasp (rig.objects) ------------------------------------------------------ */
 
 typedef struct {
     double p[3], R[9];       /* world -> hinge frame */
@@ -210,7 +215,7 @@ static void hinge_step(const hinge_t *o, double *state, const double r[3], doubl
     state[0] = theta_new, state[1] = omega_new, state[2] = stuck;
 }
 
-/* --- the world ------------------------------------------------------------------------------------------- */
+/* --- the world ------------------------------------------------------------------------------------------ */
 
 typedef struct {
     arm_t *arm;

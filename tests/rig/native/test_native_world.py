@@ -151,3 +151,18 @@ def test_a_new_grasp_reaches_the_core():
     world.step(0.001)
     assert np.linalg.norm(expected) > 0.1  # the arm still moves: the damper acts
     np.testing.assert_allclose(world.arm.wrench_tcp, expected, rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("angle", [0.0, 1e-8, 0.3, 2.0, math.pi - 1e-3, math.pi - 1e-7, math.pi])
+def test_the_core_so3_maps_equal_rig_vec3(angle):
+    """The core's log and exp (used by the followed platform and the grasp) against rig.vec3's (the Python
+    path's), over their branches: the small-angle series, the generic formula, the half-turn branch."""
+    from rig import native
+
+    rng = np.random.default_rng(5)
+    for _ in range(5):
+        axis = rng.normal(size=3)
+        w = angle * axis / np.linalg.norm(axis)
+        R = np.array(vec3.exp3(tuple(w)))
+        np.testing.assert_array_equal(native.so3_exp(w).ravel(), R)
+        np.testing.assert_allclose(native.so3_log(R.reshape(3, 3)), vec3.log3(tuple(R)), rtol=0, atol=1e-15)
