@@ -147,7 +147,15 @@ def _doubles(x: object, shape: tuple[int, ...] | None = None) -> Vec:
     return a
 
 
-class Chain:
+class _CState:
+    """A Python owner of C memory: not copyable or picklable (a copy would share the C object's pointers into
+    the original's arrays)."""
+
+    def __reduce_ex__(self, protocol: object) -> object:
+        raise TypeError(f"{type(self).__name__} holds compiled-core state and cannot be copied or pickled")
+
+
+class Chain(_CState):
     """A serial chain of revolute joints in C, read from a Pinocchio model (every joint revolute: RX, RY, RZ
     or RevoluteUnaligned, one degree of freedom each). Gravity is an argument of each call (base axes)."""
 
@@ -270,7 +278,7 @@ def servoj_update(servo: Vec, qd_max: Vec, state: Vec, h: float) -> None:
     library().servoj_update(n, _pointer(servo), _pointer(qd_max), _pointer(state), h)
 
 
-class ArmCore:
+class ArmCore(_CState):
     """One step of the simulated arm (rig.arm.sim.SimulatedArm.step) in C, on state arrays the owner holds
     and keeps alive: q, qd, qdd, tau, integral (n each), the tracker's state (`servoj_update`'s layout) and
     the plant's effective gravity (3, base axes), all float64 C-contiguous and never replaced (the core
@@ -367,7 +375,7 @@ class PlatformFilter:
         return bool(self._follow(self._address, self.omega, t))
 
 
-class WorldCore:
+class WorldCore(_CState):
     """rig.world.World's sub-steps in C: the arm (`ArmCore`), the platform fixed or followed (its state
     array, `platform_state`'s layout), the arm's base (a BASE_STATE array) and a hinged object (its state:
     angle, rate, stuck), all arrays the owner keeps; and a ring of the last ``history`` platform poses (t, p,

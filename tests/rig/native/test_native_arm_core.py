@@ -149,3 +149,13 @@ def test_the_library_is_built_into_the_cache_named_by_its_source_digest(monkeypa
     assert path == tmp_path / f"core-{native.source_digest()}.so" and path.is_file()
     mtime = path.stat().st_mtime_ns
     assert native.ensure_built() == path and path.stat().st_mtime_ns == mtime
+
+
+def test_the_core_state_is_not_copyable():
+    """A copy would share the C object's pointers into the original's arrays: refused, not silently wrong."""
+    import copy
+
+    from rig.arm.sim import SimulatedArm
+
+    with pytest.raises(TypeError, match="cannot be copied"):
+        copy.deepcopy(SimulatedArm())
