@@ -32,7 +32,7 @@ from typing import Protocol
 
 import numpy as np
 
-from hil.frames import Pose, rotation_vector, skew
+from hil.frames import Pose, rotation_vector
 from rig import native, vec3
 from rig.arm.interface import Vec
 from rig.arm.model import GRIPPER_BODY_HEIGHT, GRIPPER_MASS, STANDARD_GRAVITY
@@ -497,16 +497,18 @@ class World:
     def ft_wrench(self) -> Vec:
         """The ideal F/T reading: contact wrench + the load beyond the sensor in the effective gravity, sensor
         axes at the sensor origin (the load's acceleration relative to the base is neglected)."""
-        model, q = self.arm.model, self.arm.q
-        sensor = model.placement(q, "ft_sensor")
-        tcp = model.placement(q, "tcp")
-        R_s = sensor.rotation
-        w = self.arm.wrench_tcp  # arm_base axes, at the tcp
-        weight = self.ft_load.mass * self.arm.g_base  # arm_base axes, at the load's com
-        com = sensor.apply(self.ft_load.com)
-        force = w[:3] + weight
-        moment = w[3:] + skew(tcp.position - sensor.position) @ w[:3] + skew(com - sensor.position) @ weight
-        return np.concatenate([R_s.T @ force, R_s.T @ moment])
+        arm = self.arm
+        p_s, R_s = arm.frame_floats("ft_sensor")
+        p_t, _ = arm.frame_floats("tcp")
+        w = arm.wrench_tcp.tolist()  # arm_base axes, at the tcp
+        f = w[:3]
+        weight = vec3.scale(self.ft_load.mass, arm.g_base.tolist())  # arm_base axes, at the load's com
+        com = vec3.add(vec3.mv(R_s, self.ft_load.com.tolist()), p_s)
+        force = vec3.add(f, weight)
+        moment = vec3.add(
+            vec3.add(w[3:], vec3.cross(vec3.sub(p_t, p_s), f)), vec3.cross(vec3.sub(com, p_s), weight)
+        )
+        return np.array(vec3.mtv(R_s, force) + vec3.mtv(R_s, moment))
 
     def state(self) -> WorldState:
         """The state now, with the sensors' truths."""

@@ -185,6 +185,7 @@ class SimulatedArm:
         if np.any(q0 < self.model.q_min) or np.any(q0 > self.model.q_max):
             raise ValueError(f"q0 must be within the joint limits, got {q0}")
         self.tracker = ServoJTracker(q0, self.servo_params, self.model.qd_max)
+        self._qd_limit = self.model.qd_max * (1.0 + 1e-9)  # servo's check: a command clamped at the limit
         inertia0 = np.diag(self.model.mass_matrix(q0))
         w = 2.0 * np.pi * self.joint_loop.bandwidth_hz
         self.kp, self.kd = w * w * inertia0, 2.0 * w * inertia0
@@ -235,6 +236,11 @@ class SimulatedArm:
             ),
         )
         self._wrench = self._core.wrench  # the core's copy of the contact wrench
+        frames = self.model.pin_model.frames
+        self._frames = {
+            name: native.FramePose(self._core, frames[fid].parentJoint - 1, frames[fid].placement)
+            for name, fid in ((name, self.model.frame_id(name)) for name in ("ft_sensor", "tcp"))
+        }
         self._connected = True
 
     # --- the state (copies: the core updates its arrays in place) -------------------------------------------
@@ -275,9 +281,9 @@ class SimulatedArm:
         the speed limits) and kept for logging, not fed forward. ValueError on a bad command (ignored)."""
         q = check_joint_vector(q_cmd, "q_cmd")
         qd = check_joint_vector(qd_cmd, "qd_cmd")
-        if np.any(q < self.model.q_min) or np.any(q > self.model.q_max):
+        if ((q < self.model.q_min) | (q > self.model.q_max)).any():
             raise ValueError(f"q_cmd outside the joint limits: {q}")
-        if np.any(np.abs(qd) > self.model.qd_max * (1.0 + 1e-9)):  # a command clamped at the limit passes
+        if (np.abs(qd) > self._qd_limit).any():  # a command clamped at the limit passes
             raise ValueError(f"qd_cmd exceeds the joint speed limits {self.model.qd_max}: {qd}")
         self.tracker.command(q)
         self.qd_cmd = qd
@@ -355,6 +361,12 @@ class SimulatedArm:
             self.model.set_gravity(self._g)
             self._model_gravity = g
         return self.model.base_wrench(self._q, self._qd, self._qdd, self._wrench_arg)
+
+    def frame_floats(self, frame: str) -> tuple[list[float], list[float]]:
+        """The pose of "ft_sensor" or "tcp" in arm_base now as floats: (p, R row-major), from the core's
+        kinematics (as `ArmModel.placement`)."""
+        pose = self._frames[frame].pose()
+        return pose[:3], pose[3:]
 
     def tcp_pose(self) -> Pose:
         """tcp in arm_base."""

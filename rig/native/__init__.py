@@ -60,6 +60,7 @@ _SIGNATURES: dict[str, tuple[type | None, list[type]]] = {
     "arm_free": (None, [_P]),
     "arm_bind": (None, [_P, _P, _P, _P, _P, _P, _P, _P]),
     "arm_step": (None, [_P, _D, _P]),
+    "arm_frame": (None, [_P, _I, _P, _P]),
     "so3_log": (None, [_P, _P]),
     "so3_exp": (None, [_P, _P]),
     "platform_follow": (_I, [_P, _D, _D]),
@@ -322,6 +323,7 @@ class ArmCore(_CState):
         self.handle = handle
         self._lib.arm_bind(handle, *(_pointer(a) for a in state))
         self._step = self._lib.arm_step
+        self.n = n
 
     def __del__(self) -> None:
         handle = getattr(self, "handle", None)
@@ -333,6 +335,27 @@ class ArmCore(_CState):
         """One step of h seconds under the contact wrench in `wrench` (if ``wrench``) or none. A non-finite
         state stays non-finite (the owner checks)."""
         self._step(self.handle, h, self.wrench_address if wrench else None)
+
+
+class FramePose:
+    """A frame fixed to one of an `ArmCore`'s joints (0-based) at ``placement``: its pose in the base at the
+    arm's q now, from the kinematics the step and the tcp motion share (one C call)."""
+
+    def __init__(self, arm: ArmCore, joint: int, placement: pin.SE3) -> None:
+        if not 0 <= joint < arm.n:
+            raise ValueError(f"joint must be in [0, {arm.n}), got {joint}")
+        self._arm = arm  # the core points at it
+        self._placement = _doubles(
+            np.concatenate([np.asarray(placement.rotation).ravel(), placement.translation])
+        )
+        self._out = np.empty(12)
+        self._frame = arm._lib.arm_frame
+        self._args = (arm.handle, joint, _pointer(self._placement), _pointer(self._out))
+
+    def pose(self) -> list[float]:
+        """p (3) then R (9, row-major), as floats."""
+        self._frame(*self._args)
+        return self._out.tolist()
 
 
 def so3_log(R: Vec) -> Vec:

@@ -549,6 +549,15 @@ void arm_step(arm_t *a, double h, const double *wrench) {
     }
 }
 
+/* The pose in the base of a frame fixed to joint j at placement (R (9), p (3)) at the arm's q: p (3), R (9). */
+void arm_frame(arm_t *a, int j, const double *placement, double *out) {
+    const placement_t *B = &arm_kinematics(a)->base[j];
+    double t[3];
+    mv(B->R, placement + 9, t);
+    for (int i = 0; i < 3; ++i) out[i] = B->p[i] + t[i];
+    mm(B->R, placement, out + 3);
+}
+
 /* 1 while the joint state is finite (a diverged simulation is not). */
 int arm_finite(const arm_t *a) {
     double sum = 0.0;

@@ -159,3 +159,18 @@ def test_the_core_state_is_not_copyable():
 
     with pytest.raises(TypeError, match="cannot be copied"):
         copy.deepcopy(SimulatedArm())
+
+
+def test_the_arm_frames_are_pinocchio_placements():
+    """SimulatedArm.frame_floats (the core's kinematics at the arm's q) against ArmModel.placement."""
+    from rig.arm.sim import UR3_HOME, SimulatedArm
+
+    arm = SimulatedArm()
+    arm.servo(UR3_HOME + np.array([0.3, -0.2, 0.25, 0.4, -0.3, 0.5]), np.zeros(6))
+    for _ in range(300):
+        arm.step(1e-3)
+    for frame in ("ft_sensor", "tcp"):
+        p, R = arm.frame_floats(frame)
+        expected = arm.model.placement(arm.q, frame)
+        np.testing.assert_allclose(p, expected.position, rtol=0, atol=1e-14)
+        np.testing.assert_allclose(np.reshape(R, (3, 3)), expected.rotation, rtol=0, atol=1e-14)
