@@ -14,14 +14,20 @@ One tick (``ArmController.step``):
    (``base_stabilised_reference``, the chicken-head stabilisation); pose error e = [p_des - p_tcp;
    log(R_des R_tcp^T)] in arm_base axes, rotated into the task axes (the tcp's axes: tRb = eRb, §2.1).
 4. Velocity-controlled axes (default x, y, yaw): v_p = ResetPI(e) (eq. (2)-(3)).
-   Force-controlled axes (default z, roll, pitch): v_f = Σ Admittance(f_m, p_o = e_lin) (eq. (4)).
+   Force-controlled axes (default z, roll, pitch): v_f = Σ Admittance(f_m, p_o) (eq. (4)). With
+   ``admittance_displacement="measured"`` (default) p_o = e_lin and the admittance alone moves these axes;
+   with ``"tracked"`` the admittance integrates its own displacement x_a (= -p_o, the compliant offset of
+   the reference) and the reset PI also runs on the force axes, on e + x_a: the admittance sets where the
+   contact should be, the PI makes the arm track it as on the velocity axes.
 5. The task twist v_p + v_f, in arm_base axes, integrates a target tcp pose (its position kept within
    ``max_target_lead`` of the measured tcp, so that a blocked or speed-limited arm does not wind the target
    up); the ForwardDynamicsController (eq. (5)-(6)) turns the target into the joint command. With
    ``embed_base_motion_in_target`` the target is also carried along with the measured base
    motion (``follow_base_motion``): p_v is embedded in the trajectory the FDC tracks, and the PI and the
-   admittance only correct what remains (the chicken-head stabilisation at the position level;
-   docs/control.md has the reasoning and the measurements; off by default).
+   admittance only correct what remains (the chicken-head stabilisation at the position level); with
+   ``embed_reference_motion_in_target`` it is carried along with each new contact reference too
+   (``follow_reference_motion``: Fig. 4's reference trajectory, e.g. the valve's turn). docs/control.md has
+   the reasoning and the measurements; all three are off by default, on in the scenario runner.
 
 Defaults are Table 1. Not in Table 1, our choices: the reset band's h = 0.016 s (two ticks: the §2.2
 rule h = loop dead time; a command computed at tick k reaches the servo at k + 1 and shows in the
@@ -46,6 +52,7 @@ from hil.control.reset import (
     RESET_RULES,
     ResetPI,
     follow_base_motion_values,
+    follow_reference_motion_values,
     rpy_matrix,
     stabilised_reference_values,
 )
@@ -63,6 +70,8 @@ TASK_AXES: dict[str, tuple[tuple[float, ...], tuple[float, ...]]] = {
     "hold": ((0.0,) * 6, (1.0,) * 6),
     "pendulum": ((0.0,) * 6, (1.0,) * 6),
 }
+
+ADMITTANCE_DISPLACEMENTS = ("measured", "tracked")
 
 
 @dataclass(frozen=True)
@@ -87,6 +96,16 @@ class ArmControlParams:
     # measured base motion p_v (False: p_v enters only the error of the PI / admittance). Off by default
     # until the runner's chain is settled: it passes p_v's estimation noise into the target (docs/control.md)
     embed_base_motion_in_target: bool = False
+    # Fig. 4's reference trajectory at the position level: the target the FDC tracks moves with each new
+    # contact reference (the valve's turn, the pendulum's push). False: the reference's motion enters only
+    # the error, and the PI must make it from an error (0.25 rad of yaw lag in the valve's turn)
+    embed_reference_motion_in_target: bool = False
+    # how eq. (4)'s displacement -p_o reaches the force axes: "measured" = p_o is the pose error e_lin to
+    # the stabilised reference (the tcp's offset, the servo's lag included), the admittance alone moves the
+    # force axes; "tracked" = the admittance integrates its own displacement x_a (the compliant offset of
+    # the reference) and the reset PI tracks reference + x_a on the force axes as on the velocity axes
+    # (docs/control.md: the servo's lag then no longer passes uncorrected to the contact)
+    admittance_displacement: str = "measured"
     # admittance (Table 1: mp 2 kg, dp 350 N s/m, kp 250 N/m; mo 0.2, do 7, ko 0)
     adm_mass_position: float = 2.0
     adm_damping_position: float = 350.0
@@ -114,9 +133,14 @@ class ArmControlParams:
         vectors |= {"ft_load_com": 3, "nominal_base_rpy": 3}
         for f in fields(self):
             value = getattr(self, f.name)
-            if f.name == "embed_base_motion_in_target":
+            if f.name in ("embed_base_motion_in_target", "embed_reference_motion_in_target"):
                 if not isinstance(value, bool):
-                    raise ValueError(f"embed_base_motion_in_target must be a bool, got {value!r}")
+                    raise ValueError(f"{f.name} must be a bool, got {value!r}")
+            elif f.name == "admittance_displacement":
+                if value not in ADMITTANCE_DISPLACEMENTS:
+                    raise ValueError(
+                        f"admittance_displacement must be one of {ADMITTANCE_DISPLACEMENTS}, got {value!r}"
+                    )
             elif f.name == "reset_rule":
                 if value not in RESET_RULES:
                     raise ValueError(f"reset_rule must be one of {RESET_RULES}, got {value!r}")
@@ -195,7 +219,14 @@ class ArmController:
         self.params = p = ArmControlParams() if params is None else params
         self.dt = p.dt
         self._velocity_idx = np.flatnonzero(np.asarray(p.velocity_axes) > 0.0)
-        angular = self._velocity_idx >= 3
+        self._force_idx = np.flatnonzero(np.asarray(p.force_axes) > 0.0)
+        self._tracked = p.admittance_displacement == "tracked"
+        # the PI's channels: the velocity axes, then (tracked) the force axes
+        pi_idx = self._velocity_idx
+        if self._tracked:
+            pi_idx = np.concatenate([self._velocity_idx, self._force_idx])
+        # (no channel: one idle channel, never stepped; ResetPI needs at least one)
+        angular = pi_idx >= 3 if len(pi_idx) else np.zeros(1, dtype=bool)
         self.reset_pi = ResetPI(
             kp=np.where(angular, p.pi_kp_orientation, p.pi_kp_position),
             ki=np.where(angular, p.pi_ki_orientation, p.pi_ki_position),
@@ -203,7 +234,7 @@ class ArmController:
             h=p.reset_band_h,
             gamma=p.reset_band_gamma,
             dt=p.dt,
-            n_axes=max(len(self._velocity_idx), 1),
+            n_axes=max(len(pi_idx), 1),
             derivative_tau=p.derivative_tau,
             u_max=np.where(angular, p.max_angular_speed, p.max_linear_speed),
             reset_rule=p.reset_rule,
@@ -218,6 +249,8 @@ class ArmController:
         )
         self._has_force_axes = any(p.force_axes)
         self._velocity_list = self._velocity_idx.tolist()
+        self._pi_list = pi_idx.tolist()
+        self._force_list = self._force_idx.tolist() if self._tracked else []
         self.fdc = ForwardDynamicsController(model, p.fdc)
         tool = model.tool
         tool0_ft = tool.ft_sensor if tool is not None else Pose()
@@ -286,11 +319,10 @@ class ArmController:
         # one sum propagates any NaN/inf of the four readings (the cheap test of every good tick)
         if not math.isfinite(math.fsum(q.tolist() + inputs.qd.tolist() + wrench.tolist() + base_values)):
             return self._hold(_which_not_finite(inputs))
-        if inputs.reference is not None:
-            ref = inputs.reference
+        ref = inputs.reference
+        if ref is not None:
             if not math.isfinite(math.fsum(ref.position.tolist() + ref.rotation.ravel().tolist())):
                 return self._hold("reference is not finite")
-            self._set_reference(ref)
 
         # the tcp pose from the FDC's kinematics pass (its Jacobian is reused by the FDC below)
         if self._fdc_on_tcp:
@@ -309,6 +341,14 @@ class ArmController:
                     self._target_p, self._target_R, d_prev, R_prev, d, R_nb
                 )
             self._base_prev = (d, R_nb)
+        if ref is not None:
+            if self.params.embed_reference_motion_in_target:
+                # the target keeps its offset from the stabilised reference as the reference moves (Fig. 4)
+                self._target_p, self._target_R = follow_reference_motion_values(
+                    self._target_p, self._target_R, self._reference_p, self._reference_R,
+                    ref.position.tolist(), ref.rotation.tolist(), d, R_nb,
+                )  # fmt: skip
+            self._set_reference(ref)
 
         # F/T -> f_m in the task frame (§2.1; the composed map of __init__), with the world's up axis in the
         # tcp axes, u = R_tcp^T R_nb^T z_nominal
@@ -326,12 +366,17 @@ class ArmController:
 
         # eq. (4) on the force axes, eq. (2)-(3) on the velocity axes: the task twist (Python floats)
         if self._has_force_axes:
-            twist = self.admittance.step_values(f_m.tolist(), e_lin)  # p_o = e_lin
+            # p_o = e_lin, or (tracked) None: the admittance integrates its own displacement x_a
+            twist = self.admittance.step_values(f_m.tolist(), None if self._tracked else e_lin)
         else:
             twist = [0.0] * 6
-        if self._velocity_list:
-            v_pi = self.reset_pi.step_values([error[i] for i in self._velocity_list])
-            for i, v in zip(self._velocity_list, v_pi, strict=True):
+        if self._pi_list:
+            pi_error = [error[i] for i in self._velocity_list]
+            if self._force_list:  # tracked: on the force axes the PI tracks reference + x_a (x_a = -p_o)
+                x_a = self.admittance.displacement_values()
+                pi_error += [error[i] + x_a[i] for i in self._force_list]
+            v_pi = self.reset_pi.step_values(pi_error)
+            for i, v in zip(self._pi_list, v_pi, strict=True):
                 twist[i] += v
 
         # integrate the target tcp pose with the twist in arm_base axes, R_tcp (v; w) dt

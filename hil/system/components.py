@@ -33,6 +33,7 @@ from hil.frames import Pose
 from hil.planning.manipulability import DirectionalWeights, directional_index
 from hil.planning.optimize import OptimizationResult, build_problem, optimize_base
 from hil.planning.pso import PsoParams
+from hil.planning.robust import DisturbanceEnvelope
 from hil.planning.spline import QuarticSplinePath, quartic_profile
 from hil.safety.faults import FaultSchedule
 from hil.safety.inject import LossyUdpRelay, SignalFaults, StuckLegs
@@ -427,7 +428,7 @@ class PlatformComponent(Component):
         self,
         cueing: MotionCueing,
         driver: CanStewartPlatform,
-        controller: SimulatedStewartController,
+        controller: SimulatedStewartController | None,
         stewart_base_in_world: Pose,
         offset: Callable[[float], Vec],
         rate_hz: float,
@@ -467,13 +468,18 @@ class PlatformComponent(Component):
         cue = self.cueing.cue(Pose(vehicle.position + offset, vehicle.rotation), t_s)
         pose_cmd = self._safe_stop.platform(bool(inputs["hold"]), cue.pose)  # safe stop: last setpoint
         self.driver.set_pose(pose_cmd)
-        self.driver.send_cycle()  # the cycle's read is the poll after the controller's step below
-        self._stuck.apply(t_ns, self.controller)  # fault injection: stuck_leg
-        self.controller.step(self._dt)
+        if self.controller is not None:  # the simulated controller (None: a real one, running itself)
+            # in lockstep the twin answers within its step: the cycle's one read is the poll below
+            self.driver.send_cycle()
+            self._stuck.apply(t_ns, self.controller)  # fault injection: stuck_leg
+            self.controller.step(self._dt)
+        else:
+            self.driver.tick()
         self.driver.poll()
         status = self.driver.read_status()
+        top = self.controller.pose if self.controller is not None else status.pose
         out: dict[str, Any] = {
-            "target": self.base_in_world @ self.controller.pose,
+            "target": None if top is None else self.base_in_world @ top,
             "commanded": self.base_in_world @ pose_cmd,
             "disturbance": offset,
             "pose_cmd": pose_cmd,
@@ -489,7 +495,8 @@ class PlatformComponent(Component):
 
     def close(self) -> None:
         self.driver.close()
-        self.controller.close()
+        if self.controller is not None:
+            self.controller.close()
 
 
 # --- the task: contact, planner, vehicle path, reference, monitor ------------------------------------------
@@ -534,6 +541,7 @@ class PlannerComponent(Component):
         R_world_base: Vec,
         latency_ns: int,
         weights: DirectionalWeights | None = None,
+        envelope: DisturbanceEnvelope | None = None,
     ) -> None:
         super().__init__(
             "planner",
@@ -545,9 +553,12 @@ class PlannerComponent(Component):
         self.task, self.dims, self.radius, self.params, self.seed = task, dims, radius_m, params, seed
         self.R_world_base = np.asarray(R_world_base, dtype=float)
         self.problem = build_problem(task, weights=weights) if weights is not None else None
+        self.envelope = envelope  # the disturbance the planner tightens its constraints by (None: none)
 
     def step(self, t_ns: int, inputs: dict[str, Any]) -> dict[str, Any]:
-        result = optimize_base(self.task, self.dims, self.radius, self.seed, self.params, self.problem)
+        result = optimize_base(
+            self.task, self.dims, self.radius, self.seed, self.params, self.problem, self.envelope
+        )
         return {"plan": Plan(self.R_world_base @ np.asarray(result.best_offset_m), result)}
 
 
