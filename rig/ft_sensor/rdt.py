@@ -100,11 +100,12 @@ class Calibration:
         """Wrench [Fx, Fy, Fz, Tx, Ty, Tz] in N and N m from counts."""
         return np.asarray(counts, dtype=float) * self.si_per_count()
 
-    def to_counts(self, wrench: NDArray[np.float64]) -> tuple[int, int, int, int, int, int]:
+    def to_counts(self, wrench: NDArray[np.float64] | list[float]) -> tuple[int, int, int, int, int, int]:
         """Counts (rounded half to even, saturated to int32) of a wrench in N and N m: the sensor side of
         to_si. ValueError for a NaN."""
         counts = []
-        for w, s in zip(np.asarray(wrench, dtype=float).tolist(), self.si_per_count_floats, strict=True):
+        values = wrench if isinstance(wrench, list) else np.asarray(wrench, dtype=float).tolist()
+        for w, s in zip(values, self.si_per_count_floats, strict=True):
             q = w / s
             counts.append(INT32_MAX if q >= INT32_MAX else INT32_MIN if q <= INT32_MIN else round(q))
         return tuple(counts)  # type: ignore[return-value]

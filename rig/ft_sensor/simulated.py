@@ -67,7 +67,10 @@ class _ReadinessCheck:
         if self._poll is None:
             readable = select.select([self.udp, self.tcp], [], [], 0.0)[0]
             return self.udp in readable, self.tcp in readable
-        ready = {fd for fd, _ in self._poll.poll(0)}
+        events = self._poll.poll(0)
+        if not events:
+            return False, False
+        ready = {fd for fd, _ in events}
         return self.udp.fileno() in ready, self.tcp.fileno() in ready
 
 
@@ -145,9 +148,9 @@ class SimulatedNetFt:
         # raw_reading on floats (a record per tick: numpy's per-call cost on 6-vectors was most of it), the
         # same operations in the same order as the numpy expression, so the same numbers
         load = self.wrench_source(t)
-        if isinstance(load, np.ndarray) and load.shape == (6,):
-            values = load.astype(float).tolist()
-            if not all(math.isfinite(v) for v in values):
+        if isinstance(load, np.ndarray) and load.shape == (6,) and load.dtype == np.float64:
+            values = load.tolist()
+            if not all(map(math.isfinite, values)):
                 raise ValueError("wrench_source(t) must be finite")
         else:
             values = _vector6("wrench_source(t)", load).tolist()
