@@ -92,3 +92,28 @@ def test_estimator_s_arm_base_conversion_equals_rig_camera_s_displacement_in_fra
         np.testing.assert_allclose(
             component._in_arm_base(d), displacement_in_frame(d, DEFAULT_ARM_MOUNT), rtol=0, atol=1e-14
         )
+
+
+def test_monitor_s_index_is_eq_8_at_the_sample_s_joints_and_sampled_at_the_trajectory_points():
+    # The expected o and sigma_min are hil.planning.manipulability.directional_index and numpy's SVD of the
+    # tcp Jacobian at the joint angles of the tick (the monitor computes them only when read); o_total
+    # collects the index at progress k / 18: ticks at progress 0.3 and 0.6 reach points 0..5 and 6..10.
+    from hil.planning.manipulability import DirectionalWeights, directional_index
+    from hil.system.components import MonitorComponent
+
+    world = World()
+    weights = DirectionalWeights()
+    monitor = MonitorComponent(world, Pose(), 125.0, weights, n_points=19)
+    inputs = {"reference": Pose(), "f_m": np.zeros(6), "vehicle_pose": None}
+    idle = monitor.step(0, dict(inputs, progress=0.0))["sample"]
+    assert math.isnan(idle.o) and math.isnan(idle.sigma_min) and monitor.o_total is None
+    q = world.arm.q.copy()
+    sample = monitor.step(8_000_000, dict(inputs, progress=0.3))["sample"]
+    model = world.arm.model
+    J = model.jacobian(q, "tcp")
+    expected_o = float(directional_index(J, model.placement(q, "tcp").rotation, weights))
+    assert sample.o == pytest.approx(expected_o, rel=1e-12)
+    assert sample.sigma_min == pytest.approx(np.linalg.svd(J, compute_uv=False)[-1], rel=1e-12)
+    assert monitor.o_points == pytest.approx([expected_o] * 6, rel=1e-12)  # points 0..5 (5/18 <= 0.3)
+    monitor.step(16_000_000, dict(inputs, progress=0.6))
+    assert len(monitor.o_points) == 11  # points 6..10 (10/18 <= 0.6 < 11/18)
