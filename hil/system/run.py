@@ -156,6 +156,8 @@ def _make_recorder(log: RunLog, handles: SystemHandles, events: _Events) -> Reco
 
 
 def _event_observer(handles: SystemHandles, events: _Events, log: RunLog | None) -> Any:
+    clipping: list[tuple[str, ...]] = [()]  # the platform's clipped cueing axes at its last cycle
+
     def observe(t: int, component: str, outputs: dict[str, Any]) -> None:
         if component == "contact" and "contact" in outputs:
             events.add(log, t, "first contact (|f_m| > f_th)")
@@ -181,9 +183,13 @@ def _event_observer(handles: SystemHandles, events: _Events, log: RunLog | None)
             events.safety_stop = events.safety_stop or f"vehicle fault: {outputs['fault']}"
         elif component == "arm" and outputs.get("fault"):
             events.add(log, t, f"arm controller fault: {outputs['fault']}", "warning")
-        elif component == "platform" and outputs.get("clips"):
-            clips = outputs["clips"]
-            events.add(log, t, "platform cueing clipped " + ", ".join(c.axis for c in clips), "warning")
+        elif component == "platform":
+            # one event when the clipped axes change, not one per 33 Hz cycle while they stay clipped
+            axes = tuple(c.axis for c in outputs.get("clips") or ())
+            if axes != clipping[0]:
+                text = "platform cueing clips " + ", ".join(axes) if axes else "platform cueing within limits"
+                events.add(log, t, text, "warning" if axes else "info")
+                clipping[0] = axes
 
     return observe
 

@@ -164,3 +164,17 @@ def test_a_build_that_fails_half_way_closes_what_it_opened(monkeypatch):
         build_system(load_scenario("valve-uvms"))
     left = {name for name in virtual.channels if str(name).startswith("hil-system-")} - before
     assert left == set()
+
+
+def test_platform_clipping_is_one_event_per_change_not_one_per_cycle(tmp_path):
+    """A 13.5 kg BlueROV2 under the 11 kg arm pitches out of the platform's workspace in half a second, and
+    the cueing clips pitch on every 33 Hz cycle from then on: the run's events say so once."""
+    path = tmp_path / "blue.toml"
+    path.write_text(
+        'name = "blue"\nduration_s = 1.2\nseed = 1\n[vehicle]\nkind = "auv"\nparams = "bluerov2_heavy"\n'
+        '[task]\nkind = "valve"\n[optimise]\ndims = 0\n[safety]\ncontinue_on_fault = true\n'
+    )
+    result = run_scenario(load_scenario(path), log_path=None, progress=False)
+    texts = [e["text"] for e in result.metrics["events"] if e["text"].startswith("platform cueing")]
+    assert texts and texts[0] == "platform cueing clips pitch"
+    assert all(a != b for a, b in zip(texts, texts[1:], strict=False))  # a new event only on a change
