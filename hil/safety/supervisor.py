@@ -17,7 +17,8 @@ and nothing stops. :class:`SafetySupervisorComponent` is the supervisor as an en
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Iterable, Mapping
+import operator
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
@@ -119,6 +120,13 @@ class _Violation:
     detail: str = ""
 
 
+#: The signals that are faults reported by other components (a string, None: healthy).
+_REPORTED = frozenset({"controller_fault", "fmu_error", "vehicle_fault"})
+_NO_VIOLATIONS: tuple[_Violation, ...] = ()
+_FLOAT64 = np.dtype(np.float64)
+_FLOAT_MAX = float(np.finfo(np.float64).max)
+
+
 def _vector(name: str, value: Any) -> Vec:
     out = np.asarray(value, dtype=float)
     if out.ndim > 1:
@@ -126,34 +134,181 @@ def _vector(name: str, value: Any) -> Vec:
     return np.atleast_1d(out)
 
 
-def _nonfinite(name: str, x: Vec) -> list[_Violation]:
-    finite = np.isfinite(x)
-    if finite.all():  # the common case, vectorised
-        return []
-    return [_Violation(f"nonfinite.{name}[{i}]", float(x[i]), math.nan) for i in np.flatnonzero(~finite)]
+def _floats(name: str, value: Any) -> list[float]:
+    """A signal's numbers as Python floats, converted once here: the checks compare floats (numpy's per-call
+    cost on a 6-vector, microseconds, was most of a tick's cost). Same values as :func:`_vector`."""
+    if type(value) is float:
+        return [value]
+    if type(value) is np.ndarray and value.dtype == _FLOAT64 and value.ndim == 1:
+        return value.tolist()
+    return _vector(name, value).tolist()
 
 
-def _bounds(name: str, x: Vec, lo: Vec, hi: Vec) -> list[_Violation]:
-    low, high = x < lo - LIMIT_RTOL * np.abs(lo), x > hi + LIMIT_RTOL * np.abs(hi)
-    if not (low.any() or high.any()):
+def _pose_floats(pose: Pose) -> list[float]:
+    """Position then rotation (row-major) of a platform pose, as floats."""
+    p, r = pose.position, pose.rotation
+    if type(p) is np.ndarray and type(r) is np.ndarray:
+        return p.tolist() + r.ravel().tolist()
+    return np.concatenate([p, np.ravel(r)]).tolist()
+
+
+def _norm(x: list[float]) -> float:
+    """Euclidean norm, summed in order as np.linalg.norm's dot product does (the same float, tested)."""
+    s = 0.0
+    for v in x:
+        s += v * v
+    return math.sqrt(s)
+
+
+def _nonfinite(name: str, x: list[float]) -> list[_Violation]:
+    if math.isfinite(sum(x)):  # the common case: a sum is finite only if every term is
         return []
     return [
-        _Violation(f"{name}[{i}]", float(x[i]), float(lo[i] if low[i] else hi[i]))
-        for i in np.flatnonzero(low | high)
+        _Violation(f"nonfinite.{name}[{i}]", v, math.nan) for i, v in enumerate(x) if not math.isfinite(v)
     ]
 
 
-def _magnitudes(name: str, x: Vec, limit: Vec) -> list[_Violation]:
-    over = np.abs(x) > limit * (1.0 + LIMIT_RTOL)
-    if not over.any():
-        return []
-    return [_Violation(f"{name}[{i}]", float(x[i]), float(limit[i])) for i in np.flatnonzero(over)]
-
-
-def _sized(name: str, x: Vec, n: int) -> Vec:
-    if x.shape != (n,):
-        raise ValueError(f"signal {name!r} must have {n} entries, got {x.shape[0]}")
+def _sized(name: str, x: list[float], n: int) -> list[float]:
+    if len(x) != n:
+        raise ValueError(f"signal {name!r} must have {n} entries, got {len(x)}")
     return x
+
+
+class _Bounds:
+    """lo <= x <= hi entry by entry, a value within LIMIT_RTOL of its limit counting as at the limit; the
+    thresholds are computed once, as floats."""
+
+    def __init__(self, lo: Iterable[float], hi: Iterable[float]) -> None:
+        self.lo, self.hi = tuple(map(float, lo)), tuple(map(float, hi))
+        self.n = len(self.lo)
+        self._lo_ok = tuple(v - LIMIT_RTOL * abs(v) for v in self.lo)
+        self._hi_ok = tuple(v + LIMIT_RTOL * abs(v) for v in self.hi)
+        self.ok_range = (self._lo_ok, self._hi_ok)
+
+    def clear(self, x: list[float]) -> bool:
+        """True if no entry of (finite) x is beyond its bound."""
+        return all(map(operator.le, self._lo_ok, x)) and all(map(operator.le, x, self._hi_ok))
+
+    def violations(self, name: str, x: list[float]) -> Sequence[_Violation]:
+        _sized(name, x, self.n)
+        if self.clear(x):
+            return _NO_VIOLATIONS
+        out = []
+        for i, (v, lo_ok, hi_ok) in enumerate(zip(x, self._lo_ok, self._hi_ok, strict=True)):
+            if v < lo_ok:
+                out.append(_Violation(f"{name}[{i}]", v, self.lo[i]))
+            elif v > hi_ok:
+                out.append(_Violation(f"{name}[{i}]", v, self.hi[i]))
+        return out
+
+
+class _Magnitudes:
+    """|x| <= limit entry by entry, within LIMIT_RTOL of the limit; thresholds computed once, as floats."""
+
+    def __init__(self, limit: Iterable[float]) -> None:
+        self.limit = tuple(map(float, limit))
+        self.n = len(self.limit)
+        self._ok = tuple(v * (1.0 + LIMIT_RTOL) for v in self.limit)
+        self.ok_range = (tuple(-v for v in self._ok), self._ok)  # |x| <= ok, as -ok <= x <= ok
+
+    def clear(self, x: list[float]) -> bool:
+        """True if no entry of (finite) x is beyond its limit."""
+        return all(map(operator.le, map(abs, x), self._ok))
+
+    def violations(self, name: str, x: list[float]) -> Sequence[_Violation]:
+        _sized(name, x, self.n)
+        if self.clear(x):
+            return _NO_VIOLATIONS
+        return [
+            _Violation(f"{name}[{i}]", v, self.limit[i])
+            for i, (v, ok) in enumerate(zip(x, self._ok, strict=True))
+            if abs(v) > ok
+        ]
+
+
+_VECTOR, _FLOAT, _POSE, _NONE = range(4)
+
+
+class _Screen:
+    """The all-clear test of one layout of a tick's signals (their names in order, each value's kind and
+    size), made from the supervisor's limits: the values flattened to floats in one pass, every entry
+    against its ok range (the limit's threshold; +-DBL_MAX for a check of finiteness only, so NaN and inf
+    fail), and the norm checks at their offsets. It only says "nothing to report": a tick it does not clear
+    (a value out of range, a reported fault, a layout it was not made for) is checked signal by signal
+    (SafetySupervisor._signal_violations), which says what and in which order."""
+
+    def __init__(self, supervisor: SafetySupervisor, signals: Mapping[str, Any]) -> None:
+        """ValueError if the layout cannot be screened (the per-signal check then handles every tick)."""
+        self.entries: list[tuple[str, int, tuple[int, ...]]] = []
+        lo: list[float] = []
+        hi: list[float] = []
+        self.offsets: dict[str, tuple[int, int]] = {}
+        for name, value in signals.items():
+            if name not in SIGNALS:
+                raise ValueError(name)
+            if value is None or name in _REPORTED:  # a reported fault is a fault: the screen wants None
+                self.entries.append((name, _NONE, ()))
+                continue
+            if name == "platform_pose":
+                if not (
+                    isinstance(value, Pose)
+                    and type(value.position) is np.ndarray
+                    and type(value.rotation) is np.ndarray
+                    and value.position.dtype == _FLOAT64
+                    and value.rotation.dtype == _FLOAT64
+                    and value.position.shape == (3,)
+                    and value.rotation.shape == (3, 3)
+                ):
+                    raise ValueError(name)
+                kind, shape, n = _POSE, (), 12
+            elif type(value) is float:
+                kind, shape, n = _FLOAT, (), 1
+            elif type(value) is np.ndarray and value.dtype == _FLOAT64 and value.ndim == 1:
+                kind, shape, n = _VECTOR, value.shape, value.shape[0]
+            else:
+                raise ValueError(name)
+            check = supervisor._entry_limits.get(name)
+            if check is not None and check.n != n:
+                raise ValueError(name)
+            ok_lo, ok_hi = check.ok_range if check is not None else ((-_FLOAT_MAX,) * n, (_FLOAT_MAX,) * n)
+            self.offsets[name] = (len(lo), n)
+            lo += ok_lo
+            hi += ok_hi
+            self.entries.append((name, kind, shape))
+        if "wrench" in self.offsets and self.offsets["wrench"][1] != 6:
+            raise ValueError("wrench")
+        if "vehicle_position" in self.offsets and self.offsets["vehicle_position"][1] != 3:
+            raise ValueError("vehicle_position")
+        self.lo, self.hi = tuple(lo), tuple(hi)
+
+    def floats(self, signals: Mapping[str, Any]) -> list[float] | None:
+        """The tick's values flattened, or None if this tick is not of this layout (or has a reported
+        fault)."""
+        x: list[float] = []
+        for name, kind, shape in self.entries:
+            v = signals[name]
+            if kind == _VECTOR:
+                if type(v) is not np.ndarray or v.shape != shape or v.dtype != _FLOAT64:
+                    return None
+                x += v.tolist()
+            elif kind == _NONE:
+                if v is not None:
+                    return None
+            elif kind == _FLOAT:
+                if type(v) is not float:
+                    return None
+                x.append(v)
+            else:
+                if type(v) is not Pose:
+                    return None
+                p, r = v.position, v.rotation
+                if type(p) is not np.ndarray or type(r) is not np.ndarray:
+                    return None
+                if p.shape != (3,) or r.shape != (3, 3) or p.dtype != _FLOAT64 or r.dtype != _FLOAT64:
+                    return None
+                x += p.tolist()
+                x += r.ravel().tolist()
+        return x
 
 
 class SafetySupervisor:
@@ -190,16 +345,41 @@ class SafetySupervisor:
         self._vehicle_start = (
             None
             if vehicle_start is None
-            else _sized("vehicle_start", _vector("vehicle_start", vehicle_start), 3)
+            else _sized("vehicle_start", _vector("vehicle_start", vehicle_start).tolist(), 3)
         )
-        self._q_min = np.array(self.limits.q_min)
-        self._q_max = np.array(self.limits.q_max)
-        self._qd_max = np.array(self.limits.qd_max)
-        self._tau_max = np.array(self.limits.tau_max)
-        tol = self.limits.platform_tolerance
-        self._leg_min = np.full(6, geometry.leg_min - tol)
-        self._leg_max = np.full(6, geometry.leg_max + tol)
-        self._leg_tracking = np.full(6, self.limits.leg_tracking_m)
+        lim = self.limits
+        tol = lim.platform_tolerance
+        legs = _Bounds([geometry.leg_min - tol] * 6, [geometry.leg_max + tol] * 6)
+        joint_positions, joint_speeds = _Bounds(lim.q_min, lim.q_max), _Magnitudes(lim.qd_max)
+        tau = _Magnitudes(lim.tau_max)
+        #: the limit check of each numeric signal (a signal not here is checked for NaN/inf only)
+        self._limit_checks: dict[str, Callable[[str, list[float]], Sequence[_Violation]]] = {
+            "wrench": self._wrench,
+            "q": joint_positions.violations,
+            "q_cmd": joint_positions.violations,
+            "qd": joint_speeds.violations,
+            "qd_cmd": joint_speeds.violations,
+            "tau": tau.violations,
+            "tcp_speed": self._tcp_speed,
+            "platform_legs": legs.violations,
+            "platform_legs_cmd": legs.violations,
+            "vehicle_position": self._vehicle_excursion,
+        }
+        #: the per-entry limit of each signal (the screen's ok ranges)
+        self._entry_limits: dict[str, _Bounds | _Magnitudes] = {
+            "q": joint_positions,
+            "q_cmd": joint_positions,
+            "qd": joint_speeds,
+            "qd_cmd": joint_speeds,
+            "tau": tau,
+            "platform_legs": legs,
+            "platform_legs_cmd": legs,
+        }
+        self._leg_tracking = _Magnitudes([lim.leg_tracking_m] * 6)
+        self._screens: dict[tuple[str, ...], _Screen | None] = {}
+        self._vehicle_allowed = (
+            None if self.vehicle_radius_m is None else self.vehicle_radius_m + lim.vehicle_margin_m
+        )
         self.reset()
 
     @property
@@ -211,7 +391,12 @@ class SafetySupervisor:
         self.events: list[SafetyEvent] = []
         self.stop_event: SafetyEvent | None = None
         self._active: set[str] = set()
-        self._center = None if self._vehicle_start is None else self._vehicle_start.copy()
+        self._center = None if self._vehicle_start is None else list(self._vehicle_start)
+        # the platform pose changes at the platform's rate, a third of the ticks: its workspace check (the
+        # geometry's IK) is redone only for a new value (bit for bit), else its verdict is the last one's
+        self._platform_key: tuple[Any, ...] | None = None
+        self._platform_verdict: list[_Violation] = []
+        self._quiet = SafetyOutput(False, False, False)
         self.watchdogs.reset(t0_ns)
 
     @property
@@ -220,82 +405,164 @@ class SafetySupervisor:
         return self.stop_event is not None
 
     # --- the checks ---
-    def _violations(
-        self, t_ns: int, signals: Mapping[str, Any], stamps: Mapping[str, int | None]
-    ) -> list[_Violation]:
+    @staticmethod
+    def _tcp_speed_of(x: list[float]) -> float:
+        """A speed, or the norm of a velocity's first three (linear) entries."""
+        return abs(x[0]) if len(x) == 1 else _norm(x[:3])
+
+    def _excursion(self, p: list[float]) -> float:
+        return _norm([a - b for a, b in zip(p, self._center, strict=True)])
+
+    def _wrench(self, name: str, w: list[float]) -> Sequence[_Violation]:
+        _sized(name, w, 6)
         lim = self.limits
-        out: list[_Violation] = []
-        vectors: dict[str, Vec] = {}
-        reported: list[_Violation] = []  # faults reported by other components: after the measured ones
-        pose: Pose | None = None
+        out = []
+        if (f := _norm(w[:3])) > lim.force_n:
+            out.append(_Violation("force", f, lim.force_n))
+        if (m := _norm(w[3:])) > lim.torque_nm:
+            out.append(_Violation("torque", m, lim.torque_nm))
+        return out
+
+    def _tcp_speed(self, name: str, x: list[float]) -> Sequence[_Violation]:
+        if (speed := self._tcp_speed_of(x)) > self.limits.tcp_speed_mps:
+            return [_Violation("tcp_speed", speed, self.limits.tcp_speed_mps)]
+        return _NO_VIOLATIONS
+
+    def _vehicle_excursion(self, name: str, p: list[float]) -> Sequence[_Violation]:
+        _sized(name, p, 3)
+        if self._center is None:
+            self._center = list(p)
+        allowed = self._vehicle_allowed
+        if allowed is not None and (d := self._excursion(p)) > allowed:
+            return [_Violation("vehicle_excursion", d, allowed)]
+        return _NO_VIOLATIONS
+
+    def _platform(self, pose: Pose) -> list[_Violation]:
+        """The platform geometry's workspace box and leg stroke (rig.stewart.geometry, the one place of that
+        check), redone only when the pose's value changed."""
+        p, r = pose.position, pose.rotation
+        arrays = type(p) is np.ndarray and type(r) is np.ndarray
+        key = (p.dtype.str, p.tobytes(), r.dtype.str, r.tobytes()) if arrays else None
+        if key is None or key != self._platform_key:
+            out = []
+            for v in workspace_violations(self.geometry, pose, self.limits.platform_tolerance):
+                bound = v.lower if v.value < v.lower else v.upper
+                out.append(_Violation(f"platform.{v.name}", v.value, bound))
+            self._platform_key, self._platform_verdict = key, out
+        return self._platform_verdict
+
+    def _screened(self, signals: Mapping[str, Any]) -> tuple[_Screen, list[float]] | None:
+        """The screen of this tick's layout and the tick's values flattened; None if the layout cannot be
+        screened. A screen is made at the first tick of a layout (its names in order), and again if the
+        kinds or sizes of the values under the same names changed."""
+        key = tuple(signals)
+        screen = self._screens.get(key)
+        if screen is not None and (x := screen.floats(signals)) is not None:
+            return screen, x
+        if len(self._screens) >= 64:  # layouts that keep changing: start over rather than grow
+            self._screens.clear()
+        try:
+            screen = self._screens[key] = _Screen(self, signals)
+        except ValueError:
+            return None
+        x = screen.floats(signals)
+        return None if x is None else (screen, x)
+
+    def _all_clear(self, signals: Mapping[str, Any]) -> bool:
+        """True if no signal has anything to report (the usual tick), from one pass over the values as
+        floats; False says only that the signals are to be checked one by one."""
+        screened = self._screened(signals)
+        if screened is None:
+            return False
+        screen, x = screened
+        if not (all(map(operator.le, screen.lo, x)) and all(map(operator.le, x, screen.hi))):
+            return False  # NaN, inf or a value beyond its limit
+        lim, offsets = self.limits, screen.offsets
+        if (at := offsets.get("wrench")) is not None:
+            i = at[0]
+            if not (_norm(x[i : i + 3]) <= lim.force_n and _norm(x[i + 3 : i + 6]) <= lim.torque_nm):
+                return False
+        if (at := offsets.get("tcp_speed")) is not None:
+            if not self._tcp_speed_of(x[at[0] : at[0] + at[1]]) <= lim.tcp_speed_mps:
+                return False
+        if (at := offsets.get("vehicle_position")) is not None:
+            if self._center is None:  # the first position seen is the centre: set by the full check
+                return False
+            allowed = self._vehicle_allowed
+            if allowed is not None and not self._excursion(x[at[0] : at[0] + 3]) <= allowed:
+                return False
+        legs, legs_cmd = offsets.get("platform_legs"), offsets.get("platform_legs_cmd")
+        if legs is not None and legs_cmd is not None:
+            i, j = legs[0], legs_cmd[0]
+            error = [c - m for c, m in zip(x[j : j + 6], x[i : i + 6], strict=True)]
+            if not self._leg_tracking.clear(error):
+                return False
+        return "platform_pose" not in offsets or not self._platform(signals["platform_pose"])
+
+    def _signal_violations(self, signals: Mapping[str, Any]) -> list[_Violation]:
+        """Every signal checked one by one, in the order of the events: NaN/inf first (a non-finite value has
+        no meaningful comparison, its finiteness fault says it all), the platform's workspace, the limits,
+        the faults reported by other components."""
+        if not signals.keys() <= SIGNALS.keys():
+            unknown = next(name for name in signals if name not in SIGNALS)
+            raise ValueError(f"unknown safety signal {unknown!r}; known: {', '.join(SIGNALS)}")
+        nonfinite: list[_Violation] = []
+        platform: list[_Violation] = []
+        limits: list[_Violation] = []
+        reported: list[_Violation] = []
+        legs = legs_cmd = None
+        checks = self._limit_checks
         for name, value in signals.items():
-            if name not in SIGNALS:
-                raise ValueError(f"unknown safety signal {name!r}; known: {', '.join(SIGNALS)}")
             if value is None:
                 continue
-            if name in ("controller_fault", "fmu_error", "vehicle_fault"):
+            if name in _REPORTED:
                 reported.append(_Violation(name, math.nan, math.nan, str(value)))
-            elif name == "platform_pose":
+                continue
+            if name == "platform_pose":
                 if not isinstance(value, Pose):
                     raise ValueError(
                         f"signal 'platform_pose' must be a hil.frames.Pose, got {type(value).__name__}"
                     )
-                pose = value
-                vectors[name] = np.concatenate([value.position, value.rotation.ravel()])
+                x = _pose_floats(value)
             else:
-                vectors[name] = _vector(name, value)
-        # NaN/inf first: a non-finite value has no meaningful comparison, its finiteness fault says it all
-        if vectors and not np.isfinite(np.concatenate(list(vectors.values()))).all():
-            for name in list(vectors):
-                bad = _nonfinite(name, vectors[name])
-                if bad:
-                    out.extend(bad)
-                    del vectors[name]
-        if vectors.pop("platform_pose", None) is not None and pose is not None:
-            for v in workspace_violations(self.geometry, pose, lim.platform_tolerance):
-                bound = v.lower if v.value < v.lower else v.upper
-                out.append(_Violation(f"platform.{v.name}", v.value, bound))
-        for name, x in vectors.items():
-            if name == "wrench":
-                w = _sized(name, x, 6)
-                if (f := float(np.linalg.norm(w[:3]))) > lim.force_n:
-                    out.append(_Violation("force", f, lim.force_n))
-                if (m := float(np.linalg.norm(w[3:]))) > lim.torque_nm:
-                    out.append(_Violation("torque", m, lim.torque_nm))
-            elif name in ("q", "q_cmd"):
-                out.extend(_bounds(name, _sized(name, x, 6), self._q_min, self._q_max))
-            elif name in ("qd", "qd_cmd"):
-                out.extend(_magnitudes(name, _sized(name, x, 6), self._qd_max))
-            elif name == "tau":
-                out.extend(_magnitudes(name, _sized(name, x, 6), self._tau_max))
-            elif name == "tcp_speed":
-                speed = float(abs(x[0])) if x.size == 1 else float(np.linalg.norm(x[:3]))
-                if speed > lim.tcp_speed_mps:
-                    out.append(_Violation("tcp_speed", speed, lim.tcp_speed_mps))
-            elif name in ("platform_legs", "platform_legs_cmd"):
-                out.extend(_bounds(name, _sized(name, x, 6), self._leg_min, self._leg_max))
-            elif name == "vehicle_position":
-                p = _sized(name, x, 3)
-                if self._center is None:
-                    self._center = p.copy()
-                if self.vehicle_radius_m is not None:
-                    allowed = self.vehicle_radius_m + lim.vehicle_margin_m
-                    if (d := float(np.linalg.norm(p - self._center))) > allowed:
-                        out.append(_Violation("vehicle_excursion", d, allowed))
-        if "platform_legs" in vectors and "platform_legs_cmd" in vectors:
-            error = vectors["platform_legs_cmd"] - vectors["platform_legs"]
-            out.extend(_magnitudes("leg_tracking", error, self._leg_tracking))
-        out.extend(reported)
+                x = _floats(name, value)
+            if bad := _nonfinite(name, x):
+                nonfinite.extend(bad)
+                continue
+            if name == "platform_pose":
+                platform = self._platform(value)
+                continue
+            check = checks.get(name)
+            if check is not None:
+                limits.extend(check(name, x))
+            if name == "platform_legs":
+                legs = x
+            elif name == "platform_legs_cmd":
+                legs_cmd = x
+        if legs is not None and legs_cmd is not None:
+            error = [c - m for c, m in zip(legs_cmd, legs, strict=True)]
+            limits.extend(self._leg_tracking.violations("leg_tracking", error))
+        return nonfinite + platform + limits + reported
+
+    def _stream_violations(self, t_ns: int, stamps: Mapping[str, int | None]) -> list[_Violation]:
         for stamp_name, stamp in stamps.items():
-            if stamp is not None and (isinstance(stamp, bool) or not isinstance(stamp, int | np.integer)):
+            if stamp is None or type(stamp) is int:
+                continue
+            if isinstance(stamp, bool) or not isinstance(stamp, int | np.integer):
                 raise ValueError(f"stream {stamp_name!r}: a stamp must be integer ns or None, got {stamp!r}")
-        for silence in self.watchdogs.check(t_ns, stamps):
-            out.append(
-                _Violation(
-                    f"stream.{silence.stream}", silence.silent_ns / NS_PER_S, silence.timeout_ns / NS_PER_S
-                )
+        return [
+            _Violation(
+                f"stream.{silence.stream}", silence.silent_ns / NS_PER_S, silence.timeout_ns / NS_PER_S
             )
-        return out
+            for silence in self.watchdogs.check(t_ns, stamps)
+        ]
+
+    def _violations(
+        self, t_ns: int, signals: Mapping[str, Any], stamps: Mapping[str, int | None]
+    ) -> list[_Violation]:
+        out = [] if self._all_clear(signals) else self._signal_violations(signals)
+        streams = self._stream_violations(t_ns, stamps)
+        return out + streams if streams else out
 
     def check(
         self, t_ns: int, signals: Mapping[str, Any], stamps: Mapping[str, int | None] | None = None
@@ -303,7 +570,10 @@ class SafetySupervisor:
         """Check one tick at ``t_ns``: ``signals`` (names of :data:`SIGNALS`; None values are skipped) and
         ``stamps`` (stream -> latest sample time in ns, None before the first). Returns the stop flags, which
         are set from this very tick when it sees the first fault, and the events recorded this tick."""
-        violations = self._violations(int(t_ns), signals, stamps or {})
+        t_ns = int(t_ns)
+        violations = self._violations(t_ns, signals, stamps or {})
+        if not violations and not self._active:  # a quiet tick: nothing new, the flags as they were
+            return self._quiet
         now_active = {v.what for v in violations}
         new: list[SafetyEvent] = []
         for v in violations:
@@ -315,12 +585,15 @@ class SafetySupervisor:
                 action = CONTINUE_ACTION
             else:
                 action = STOP_ACTION
-            event = SafetyEvent(int(t_ns), v.what, v.value, v.limit, action, v.detail)
+            event = SafetyEvent(t_ns, v.what, v.value, v.limit, action, v.detail)
             if action == STOP_ACTION:
                 self.stop_event = event
+                self._quiet = SafetyOutput(True, True, True, (), event.what)
             new.append(event)
         self._active = now_active
         self.events.extend(new)
+        if not new:
+            return self._quiet
         stop = self.stopped
         return SafetyOutput(
             stop, stop, stop, tuple(new), None if self.stop_event is None else self.stop_event.what

@@ -105,13 +105,16 @@ class WatchdogBank:
 
         A stream not in ``stamps`` is not fed (it goes silent); a name without a watchdog raises ValueError.
         """
+        t_ns = int(t_ns)
+        watchdogs = self.watchdogs
         for name, stamp in stamps.items():
-            watchdog = self.watchdogs.get(name)
+            watchdog = watchdogs.get(name)
             if watchdog is None:
-                raise ValueError(f"stream {name!r} has no watchdog (watched: {', '.join(self.watchdogs)})")
-            watchdog.feed(stamp)
+                raise ValueError(f"stream {name!r} has no watchdog (watched: {', '.join(watchdogs)})")
+            if stamp is not None and stamp > watchdog.last_ns:  # Watchdog.feed, inlined: run every tick
+                watchdog.last_ns = int(stamp)
         return [
-            Silence(w.name, w.silent_ns(t_ns), w.timeout_ns)
-            for w in self.watchdogs.values()
-            if w.expired(t_ns)
+            Silence(w.name, t_ns - w.last_ns, w.timeout_ns)
+            for w in watchdogs.values()
+            if t_ns - w.last_ns > w.timeout_ns
         ]

@@ -55,11 +55,11 @@ def add_safety(
 
     def joints(j: tuple[np.ndarray, np.ndarray]) -> dict[str, Any]:
         q, qd = j
-        v = model.jacobian(q)[:3] @ qd
-        signals = {"q": q, "qd": qd, "tcp_speed": float(np.linalg.norm(v))}
+        # the tcp's linear velocity relative to the arm base, J_v(q) qd; the supervisor checks its norm
+        signals = {"q": q, "qd": qd, "tcp_speed": model.jacobian(q)[:3] @ qd}
         tau = world.arm.tau
         if tau is not None:  # a real UR reports joint torques only on request (rig.arm.rtde_driver)
-            signals["tau"] = tau.copy()
+            signals["tau"] = tau  # read, not kept: the supervisor converts it to floats at once
         return signals
 
     def command(c: Any) -> dict[str, Any]:
