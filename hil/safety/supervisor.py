@@ -211,7 +211,7 @@ class _Magnitudes:
         self._ok = tuple(v * (1.0 + LIMIT_RTOL) for v in self.limit)
         self.ok_range = (tuple(-v for v in self._ok), self._ok)  # |x| <= ok, as -ok <= x <= ok
 
-    def clear(self, x: list[float]) -> bool:
+    def clear(self, x: Iterable[float]) -> bool:
         """True if no entry of (finite) x is beyond its limit."""
         return all(map(operator.le, map(abs, x), self._ok))
 
@@ -226,88 +226,93 @@ class _Magnitudes:
         ]
 
 
-_VECTOR, _FLOAT, _POSE, _NONE = range(4)
+#: Signals checked by a norm, whose screen needs no per-entry range: a norm <= its limit is finite only if
+#: every entry is (NaN and inf propagate, an overflow is inf).
+_NORM_CHECKED = ("wrench", "tcp_speed", "vehicle_position")
 
 
 class _Screen:
     """The all-clear test of one layout of a tick's signals (their names in order, each value's kind and
-    size), made from the supervisor's limits: the values flattened to floats in one pass, every entry
-    against its ok range (the limit's threshold; +-DBL_MAX for a check of finiteness only, so NaN and inf
-    fail), and the norm checks at their offsets. It only says "nothing to report": a tick it does not clear
-    (a value out of range, a reported fault, a layout it was not made for) is checked signal by signal
-    (SafetySupervisor._signal_violations), which says what and in which order."""
+    shape), made from the supervisor's limits: the values as floats in one list, the entries of the signals
+    with a per-entry limit (or a check of finiteness only: +-DBL_MAX, so NaN and inf fail) against their ok
+    ranges, then the norm checks at their offsets and the platform pose. It only says "nothing to report": a
+    tick it does not clear (a value out of range, a reported fault, a layout it was not made for) is checked
+    signal by signal (SafetySupervisor._signal_violations), which says what, and in which order."""
 
     def __init__(self, supervisor: SafetySupervisor, signals: Mapping[str, Any]) -> None:
-        """ValueError if the layout cannot be screened (the per-signal check then handles every tick)."""
-        self.entries: list[tuple[str, int, tuple[int, ...]]] = []
-        lo: list[float] = []
-        hi: list[float] = []
-        self.offsets: dict[str, tuple[int, int]] = {}
+        """ValueError if the layout cannot be screened (the per-signal check then handles its ticks)."""
+        self.nones: list[str] = []  # None, or a reported fault (not screened: a fault is to be reported)
+        self.floats: list[str] = []  # Python floats
+        self.pose = False
+        arrays: list[str] = []
+        sizes: dict[str, int] = {}
         for name, value in signals.items():
             if name not in SIGNALS:
                 raise ValueError(name)
-            if value is None or name in _REPORTED:  # a reported fault is a fault: the screen wants None
-                self.entries.append((name, _NONE, ()))
-                continue
-            if name == "platform_pose":
-                if not (
-                    isinstance(value, Pose)
-                    and type(value.position) is np.ndarray
-                    and type(value.rotation) is np.ndarray
-                    and value.position.dtype == _FLOAT64
-                    and value.rotation.dtype == _FLOAT64
-                    and value.position.shape == (3,)
-                    and value.rotation.shape == (3, 3)
-                ):
+            if value is None or name in _REPORTED:
+                self.nones.append(name)
+            elif name == "platform_pose":
+                if not isinstance(value, Pose):
                     raise ValueError(name)
-                kind, shape, n = _POSE, (), 12
-            elif type(value) is float:
-                kind, shape, n = _FLOAT, (), 1
+                self.pose = True
+            elif type(value) is float and name in _NORM_CHECKED:
+                self.floats.append(name)
+                sizes[name] = 1
             elif type(value) is np.ndarray and value.dtype == _FLOAT64 and value.ndim == 1:
-                kind, shape, n = _VECTOR, value.shape, value.shape[0]
+                arrays.append(name)
+                sizes[name] = value.shape[0]
             else:
                 raise ValueError(name)
-            check = supervisor._entry_limits.get(name)
-            if check is not None and check.n != n:
-                raise ValueError(name)
-            ok_lo, ok_hi = check.ok_range if check is not None else ((-_FLOAT_MAX,) * n, (_FLOAT_MAX,) * n)
-            self.offsets[name] = (len(lo), n)
-            lo += ok_lo
-            hi += ok_hi
-            self.entries.append((name, kind, shape))
-        if "wrench" in self.offsets and self.offsets["wrench"][1] != 6:
-            raise ValueError("wrench")
-        if "vehicle_position" in self.offsets and self.offsets["vehicle_position"][1] != 3:
-            raise ValueError("vehicle_position")
+        if sizes.get("wrench", 6) != 6 or sizes.get("vehicle_position", 3) != 3:
+            raise ValueError("wrench or vehicle_position")
+        # the entries with a range first (the range check stops where the ranges end), then the norm-checked
+        ranged = [n for n in arrays if n not in _NORM_CHECKED]
+        self.arrays = ranged + [n for n in arrays if n in _NORM_CHECKED]
+        self.shapes = [(sizes[n],) for n in self.arrays]
+        self.dtypes = [_FLOAT64] * len(self.arrays)
+        self.sizes = sizes
+        self.offsets: dict[str, int] = {}
+        lo: list[float] = []
+        hi: list[float] = []
+        offset = 0
+        for name in [*self.arrays, *self.floats]:
+            n = sizes[name]
+            self.offsets[name] = offset
+            offset += n
+            if name in ranged:
+                limit = supervisor._entry_limits.get(name)
+                if limit is None:  # finiteness only
+                    ok_lo, ok_hi = (-_FLOAT_MAX,) * n, (_FLOAT_MAX,) * n
+                elif limit.n == n:
+                    ok_lo, ok_hi = limit.ok_range
+                else:
+                    raise ValueError(name)
+                lo += ok_lo
+                hi += ok_hi
         self.lo, self.hi = tuple(lo), tuple(hi)
+        self._none = [None] * len(self.nones)
 
-    def floats(self, signals: Mapping[str, Any]) -> list[float] | None:
-        """The tick's values flattened, or None if this tick is not of this layout (or has a reported
-        fault)."""
+    def values(self, signals: Mapping[str, Any]) -> list[float] | None:
+        """The tick's values as floats (the ranged entries first), or None if this tick is not of this
+        layout or has a reported fault."""
+        if [signals[n] for n in self.nones] != self._none:
+            return None
+        arrays = [signals[n] for n in self.arrays]
+        try:
+            if [a.shape for a in arrays] != self.shapes or [a.dtype for a in arrays] != self.dtypes:
+                return None
+        except AttributeError:  # not an array
+            return None
         x: list[float] = []
-        for name, kind, shape in self.entries:
+        for a in arrays:
+            x += a.tolist()
+        for name in self.floats:
             v = signals[name]
-            if kind == _VECTOR:
-                if type(v) is not np.ndarray or v.shape != shape or v.dtype != _FLOAT64:
-                    return None
-                x += v.tolist()
-            elif kind == _NONE:
-                if v is not None:
-                    return None
-            elif kind == _FLOAT:
-                if type(v) is not float:
-                    return None
-                x.append(v)
-            else:
-                if type(v) is not Pose:
-                    return None
-                p, r = v.position, v.rotation
-                if type(p) is not np.ndarray or type(r) is not np.ndarray:
-                    return None
-                if p.shape != (3,) or r.shape != (3, 3) or p.dtype != _FLOAT64 or r.dtype != _FLOAT64:
-                    return None
-                x += p.tolist()
-                x += r.ravel().tolist()
+            if type(v) is not float:
+                return None
+            x.append(v)
+        if self.pose and type(signals["platform_pose"]) is not Pose:
+            return None
         return x
 
 
@@ -411,7 +416,10 @@ class SafetySupervisor:
         return abs(x[0]) if len(x) == 1 else _norm(x[:3])
 
     def _excursion(self, p: list[float]) -> float:
-        return _norm([a - b for a, b in zip(p, self._center, strict=True)])
+        """|p - centre| (a norm as :func:`_norm`: the same sum, written out for the 3-vector)."""
+        (x, y, z), (cx, cy, cz) = p, self._center
+        dx, dy, dz = x - cx, y - cy, z - cz
+        return math.sqrt(dx * dx + dy * dy + dz * dz)
 
     def _wrench(self, name: str, w: list[float]) -> Sequence[_Violation]:
         _sized(name, w, 6)
@@ -437,12 +445,19 @@ class SafetySupervisor:
             return [_Violation("vehicle_excursion", d, allowed)]
         return _NO_VIOLATIONS
 
-    def _platform(self, pose: Pose) -> list[_Violation]:
-        """The platform geometry's workspace box and leg stroke (rig.stewart.geometry, the one place of that
-        check), redone only when the pose's value changed."""
+    @staticmethod
+    def _pose_key(pose: Pose) -> tuple[Any, ...] | None:
+        """The pose's value, bit for bit (None: not arrays, not memoised)."""
         p, r = pose.position, pose.rotation
-        arrays = type(p) is np.ndarray and type(r) is np.ndarray
-        key = (p.dtype.str, p.tobytes(), r.dtype.str, r.tobytes()) if arrays else None
+        if type(p) is np.ndarray and type(r) is np.ndarray:
+            return (p.dtype.str, p.shape, p.tobytes(), r.dtype.str, r.shape, r.tobytes())
+        return None
+
+    def _platform(self, pose: Pose) -> list[_Violation]:
+        """The platform geometry's workspace box and leg stroke of a finite pose (rig.stewart.geometry, the
+        one place of that check). The platform pose changes at the platform's rate, a quarter of the ticks:
+        the check is redone only for a new value, else its verdict is the last one's."""
+        key = self._pose_key(pose)
         if key is None or key != self._platform_key:
             out = []
             for v in workspace_violations(self.geometry, pose, self.limits.platform_tolerance):
@@ -451,13 +466,25 @@ class SafetySupervisor:
             self._platform_key, self._platform_verdict = key, out
         return self._platform_verdict
 
-    def _screened(self, signals: Mapping[str, Any]) -> tuple[_Screen, list[float]] | None:
-        """The screen of this tick's layout and the tick's values flattened; None if the layout cannot be
-        screened. A screen is made at the first tick of a layout (its names in order), and again if the
-        kinds or sizes of the values under the same names changed."""
+    def _platform_clear(self, pose: Pose) -> bool:
+        """The screen of the platform pose: the last pose checked, if clear (it was finite), or a finite
+        pose clear of the workspace limits."""
+        key = self._pose_key(pose)
+        if key is not None and key == self._platform_key:
+            return not self._platform_verdict
+        try:
+            finite = math.isfinite(sum(_pose_floats(pose)))
+        except (TypeError, ValueError):
+            return False
+        return finite and not self._platform(pose)
+
+    def _screened(self, signals: Mapping[str, Any]) -> tuple[_Screen, Vec] | None:
+        """The screen of this tick's layout and the tick's values in one vector; None if the layout cannot
+        be screened. A screen is made at the first tick of a layout (its names in order), and again if the
+        kinds or shapes of the values under the same names changed."""
         key = tuple(signals)
         screen = self._screens.get(key)
-        if screen is not None and (x := screen.floats(signals)) is not None:
+        if screen is not None and (x := screen.values(signals)) is not None:
             return screen, x
         if len(self._screens) >= 64:  # layouts that keep changing: start over rather than grow
             self._screens.clear()
@@ -465,7 +492,7 @@ class SafetySupervisor:
             screen = self._screens[key] = _Screen(self, signals)
         except ValueError:
             return None
-        x = screen.floats(signals)
+        x = screen.values(signals)
         return None if x is None else (screen, x)
 
     def _all_clear(self, signals: Mapping[str, Any]) -> bool:
@@ -476,28 +503,25 @@ class SafetySupervisor:
             return False
         screen, x = screened
         if not (all(map(operator.le, screen.lo, x)) and all(map(operator.le, x, screen.hi))):
-            return False  # NaN, inf or a value beyond its limit
-        lim, offsets = self.limits, screen.offsets
-        if (at := offsets.get("wrench")) is not None:
-            i = at[0]
+            return False  # NaN, inf or a value beyond its limit (map stops where the ranges end)
+        lim, at = self.limits, screen.offsets
+        if (i := at.get("wrench")) is not None:
             if not (_norm(x[i : i + 3]) <= lim.force_n and _norm(x[i + 3 : i + 6]) <= lim.torque_nm):
                 return False
-        if (at := offsets.get("tcp_speed")) is not None:
-            if not self._tcp_speed_of(x[at[0] : at[0] + at[1]]) <= lim.tcp_speed_mps:
+        if (i := at.get("tcp_speed")) is not None:
+            if not self._tcp_speed_of(x[i : i + screen.sizes["tcp_speed"]]) <= lim.tcp_speed_mps:
                 return False
-        if (at := offsets.get("vehicle_position")) is not None:
+        if (i := at.get("vehicle_position")) is not None:
             if self._center is None:  # the first position seen is the centre: set by the full check
                 return False
             allowed = self._vehicle_allowed
-            if allowed is not None and not self._excursion(x[at[0] : at[0] + 3]) <= allowed:
+            if allowed is not None and not self._excursion(x[i : i + 3]) <= allowed:
                 return False
-        legs, legs_cmd = offsets.get("platform_legs"), offsets.get("platform_legs_cmd")
-        if legs is not None and legs_cmd is not None:
-            i, j = legs[0], legs_cmd[0]
-            error = [c - m for c, m in zip(x[j : j + 6], x[i : i + 6], strict=True)]
-            if not self._leg_tracking.clear(error):
+        i, j = at.get("platform_legs"), at.get("platform_legs_cmd")
+        if i is not None and j is not None:
+            if not self._leg_tracking.clear(map(operator.sub, x[j : j + 6], x[i : i + 6])):
                 return False
-        return "platform_pose" not in offsets or not self._platform(signals["platform_pose"])
+        return not screen.pose or self._platform_clear(signals["platform_pose"])
 
     def _signal_violations(self, signals: Mapping[str, Any]) -> list[_Violation]:
         """Every signal checked one by one, in the order of the events: NaN/inf first (a non-finite value has
