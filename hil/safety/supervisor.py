@@ -450,7 +450,7 @@ class SafetySupervisor:
         """The pose's value, bit for bit (None: not arrays, not memoised)."""
         p, r = pose.position, pose.rotation
         if type(p) is np.ndarray and type(r) is np.ndarray:
-            return (p.dtype.str, p.shape, p.tobytes(), r.dtype.str, r.shape, r.tobytes())
+            return (p.dtype, p.shape, p.tobytes(), r.dtype, r.shape, r.tobytes())
         return None
 
     def _platform(self, pose: Pose) -> list[_Violation]:
