@@ -397,8 +397,7 @@ class SafetySupervisor:
         self.stop_event: SafetyEvent | None = None
         self._active: set[str] = set()
         self._center = None if self._vehicle_start is None else list(self._vehicle_start)
-        # the platform pose changes at the platform's rate, a third of the ticks: its workspace check (the
-        # geometry's IK) is redone only for a new value (bit for bit), else its verdict is the last one's
+        # the memo of the platform's workspace check (_platform): the last pose checked and its verdict
         self._platform_key: tuple[Any, ...] | None = None
         self._platform_verdict: list[_Violation] = []
         self._quiet = SafetyOutput(False, False, False)
@@ -478,9 +477,9 @@ class SafetySupervisor:
             return False
         return finite and not self._platform(pose)
 
-    def _screened(self, signals: Mapping[str, Any]) -> tuple[_Screen, Vec] | None:
-        """The screen of this tick's layout and the tick's values in one vector; None if the layout cannot
-        be screened. A screen is made at the first tick of a layout (its names in order), and again if the
+    def _screened(self, signals: Mapping[str, Any]) -> tuple[_Screen, list[float]] | None:
+        """The screen of this tick's layout and the tick's values as floats; None if the layout cannot be
+        screened. A screen is made at the first tick of a layout (its names in order), and again if the
         kinds or shapes of the values under the same names changed."""
         key = tuple(signals)
         screen = self._screens.get(key)
