@@ -18,6 +18,7 @@ A built system runs once: the components hold the state of one run (``reset`` is
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -44,7 +45,7 @@ from rig.ft_sensor.simulated import SimulatedNetFt
 from rig.objects import ContactDetector
 from rig.stewart.cueing import MotionCueing
 from rig.stewart.driver import CanStewartPlatform
-from rig.stewart.geometry import inverse_kinematics, matrix_to_rpy, rpy_to_matrix
+from rig.stewart.geometry import inverse_kinematics, rows_to_rpy, rpy_to_rows
 from rig.stewart.simulated import SimulatedStewartController
 from rig.world import FollowedPlatform, World
 from vehicle_models.base import VehicleInputs, VehicleModel
@@ -186,13 +187,18 @@ class FtSensorComponent(Component):
         self._truth = np.zeros(6)
         self.sensor = SimulatedNetFt(lambda t: self._truth, rate_hz=rate_hz, seed=seed)
         self.faults = faults or FaultSchedule()
+        kinds = {f.kind for f in self.faults.faults}
         self._values = SignalFaults(self.faults)
+        # value faults (NaN, spikes) applied only when the run has any: SignalFaults.apply copies the signals
+        self._value_faults = bool(kinds & {"nan", "noise_spike"})
         self.driver: NetFtDriver | None = None
         self.relay: LossyUdpRelay | None = None
         if transport == "rdt":
-            # fault injection (ft_loss) on the wire: the driver talks to a lossy UDP relay on 127.0.0.1
-            self.relay = LossyUdpRelay(("127.0.0.1", self.sensor.port), self.faults, "ft_loss")
-            self.driver = NetFtDriver(self.relay.host, self.relay.port, calibration=self.sensor.calibration)
+            address = ("127.0.0.1", self.sensor.port)
+            if "ft_loss" in kinds:  # fault injection on the wire: the driver talks to a lossy UDP relay
+                self.relay = LossyUdpRelay(address, self.faults, "ft_loss")
+                address = (self.relay.host, self.relay.port)
+            self.driver = NetFtDriver(*address, calibration=self.sensor.calibration)
             self.driver.start()
         self._received = 0
         self._dt = _dt(rate_hz)
@@ -205,21 +211,27 @@ class FtSensorComponent(Component):
     def step(self, t_ns: int, inputs: dict[str, Any]) -> dict[str, Any]:
         """Output ``stamp``: t when a new reading arrived (the safety watchdog's F/T stream)."""
         self._truth = self.world.ft_wrench()
-        if self.driver is None or self.relay is None:
+        driver = self.driver
+        if driver is None:
             if self._values.drops("ft", t_ns):
                 return {}
             wrench = self.sensor.raw_reading(t_ns / NS_PER_S)
-            return {"wrench": self._values.apply(t_ns, {"wrench_ft": wrench})["wrench_ft"], "stamp": t_ns}
-        self.relay.pump(t_ns)
-        self.sensor.step(self._dt)
-        self.relay.pump(t_ns)
-        self.driver.poll()
-        received = self.driver.stats().received
-        if received == self._received:  # nothing new (lost, or not yet there): hold the last reading
-            return {}
-        self._received = received
-        wrench = self.driver.read_sample().wrench.copy()
-        return {"wrench": self._values.apply(t_ns, {"wrench_ft": wrench})["wrench_ft"], "stamp": t_ns}
+        else:
+            if self.relay is not None:
+                self.relay.pump(t_ns)
+            self.sensor.step(self._dt)  # the twin sends this tick's record (loopback: delivered by sendto)
+            if self.relay is not None:
+                self.relay.pump(t_ns)
+            driver.poll()
+            if driver.received == self._received:  # nothing new (lost, or not there): hold the last reading
+                return {}
+            self._received = driver.received
+            latest = driver.latest
+            assert latest is not None
+            wrench = latest.wrench.copy()
+        if self._value_faults:
+            wrench = self._values.apply(t_ns, {"wrench_ft": wrench})["wrench_ft"]
+        return {"wrench": wrench, "stamp": t_ns}
 
     def close(self) -> None:
         if self.driver is not None:
@@ -269,7 +281,7 @@ class EstimatorComponent(Component):
         )
         self.kf = kf
         self.arm_mount = arm_mount
-        self._R_f, self._p_f = arm_mount.rotation, arm_mount.position
+        self._R_f, self._p_f = vec3.mat(arm_mount.rotation), vec3.vec(arm_mount.position)
         self._last: TagMeasurement | None = None
         kf.reset(0, start)  # the platform's start displacement (measured before the run)
 
@@ -286,12 +298,15 @@ class EstimatorComponent(Component):
 
     def _in_arm_base(self, d: Vec) -> Vec:
         """rig.camera.frames.displacement_in_frame (F^-1 D F for the fixed mount F) with the closed-form rpy
-        conversions of rig.stewart.geometry: scipy's Rotation cost ~1 ms a tick here (tested equal)."""
+        conversions of rig.stewart.geometry, on floats: scipy's Rotation cost ~1 ms a tick here, numpy's
+        per-call cost on 3-vectors most of the rest (tested equal)."""
         R_f, p_f = self._R_f, self._p_f
-        R_d = rpy_to_matrix(d[3:])
-        R = R_f.T @ R_d @ R_f
-        p = R_f.T @ (R_d @ p_f + d[:3] - p_f)
-        return np.concatenate([p, matrix_to_rpy(R)])
+        x, y, z, roll, pitch, yaw = d.tolist()
+        R_d = rpy_to_rows(roll, pitch, yaw)
+        R_ft = (R_f[0], R_f[3], R_f[6], R_f[1], R_f[4], R_f[7], R_f[2], R_f[5], R_f[8])
+        R = vec3.mm(R_ft, vec3.mm(R_d, R_f))
+        p = vec3.mv(R_ft, vec3.sub(vec3.add(vec3.mv(R_d, p_f), (x, y, z)), p_f))
+        return np.array([*p, *rows_to_rpy(R)])
 
 
 class ArmControllerComponent(Component):
@@ -453,10 +468,13 @@ class PlatformComponent(Component):
         cue = self.cueing.cue(Pose(vehicle.position + offset, vehicle.rotation), t_s)
         pose_cmd = self._safe_stop.platform(bool(inputs["hold"]), cue.pose)  # safe stop: last setpoint
         self.driver.set_pose(pose_cmd)
-        self.driver.tick()
         if self.controller is not None:  # the simulated controller (None: a real one, running itself)
+            # in lockstep the twin answers within its step: the cycle's one read is the poll below
+            self.driver.send_cycle()
             self._stuck.apply(t_ns, self.controller)  # fault injection: stuck_leg
             self.controller.step(self._dt)
+        else:
+            self.driver.tick()
         self.driver.poll()
         status = self.driver.read_status()
         top = self.controller.pose if self.controller is not None else status.pose
@@ -619,18 +637,42 @@ class TaskReferenceComponent(Component):
         return {"reference": self.poses(s), "progress": s}
 
 
-@dataclass
 class MonitorSample:
     """One 125 Hz sample of the monitor: the contact point (tcp) and its reference in the world, their
-    error (world axes, m), the directional index o (eq. (8)) and sigma_min at the current configuration."""
+    error (world axes, m), the directional index o (eq. (8)) and sigma_min at the current configuration.
 
-    t_ns: int
-    vehicle: Pose
-    tcp: Pose
-    reference: Pose
-    error: Vec
-    o: float
-    sigma_min: float
+    ``o`` and ``sigma_min`` (NaN outside a trajectory) are computed from the sample's joint angles when first
+    read (a Jacobian, eq. (8) and an SVD: most of the monitor's tick, and only the log reads them at every
+    tick)."""
+
+    __slots__ = ("t_ns", "vehicle", "tcp", "reference", "error", "_index", "_index_of")
+
+    def __init__(
+        self,
+        t_ns: int,
+        vehicle: Pose,
+        tcp: Pose,
+        reference: Pose,
+        error: Vec,
+        index: tuple[float, float] | Callable[[], tuple[float, float]] = (math.nan, math.nan),
+    ) -> None:
+        self.t_ns, self.vehicle, self.tcp, self.reference, self.error = t_ns, vehicle, tcp, reference, error
+        self._index = index if isinstance(index, tuple) else None
+        self._index_of = None if isinstance(index, tuple) else index
+
+    def _values(self) -> tuple[float, float]:
+        if self._index is None:
+            assert self._index_of is not None
+            self._index = self._index_of()
+        return self._index
+
+    @property
+    def o(self) -> float:
+        return self._values()[0]
+
+    @property
+    def sigma_min(self) -> float:
+        return self._values()[1]
 
 
 class MonitorComponent(Component):
@@ -692,14 +734,17 @@ class MonitorComponent(Component):
         self.errors.append(error)
         self.wrenches.append(np.asarray(inputs["f_m"], dtype=float))
         self.in_task.append(progress > 0.0)
-        o = sigma = math.nan
+        index: tuple[float, float] | Callable[[], tuple[float, float]] = (math.nan, math.nan)
         if self.weights is not None and progress > 0.0:
-            o, sigma = self._index(self.world.arm.q)
+            q = self.world.arm.q.copy()
+            index = functools.partial(self._index, q)  # computed where it is used (the log, the points)
             last = self.n_points - 1
             while self._next_point <= last and progress >= self._next_point / last - 1e-12:
-                self.o_points.append(o)
+                if not isinstance(index, tuple):
+                    index = index()
+                self.o_points.append(index[0])
                 self._next_point += 1
-        return {"sample": MonitorSample(t_ns, inputs["vehicle_pose"], tcp, reference, error, o, sigma)}
+        return {"sample": MonitorSample(t_ns, inputs["vehicle_pose"], tcp, reference, error, index)}
 
     @property
     def o_total(self) -> float | None:

@@ -1,0 +1,480 @@
+"""The compiled core of the simulated world's 1 kHz step (arm_core.c, world_core.c), and its ctypes binding.
+
+`Chain` is a serial chain of revolute joints read from a Pinocchio model (its joint placements, axes and
+inertias; the C code knows no robot), with Featherstone's RNEA, CRBA and forward dynamics (CRBA, RNEA's bias
+forces and a Cholesky solve, with a joint armature and external forces) and a frame's pose and velocity.
+`servoj_update` is servoJ's reference (rig.arm.sim.ServoJTracker) and `ArmCore` one step of the simulated
+arm (rig.arm.sim.SimulatedArm.step) on state arrays its owner holds. `PlatformFilter` is the followed
+platform's filter (rig.world.FollowedPlatform) and `WorldCore` the world's sub-steps (rig.world.World) for
+a fixed or followed platform and a hinged object, grasped or not, or none.
+
+The library is compiled at first use with the system C compiler (``$CC``, default ``gcc``; -O2, no fused
+multiply-adds) into the user cache directory (``platformdirs.user_cache_dir("vms-hil")/native``, or
+``$VMS_HIL_NATIVE_DIR``), named by the digest of its source, so a changed source is rebuilt and a fresh
+install needs no build step (as fmus.build does for the AUV FMU). No compiler: one BadInputError line.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import os
+import shutil
+import subprocess
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+from numpy.typing import NDArray
+
+from hil.errors import BadInputError
+
+NATIVE_DIR_ENV = "VMS_HIL_NATIVE_DIR"
+_HERE = Path(__file__).parent
+SOURCES = (_HERE / "arm_core.c", _HERE / "world_core.c")
+HEADERS = (_HERE / "core.h",)
+MAX_DOF = 12  # arm_core.c's MAX_DOF
+TRACKER_MISC = 3  # servoj_update's state after q_r, qd_r, start, goal: elapsed, stopping, deceleration
+# arm_new's flags
+LOOP_ENABLED, LOOP_INTEGRAL, LOOP_FEEDFORWARD = 1, 2, 4
+# world_core.c's layouts: the platform's state (p, R, v, w, a, alpha, t, the target's p and R), the base's
+# state (p, R, v, w, moving), the hinge's description and a history row (t, the platform's p and R)
+PLATFORM_STATE, PLATFORM_T, PLATFORM_TARGET = 37, 24, 25
+BASE_STATE = 19
+HINGE_DESCRIPTION, GRASP_DESCRIPTION, HISTORY_ROW = 27, 16, 13
+
+Vec = NDArray[np.float64]
+_P = ctypes.c_void_p
+_D = ctypes.c_double
+_I = ctypes.c_int
+_SIGNATURES: dict[str, tuple[type | None, list[type]]] = {
+    "chain_new": (_P, [_I, _P, _P, _P, _P, _P, _P, _P]),
+    "chain_free": (None, [_P]),
+    "chain_rnea": (None, [_P, _P, _P, _P, _P, _P, _P]),
+    "chain_crba": (None, [_P, _P, _P]),
+    "chain_forward_dynamics": (_I, [_P, _P, _P, _P, _P, _P, _P, _P]),
+    "chain_frame_motion": (None, [_P, _P, _P, _I, _P, _P, _P]),
+    "servoj_update": (None, [_I, _P, _P, _P, _D]),
+    "arm_new": (_P, [_P, _P, _I, _P, _P, _P, _P, _I, _P]),
+    "arm_free": (None, [_P]),
+    "arm_bind": (None, [_P, _P, _P, _P, _P, _P, _P, _P]),
+    "arm_step": (None, [_P, _D, _P]),
+    "arm_frame": (None, [_P, _I, _P, _P]),
+    "so3_log": (None, [_P, _P]),
+    "so3_exp": (None, [_P, _P]),
+    "platform_follow": (_I, [_P, _D, _D]),
+    "world_new": (_P, [_P, _P, _P, _P, _P, _I, _D, _P, _P, _P, _P, _I]),
+    "world_record": (ctypes.c_int64, [_P, _D]),
+    "world_history_count": (ctypes.c_int64, [_P]),
+    "world_free": (None, [_P]),
+    "world_set_object": (None, [_P, _I, _P, _I, _P]),
+    "world_tcp": (None, [_P, _P]),
+    "world_base_motion": (None, [_P]),
+    "world_advance": (_I, [_P, ctypes.c_int64, ctypes.c_int64, _I]),
+}
+_library: ctypes.CDLL | None = None
+
+
+def build_dir() -> Path:
+    """Where the compiled core goes: ``$VMS_HIL_NATIVE_DIR``, else the user cache dir's ``native`` folder."""
+    override = os.environ.get(NATIVE_DIR_ENV)
+    return Path(override) if override else Path(_cache_dir()) / "native"
+
+
+def _cache_dir() -> str:
+    import platformdirs
+
+    return platformdirs.user_cache_dir("vms-hil")
+
+
+def source_digest() -> str:
+    """A digest of the C sources and of this builder (their change rebuilds the library)."""
+    h = hashlib.sha256()
+    for path in (*SOURCES, *HEADERS, Path(__file__)):
+        h.update(path.read_bytes())
+    return h.hexdigest()[:12]
+
+
+def _compile_command(cc: str, output: Path) -> list[str]:
+    return [
+        cc, "-std=c99", "-O2", "-ffp-contract=off", "-fPIC", "-shared", "-Wall", "-Wextra",
+        *map(str, SOURCES), "-o", str(output), "-lm",
+    ]  # fmt: skip
+
+
+def ensure_built() -> Path:
+    """The path of the compiled core, compiled first if there is none for the current source."""
+    library = build_dir() / f"core-{source_digest()}.so"
+    if library.is_file():
+        return library
+    cc = os.environ.get("CC", "gcc")
+    if shutil.which(cc) is None:
+        raise BadInputError(
+            f"no C compiler found: '{cc}' is not on PATH. The simulated world's core (rig/native/*.c) "
+            "is compiled at first use: install gcc (e.g. `apt-get install gcc`), or set CC to a C compiler."
+        )
+    library.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(prefix="core-", dir=library.parent) as tmp:
+        built = Path(tmp) / library.name
+        result = subprocess.run(_compile_command(cc, built), capture_output=True, text=True, timeout=120)
+        if result.returncode != 0:
+            raise BadInputError(f"compiling rig/native failed:\n{result.stderr.strip()}")
+        built.replace(library)  # atomic: a concurrent process never loads a half-written library
+    return library
+
+
+def library() -> ctypes.CDLL:
+    """The loaded core (built at first use), its functions' signatures declared."""
+    global _library
+    if _library is None:
+        lib = ctypes.CDLL(str(ensure_built()))
+        for name, (restype, argtypes) in _SIGNATURES.items():
+            function = getattr(lib, name)
+            function.restype, function.argtypes = restype, argtypes
+        _library = lib
+    return _library
+
+
+def _pointer(array: Vec) -> int:
+    """The data address of a C-contiguous float64 (or int32) array the caller keeps alive."""
+    return array.ctypes.data
+
+
+def _doubles(x: object, shape: tuple[int, ...] | None = None) -> Vec:
+    a = np.ascontiguousarray(x, dtype=np.float64)
+    if shape is not None and a.shape != shape:
+        raise ValueError(f"expected an array of shape {shape}, got {a.shape}")
+    return a
+
+
+class _CState:
+    """A Python owner of C memory: not copyable or picklable (a copy would share the C object's pointers into
+    the original's arrays)."""
+
+    def __reduce_ex__(self, protocol: object) -> object:
+        raise TypeError(f"{type(self).__name__} holds compiled-core state and cannot be copied or pickled")
+
+
+class Chain(_CState):
+    """A serial chain of revolute joints in C, read from a Pinocchio model (every joint revolute: RX, RY, RZ
+    or RevoluteUnaligned, one degree of freedom each). Gravity is an argument of each call (base axes)."""
+
+    def __init__(self, model: pin.Model) -> None:
+        n = model.njoints - 1
+        if not 1 <= n <= MAX_DOF or model.nq != n or model.nv != n:
+            raise ValueError(f"model must be a chain of 1..{MAX_DOF} revolute joints, got nq = {model.nq}")
+        axes = np.empty((n, 3))
+        for i in range(n):
+            joint = model.joints[i + 1]
+            kind = joint.shortname()
+            if kind in ("JointModelRX", "JointModelRY", "JointModelRZ"):
+                axes[i] = np.eye(3)["XYZ".index(kind[-1])]
+            elif kind == "JointModelRevoluteUnaligned":
+                axes[i] = joint.extract().axis
+            else:
+                raise ValueError(f"model joint {model.names[i + 1]!r} is a {kind}: only revolute joints")
+        self.n = n
+        self.parents = np.array([p - 1 for p in model.parents[1:]], dtype=np.int32)  # the universe -> -1
+        placements = [model.jointPlacements[i] for i in range(1, n + 1)]
+        inertias = [model.inertias[i] for i in range(1, n + 1)]
+        arrays = (
+            self.parents,
+            _doubles([m.rotation for m in placements]),
+            _doubles([m.translation for m in placements]),
+            _doubles(axes),
+            _doubles([body.mass for body in inertias]),
+            _doubles([body.lever for body in inertias]),
+            _doubles([body.inertia for body in inertias]),
+        )
+        self._lib = library()
+        handle = self._lib.chain_new(n, *(_pointer(a) for a in arrays))
+        if not handle:
+            raise ValueError("the model's joint tree is not a chain with parents before children")
+        self.handle = handle
+
+    def __del__(self) -> None:
+        handle = getattr(self, "handle", None)
+        if handle:
+            self._lib.chain_free(handle)
+            self.handle = None
+
+    def _vector(self, x: Vec, name: str) -> Vec:
+        a = np.ascontiguousarray(x, dtype=np.float64)
+        if a.shape != (self.n,):
+            raise ValueError(f"{name} must have shape ({self.n},), got {a.shape}")
+        return a
+
+    def _fext(self, fext: Vec | None) -> int | None:
+        return None if fext is None else _pointer(_doubles(fext, (self.n, 6)))
+
+    def rnea(self, q: Vec, qd: Vec, qdd: Vec, gravity: Vec, fext: Vec | None = None) -> Vec:
+        """tau = M(q) qdd + C(q, qd) qd + g(q) - sum J_i^T fext_i (fext: n x 6, each joint's local frame)."""
+        tau = np.empty(self.n)
+        arrays = (
+            self._vector(q, "q"),
+            self._vector(qd, "qd"),
+            self._vector(qdd, "qdd"),
+            _doubles(gravity, (3,)),
+        )
+        fx = None if fext is None else _doubles(fext, (self.n, 6))
+        self._lib.chain_rnea(
+            self.handle, *map(_pointer, arrays), None if fx is None else _pointer(fx), _pointer(tau)
+        )
+        return tau
+
+    def gravity(self, q: Vec, gravity: Vec) -> Vec:
+        """The generalised gravity g(q) (RNEA at rest)."""
+        zero = np.zeros(self.n)
+        return self.rnea(q, zero, zero, gravity)
+
+    def mass_matrix(self, q: Vec) -> Vec:
+        """M(q), n x n, full (CRBA)."""
+        M = np.empty((self.n, self.n))
+        self._lib.chain_crba(self.handle, _pointer(self._vector(q, "q")), _pointer(M))
+        return M
+
+    def forward_dynamics(
+        self, q: Vec, qd: Vec, tau: Vec, gravity: Vec, fext: Vec | None = None, armature: Vec | None = None
+    ) -> Vec:
+        """qdd = (M(q) + diag(armature))^-1 (tau - b(q, qd, fext)). FloatingPointError if the matrix is not
+        positive definite (e.g. a NaN state)."""
+        qdd = np.empty(self.n)
+        arrays = (
+            self._vector(q, "q"),
+            self._vector(qd, "qd"),
+            self._vector(tau, "tau"),
+            _doubles(gravity, (3,)),
+        )
+        fx = None if fext is None else _doubles(fext, (self.n, 6))
+        arm = None if armature is None else self._vector(armature, "armature")
+        status = self._lib.chain_forward_dynamics(
+            self.handle, *map(_pointer, arrays), None if fx is None else _pointer(fx),
+            None if arm is None else _pointer(arm), _pointer(qdd),
+        )  # fmt: skip
+        if status != 0:
+            raise FloatingPointError("the mass matrix is not positive definite")
+        return qdd
+
+    def frame_motion(self, q: Vec, qd: Vec, joint: int, placement: pin.SE3) -> tuple[Vec, Vec, Vec, Vec]:
+        """(p, R, v, w) of a frame fixed to joint ``joint`` (0-based) at ``placement``: its pose in the base
+        and its velocity in base axes at its origin (Pinocchio's LOCAL_WORLD_ALIGNED)."""
+        if not 0 <= joint < self.n:
+            raise ValueError(f"joint must be in [0, {self.n}), got {joint}")
+        out = np.empty(18)
+        R, p = _doubles(placement.rotation), _doubles(placement.translation)
+        q, qd = self._vector(q, "q"), self._vector(qd, "qd")
+        self._lib.chain_frame_motion(
+            self.handle, _pointer(q), _pointer(qd), joint, _pointer(R), _pointer(p), _pointer(out)
+        )
+        return out[:3], out[3:12].reshape(3, 3), out[12:15], out[15:]
+
+
+def servoj_update(servo: Vec, qd_max: Vec, state: Vec, h: float) -> None:
+    """Advance servoJ's reference by h seconds in place. servo: (time, gain, lookahead); state: q_r, qd_r,
+    start, goal (n each), elapsed, stopping (0/1), deceleration (rig.arm.sim.ServoJTracker's layout)."""
+    n = qd_max.shape[0]
+    if state.shape != (4 * n + TRACKER_MISC,) or servo.shape != (3,) or not state.flags.c_contiguous:
+        raise ValueError(f"state must have shape ({4 * n + TRACKER_MISC},) and servo (3,)")
+    library().servoj_update(n, _pointer(servo), _pointer(qd_max), _pointer(state), h)
+
+
+class ArmCore(_CState):
+    """One step of the simulated arm (rig.arm.sim.SimulatedArm.step) in C, on state arrays the owner holds
+    and keeps alive: q, qd, qdd, tau, integral (n each), the tracker's state (`servoj_update`'s layout) and
+    the plant's effective gravity (3, base axes), all float64 C-contiguous and never replaced (the core
+    holds their addresses)."""
+
+    def __init__(
+        self,
+        plant: Chain,
+        controller: Chain,
+        flags: int,
+        gains: tuple[Vec, Vec, Vec],
+        limits: tuple[Vec, Vec, Vec, Vec, Vec],
+        servo: tuple[float, float, float],
+        controller_gravity: Vec,
+        tcp_joint: int,
+        tcp: pin.SE3,
+        state: tuple[Vec, Vec, Vec, Vec, Vec, Vec, Vec],
+    ) -> None:
+        n = plant.n
+        if controller.n != n or not 0 <= tcp_joint < n:
+            raise ValueError("plant and controller must have the same joints, and tcp_joint be one of them")
+        self._lib = plant._lib
+        self._chains = (plant, controller)  # the core points at them
+        sizes = (n, n, n, n, n, 4 * n + TRACKER_MISC, 3)
+        for array, size in zip(state, sizes, strict=True):
+            if array.dtype != np.float64 or array.shape != (size,) or not array.flags.c_contiguous:
+                raise ValueError("state arrays must be C-contiguous float64 of the documented sizes")
+        self._state = state
+        self.gravity = state[6]
+        self.wrench = np.zeros(6)  # the contact wrench of a step ([f; tau], base axes at the tcp)
+        self.wrench_address = _pointer(self.wrench)
+        tcp_floats = np.concatenate([np.asarray(tcp.rotation).ravel(), tcp.translation])
+        handle = self._lib.arm_new(
+            plant.handle, controller.handle, flags,
+            _pointer(_doubles(np.concatenate(gains))), _pointer(_doubles(np.concatenate(limits))),
+            _pointer(_doubles(servo)), _pointer(_doubles(controller_gravity, (3,))), tcp_joint,
+            _pointer(_doubles(tcp_floats)),
+        )  # fmt: skip
+        if not handle:
+            raise ValueError("arm_new refused the arm's description")
+        self.handle = handle
+        self._lib.arm_bind(handle, *(_pointer(a) for a in state))
+        self._step = self._lib.arm_step
+        self.n = n
+
+    def __del__(self) -> None:
+        handle = getattr(self, "handle", None)
+        if handle:
+            self._lib.arm_free(handle)
+            self.handle = None
+
+    def step(self, h: float, wrench: bool) -> None:
+        """One step of h seconds under the contact wrench in `wrench` (if ``wrench``) or none. A non-finite
+        state stays non-finite (the owner checks)."""
+        self._step(self.handle, h, self.wrench_address if wrench else None)
+
+
+class FramePose:
+    """A frame fixed to one of an `ArmCore`'s joints (0-based) at ``placement``: its pose in the base at the
+    arm's q now, from the kinematics the step and the tcp motion share (one C call)."""
+
+    def __init__(self, arm: ArmCore, joint: int, placement: pin.SE3) -> None:
+        if not 0 <= joint < arm.n:
+            raise ValueError(f"joint must be in [0, {arm.n}), got {joint}")
+        self._arm = arm  # the core points at it
+        self._placement = _doubles(
+            np.concatenate([np.asarray(placement.rotation).ravel(), placement.translation])
+        )
+        self._out = np.empty(12)
+        self._frame = arm._lib.arm_frame
+        self._args = (arm.handle, joint, _pointer(self._placement), _pointer(self._out))
+
+    def pose(self) -> list[float]:
+        """p (3) then R (9, row-major), as floats."""
+        self._frame(*self._args)
+        return self._out.tolist()
+
+
+def so3_log(R: Vec) -> Vec:
+    """The core's SO(3) log map (rig.vec3.log3) of a 3x3 rotation: the rotation vector."""
+    out = np.empty(3)
+    library().so3_log(_pointer(_doubles(R, (3, 3))), _pointer(out))
+    return out
+
+
+def so3_exp(w: Vec) -> Vec:
+    """The core's SO(3) exp map (rig.vec3.exp3) of a rotation vector: a 3x3 rotation."""
+    out = np.empty((3, 3))
+    library().so3_exp(_pointer(_doubles(w, (3,))), _pointer(out))
+    return out
+
+
+def platform_state(position: Vec, rotation: Vec) -> Vec:
+    """A platform state (world_core.c's layout) at rest at a pose, before its first sample (t = NaN), its
+    target the same pose."""
+    state = np.zeros(PLATFORM_STATE)
+    state[0:3], state[3:12] = position, np.asarray(rotation).ravel()
+    state[PLATFORM_T] = np.nan
+    state[PLATFORM_TARGET : PLATFORM_TARGET + 3], state[PLATFORM_TARGET + 3 :] = state[0:3], state[3:12]
+    return state
+
+
+class PlatformFilter:
+    """rig.world.FollowedPlatform's filter in C on a platform state array its owner keeps (`platform_state`):
+    a critically damped second-order filter of natural frequency omega towards the state's target."""
+
+    def __init__(self, state: Vec, omega: float) -> None:
+        if state.dtype != np.float64 or state.shape != (PLATFORM_STATE,) or not state.flags.c_contiguous:
+            raise ValueError(f"state must be a C-contiguous float64 array of {PLATFORM_STATE}")
+        self.state, self.omega = state, float(omega)
+        self._address = _pointer(state)
+        self._follow = library().platform_follow
+
+    def advance(self, t: float) -> bool:
+        """Advance the state to time t (s); True if it moved (t after the state's time)."""
+        return bool(self._follow(self._address, self.omega, t))
+
+
+class WorldCore(_CState):
+    """rig.world.World's sub-steps in C: the arm (`ArmCore`), the platform fixed or followed (its state
+    array, `platform_state`'s layout), the arm's base (a BASE_STATE array) and a hinged object (its state:
+    angle, rate, stuck), all arrays the owner keeps; and a ring of the last ``history`` platform poses (t, p,
+    R) for the cameras."""
+
+    def __init__(
+        self,
+        arm: ArmCore,
+        mount: tuple[Vec, Vec],
+        g_world: Vec,
+        followed_omega: float | None,
+        platform: Vec,
+        base: Vec,
+        hinge_state: Vec,
+        history: int,
+    ) -> None:
+        if history < 1:
+            raise ValueError(f"history must be >= 1 rows, got {history}")
+        for array, size in ((platform, PLATFORM_STATE), (base, BASE_STATE), (hinge_state, 3)):
+            if array.dtype != np.float64 or array.shape != (size,) or not array.flags.c_contiguous:
+                raise ValueError("state arrays must be C-contiguous float64 of the documented sizes")
+        self._lib = arm._lib
+        self._ring = np.zeros((history, HISTORY_ROW))
+        self._arrays = (arm, platform, base, hinge_state, self._ring)  # the core points at them
+        mount_floats = _doubles(np.concatenate([mount[0], np.asarray(mount[1]).ravel()]))
+        handle = self._lib.world_new(
+            arm.handle, _pointer(arm.gravity), arm.wrench_address, _pointer(mount_floats),
+            _pointer(_doubles(g_world, (3,))), followed_omega is not None,
+            0.0 if followed_omega is None else followed_omega,
+            _pointer(platform), _pointer(base), _pointer(hinge_state), _pointer(self._ring), history,
+        )  # fmt: skip
+        if not handle:
+            raise MemoryError("world_new")
+        self.handle = handle
+        self._advance = self._lib.world_advance
+
+    def __del__(self) -> None:
+        handle = getattr(self, "handle", None)
+        if handle:
+            self._lib.world_free(handle)
+            self.handle = None
+
+    def set_object(self, hinge: Vec | None, grasp: Vec | None) -> None:
+        """The object: a hinge description (HINGE_DESCRIPTION floats, see world_core.c's world_set_object) or
+        None, held by a grasp (GRASP_DESCRIPTION floats) or not (None)."""
+        h = None if hinge is None else _doubles(hinge, (HINGE_DESCRIPTION,))
+        g = None if grasp is None else _doubles(grasp, (GRASP_DESCRIPTION,))
+        self._lib.world_set_object(
+            self.handle, h is not None, None if h is None else _pointer(h), g is not None,
+            None if g is None else _pointer(g),
+        )  # fmt: skip
+
+    def base_motion(self) -> None:
+        """The base's motion and the arm's effective gravity from the platform's state now."""
+        self._lib.world_base_motion(self.handle)
+
+    def tcp(self) -> Vec:
+        """The tcp in the world now: p (3), R (9, row-major), v (3), w (3)."""
+        out = np.empty(18)
+        self._lib.world_tcp(self.handle, _pointer(out))
+        return out
+
+    def advance(self, t0_ns: int, span_ns: int, n: int) -> bool:
+        """n sub-steps from t0_ns over span_ns, each end's platform pose recorded; True while the arm's state
+        is finite."""
+        return bool(self._advance(self.handle, t0_ns, span_ns, n))
+
+    def record(self, t: float) -> None:
+        """Record the platform's pose now, at time t (s)."""
+        self._lib.world_record(self.handle, t)
+
+    def history(self) -> Vec:
+        """The recorded rows (t, p (3), R (9)), oldest first: a copy."""
+        count = self._lib.world_history_count(self.handle)
+        capacity = self._ring.shape[0]
+        if count <= capacity:
+            return self._ring[:count].copy()
+        start = count % capacity
+        return np.concatenate([self._ring[start:], self._ring[:start]])
