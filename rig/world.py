@@ -25,6 +25,7 @@ of the platform; the camera (rig.camera.frames.CameraRig) looks along +x at a ta
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -135,6 +136,10 @@ class FollowedPlatform:
     log(R_target R^T) (world axes); the orientation is advanced on SO(3) with exp. One semi-implicit Euler
     step per sample, in the compiled core (`rig.native.PlatformFilter`; the world's core steps the same
     state within its span). ``state``: the filter's state array (rig.native's platform layout).
+
+    A target is either held (`set_target`) or ramped to (`ramp_to`: a first-order hold between the 33 Hz set
+    points, evaluated by the core at the start of every filter step, so that the set points' staircase is
+    not fed to the filter; see `ramp_to`).
     """
 
     def __init__(self, initial: Pose = NOMINAL_PLATFORM_POSE, bandwidth_hz: float = 20.0) -> None:
@@ -148,23 +153,50 @@ class FollowedPlatform:
         self._floats_t = np.nan  # the state's time when _floats were made
 
     def set_target(self, pose: Pose) -> None:
-        """A new platform pose set point (world -> platform)."""
+        """A new platform pose set point (world -> platform), held from now on (it ends an active ramp)."""
         self.set_target_floats(pose.position, pose.rotation.ravel())
         self._target_pose = pose
 
     def set_target_floats(self, position: vec3.V3 | Vec, rotation: vec3.M3 | Vec) -> None:
-        """`set_target` with the position and the row-major rotation as floats (the 1 kHz path)."""
+        """`set_target` with the position and the row-major rotation as floats or arrays."""
         self._target_pose = None
         t = native.PLATFORM_TARGET
         self.state[t : t + 3] = position
-        self.state[t + 3 :] = rotation
+        self.state[t + 3 : t + 12] = rotation
+        self.state[native.PLATFORM_RAMP_ACTIVE] = 0.0
+
+    def ramp_to(self, pose: Pose, t_ns: int, period_ns: int) -> None:
+        """A new set point (world -> platform) arriving at t_ns, reached over period_ns: from the set point
+        held at t_ns (the ramp's, or for the first one the new set point itself) to ``pose``, linear in
+        position and along the geodesic in rotation, exp(s log(R_new R_from^T)) R_from with s = (t - t_ns) /
+        period_ns, then held. A filter step from t follows the ramp's set point at t.
+
+        Why: the platform's legs move continuously between the controller's 33 Hz cycles; held as a staircase,
+        the followed platform would see a position step every cycle (0.18 m/s x 30 ms = 5.4 mm in Exp. 1) and
+        its 20 Hz filter would turn each into ~85 m/s^2 of base acceleration, which the F/T reads as the
+        gripper's weight swinging by tens of newtons. The price is one period of delay (30 ms at 33 Hz).
+        """
+        self._target_pose = None
+        self._filter.ramp(int(t_ns), pose.position, pose.rotation, int(period_ns))
+
+    def held_target(self, t_ns: int) -> Pose:
+        """The set point in force at t_ns: the ramp's at t_ns while a ramp is active, else the target."""
+        held = self._filter.held(t_ns)
+        if held is None:
+            return self.target
+        return Pose(*held)
 
     @property
     def target(self) -> Pose:
-        """The current set point (world -> platform)."""
+        """The current set point (world -> platform): with a ramp, its set point at the state's time."""
+        state = self.state
+        if state[native.PLATFORM_RAMP_ACTIVE] != 0.0 and math.isfinite(state[native.PLATFORM_T_NS]):
+            return self.held_target(int(state[native.PLATFORM_T_NS]))
         if self._target_pose is None:
             t = native.PLATFORM_TARGET
-            self._target_pose = Pose(self.state[t : t + 3].copy(), self.state[t + 3 :].reshape(3, 3).copy())
+            self._target_pose = Pose(
+                self.state[t : t + 3].copy(), self.state[t + 3 : t + 12].reshape(3, 3).copy()
+            )
         return self._target_pose
 
     def sample(self, t: float) -> PlatformSample:
@@ -172,9 +204,10 @@ class FollowedPlatform:
         p, R, v, w, a, alpha = floats = self.floats()
         return PlatformSample(vec3.pose(p, R), np.array(v + w), np.array(a + alpha), floats)
 
-    def advance(self, t: float) -> bool:
-        """Advance the filter to time t (s; non-decreasing); True if the state moved."""
-        return self._filter.advance(t)
+    def advance(self, t: float, t_ns: int | None = None) -> bool:
+        """Advance the filter to time t (s; non-decreasing; t_ns: the same in integer ns, default
+        round(t 1e9)); True if the state moved."""
+        return self._filter.advance(t, t_ns)
 
     def floats(self) -> tuple[vec3.V3, vec3.M3, vec3.V3, vec3.V3, vec3.V3, vec3.V3]:
         """The state now as Python floats: (p, R row-major, v, w, a, alpha)."""
@@ -387,7 +420,7 @@ class World:
         self.t_ns = end_ns
         self.t = end_ns * 1e-9
         if isinstance(self.platform, FollowedPlatform):
-            if self.platform.advance(self.t):
+            if self.platform.advance(self.t, end_ns):
                 self._sample = None
                 self._core.base_motion()
                 self._base_pose = None
@@ -485,13 +518,9 @@ class World:
         nearest to t (the last PLATFORM_HISTORY sub-steps are kept). A capture up to LEAD_TOLERANCE_S ahead
         of the world (a camera ticking between two world steps) gets the latest pose. ValueError for a time
         outside that window (the caller is out of step with the world)."""
-        t = t_ns * 1e-9
-        history = self._core.history()
-        times = history[:, 0]
-        oldest, newest = times[0], times[-1]
-        if t < oldest - 1e-9 or t > newest + LEAD_TOLERANCE_S:
-            raise ValueError(f"t_ns = {t_ns} is outside the recorded [{oldest:.6f}, {newest:.6f}] s")
-        row = history[int(np.argmin(np.abs(times - t)))]  # the first (oldest) of equally near ones
+        found, row = self._core.platform_pose(t_ns * 1e-9, LEAD_TOLERANCE_S)  # the oldest of equally near
+        if not found:
+            raise ValueError(f"t_ns = {t_ns} is outside the recorded [{row[0]:.6f}, {row[1]:.6f}] s")
         return Pose(row[1:4], row[4:13].reshape(3, 3))
 
     def ft_wrench(self) -> Vec:

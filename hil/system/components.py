@@ -66,8 +66,10 @@ class WorldComponent(Component):
     Input ``command`` (ArmCommand, over a feedback connection from the arm controller) is sent to the arm's
     servo once per new sample (servoJ interpolates each set point over its servo time). Input ``platform``
     (world -> platform top, from the platform component over the CAN-latency connection) is the
-    FollowedPlatform's target. Output ``joints`` = (q, qd) measured at t; the other sensors read the world
-    at their own ticks, ordered after this step by a connection from ``joints``.
+    FollowedPlatform's target: held, or with ``platform_period_s`` ramped to over one period from the set
+    point held at its arrival (`FollowedPlatform.ramp_to`, evaluated by the world's core at every sub-step).
+    Output ``joints`` = (q, qd) measured at t; the other sensors read the world at their own ticks, ordered
+    after this step by a connection from ``joints``.
     """
 
     def __init__(self, world: World, rate_hz: float, platform_period_s: float | None = None) -> None:
@@ -75,88 +77,38 @@ class WorldComponent(Component):
             "world",
             rate_hz=rate_hz,
             inputs={"command": None, "platform": None, "stop_arm": False},
-            outputs={"joints": (world.arm.q.copy(), world.arm.qd.copy())},
+            outputs={"joints": (world.arm.q, world.arm.qd)},
         )
         self.world = world
         self._command: ArmCommand | None = None
         self._platform: Pose | None = None
-        self._hold = FirstOrderHold(platform_period_s) if platform_period_s else None
+        self._period_ns = round(platform_period_s * 1e9) if platform_period_s else None
+        self._followed = isinstance(world.platform, FollowedPlatform)
         self._safe_stop = SafeStopHold()
         self._stopped = False
 
     def step(self, t_ns: int, inputs: dict[str, Any]) -> dict[str, Any]:
         world = self.world
+        arm = world.arm
         if t_ns > world.t_ns:
             world.advance_to(t_ns)
         command = inputs["command"]
         if inputs["stop_arm"]:  # the safe stop (hil.safety): servo to the joints measured at the stop
             if not self._stopped:
                 self._stopped = True
-                q, qd = self._safe_stop.arm(True, world.arm.q, world.arm.q, world.arm.qd)
-                world.arm.servo(q, qd)
+                q, qd = self._safe_stop.arm(True, arm.q, arm.q, arm.qd)
+                arm.servo(q, qd)
         elif command is not None and command is not self._command:
             self._command = command
-            world.arm.servo(command.q, command.qd)
+            arm.servo(command.q, command.qd)
         target = inputs["platform"]
-        if isinstance(world.platform, FollowedPlatform):
-            if target is not None and target is not self._platform:
-                self._platform = target
-                if self._hold is None:
-                    world.platform.set_target(target)
-                else:
-                    self._hold.push(t_ns, target)
-            if self._hold is not None and self._hold.active:
-                world.platform.set_target_floats(*self._hold.at_floats(t_ns))
-        return {"joints": (world.arm.q.copy(), world.arm.qd.copy())}
-
-
-class FirstOrderHold:
-    """The platform's set points (one per 33 Hz cycle) as a continuous motion: from the previous set point
-    to the newest over one period after its arrival (linear in position, along the geodesic in rotation).
-
-    The platform's legs move continuously between the controller's cycles; held as a staircase, the world's
-    followed platform would see a position step every cycle (0.18 m/s x 30 ms = 5.4 mm in Exp. 1) and its
-    20 Hz filter would turn each into ~85 m/s^2 of base acceleration, which the F/T reads as the gripper's
-    weight swinging by tens of newtons. The price is one period of delay (30 ms at 33 Hz).
-    """
-
-    def __init__(self, period_s: float) -> None:
-        self.period_ns = round(period_s * 1e9)
-        # The end points as floats (position, row-major rotation): at() runs at the world's 1 kHz.
-        self._from: tuple[vec3.V3, vec3.M3] | None = None
-        self._to: tuple[vec3.V3, vec3.M3] | None = None
-        self._to_pose: Pose | None = None
-        self._t_ns = 0
-        self._rotvec: vec3.V3 = (0.0, 0.0, 0.0)
-
-    @property
-    def active(self) -> bool:
-        return self._to is not None
-
-    def push(self, t_ns: int, pose: Pose) -> None:
-        to = (vec3.vec(pose.position), vec3.mat(pose.rotation))
-        self._from = self.at_floats(t_ns) if self._to is not None else to
-        self._to, self._to_pose = to, pose
-        self._t_ns = t_ns
-        self._rotvec = vec3.log3(vec3.mmt(to[1], self._from[1]))
-
-    def at(self, t_ns: int) -> Pose:
-        """The held pose at t_ns (the newest set point itself once its period has passed)."""
-        held = self.at_floats(t_ns)
-        return self._to_pose if held is self._to and self._to_pose is not None else vec3.pose(*held)
-
-    def at_floats(self, t_ns: int) -> tuple[vec3.V3, vec3.M3]:
-        """`at` as floats: (position, row-major rotation)."""
-        a, b = self._from, self._to
-        assert a is not None and b is not None
-        s = (t_ns - self._t_ns) / self.period_ns
-        if s >= 1.0:
-            return b
-        s = max(s, 0.0)
-        (pa, Ra), pb = a, b[0]
-        w = self._rotvec
-        p = (pa[0] + s * (pb[0] - pa[0]), pa[1] + s * (pb[1] - pa[1]), pa[2] + s * (pb[2] - pa[2]))
-        return p, vec3.mm(vec3.exp3((s * w[0], s * w[1], s * w[2])), Ra)
+        if self._followed and target is not None and target is not self._platform:
+            self._platform = target
+            if self._period_ns is None:
+                world.platform.set_target(target)
+            else:
+                world.platform.ramp_to(target, t_ns, self._period_ns)
+        return {"joints": (arm.q, arm.qd)}  # SimulatedArm.q and qd are copies
 
 
 class FtSensorComponent(Component):

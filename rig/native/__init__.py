@@ -38,9 +38,10 @@ MAX_DOF = 12  # arm_core.c's MAX_DOF
 TRACKER_MISC = 3  # servoj_update's state after q_r, qd_r, start, goal: elapsed, stopping, deceleration
 # arm_new's flags
 LOOP_ENABLED, LOOP_INTEGRAL, LOOP_FEEDFORWARD = 1, 2, 4
-# world_core.c's layouts: the platform's state (p, R, v, w, a, alpha, t, the target's p and R), the base's
-# state (p, R, v, w, moving), the hinge's description and a history row (t, the platform's p and R)
-PLATFORM_STATE, PLATFORM_T, PLATFORM_TARGET = 37, 24, 25
+# world_core.c's layouts: the platform's state (p, R, v, w, a, alpha, t, the target's p and R, t in ns, the
+# set-point ramp), the base's state (p, R, v, w, moving), the hinge's description and a history row (t, the
+# platform's p and R)
+PLATFORM_STATE, PLATFORM_T, PLATFORM_TARGET, PLATFORM_T_NS, PLATFORM_RAMP_ACTIVE = 68, 24, 25, 37, 67
 BASE_STATE = 19
 HINGE_DESCRIPTION, GRASP_DESCRIPTION, HISTORY_ROW = 27, 16, 13
 
@@ -63,7 +64,10 @@ _SIGNATURES: dict[str, tuple[type | None, list[type]]] = {
     "arm_frame": (None, [_P, _I, _P, _P]),
     "so3_log": (None, [_P, _P]),
     "so3_exp": (None, [_P, _P]),
-    "platform_follow": (_I, [_P, _D, _D]),
+    "platform_follow": (_I, [_P, _D, _D, ctypes.c_int64]),
+    "platform_hold_at": (_I, [_P, _D, _P, _P]),
+    "platform_ramp": (None, [_P, ctypes.c_int64, _P, _P, ctypes.c_int64]),
+    "world_platform_pose": (_I, [_P, _D, _D, _P]),
     "world_new": (_P, [_P, _P, _P, _P, _P, _I, _D, _P, _P, _P, _P, _I]),
     "world_record": (ctypes.c_int64, [_P, _D]),
     "world_history_count": (ctypes.c_int64, [_P]),
@@ -374,11 +378,12 @@ def so3_exp(w: Vec) -> Vec:
 
 def platform_state(position: Vec, rotation: Vec) -> Vec:
     """A platform state (world_core.c's layout) at rest at a pose, before its first sample (t = NaN), its
-    target the same pose."""
+    target the same pose, no set-point ramp."""
     state = np.zeros(PLATFORM_STATE)
     state[0:3], state[3:12] = position, np.asarray(rotation).ravel()
-    state[PLATFORM_T] = np.nan
-    state[PLATFORM_TARGET : PLATFORM_TARGET + 3], state[PLATFORM_TARGET + 3 :] = state[0:3], state[3:12]
+    state[PLATFORM_T] = state[PLATFORM_T_NS] = np.nan
+    target = state[PLATFORM_TARGET : PLATFORM_TARGET + 12]
+    target[:3], target[3:] = state[0:3], state[3:12]
     return state
 
 
@@ -391,11 +396,30 @@ class PlatformFilter:
             raise ValueError(f"state must be a C-contiguous float64 array of {PLATFORM_STATE}")
         self.state, self.omega = state, float(omega)
         self._address = _pointer(state)
-        self._follow = library().platform_follow
+        lib = library()
+        self._follow, self._hold_at, self._ramp = lib.platform_follow, lib.platform_hold_at, lib.platform_ramp
+        self._held = np.empty(12)
 
-    def advance(self, t: float) -> bool:
-        """Advance the state to time t (s); True if it moved (t after the state's time)."""
-        return bool(self._follow(self._address, self.omega, t))
+    def advance(self, t: float, t_ns: int | None = None) -> bool:
+        """Advance the state to time t (s; t_ns the same in integer ns, default round(t 1e9)); True if it
+        moved (t after the state's time). The step follows the target, or the ramp's set point at the
+        step's start while a ramp is active."""
+        return bool(self._follow(self._address, self.omega, t, round(t * 1e9) if t_ns is None else t_ns))
+
+    def ramp(self, t_ns: int, position: Vec, rotation: Vec, period_ns: int) -> None:
+        """A new set point arriving at t_ns, ramped to over period_ns (> 0) from the set point held at t_ns:
+        linear in position, along the geodesic in rotation (the first set point is taken at once)."""
+        if period_ns <= 0:
+            raise ValueError(f"period_ns must be > 0, got {period_ns}")
+        p, R = _doubles(position, (3,)), _doubles(rotation, (3, 3))
+        self._ramp(self._address, t_ns, _pointer(p), _pointer(R), period_ns)
+
+    def held(self, t_ns: int) -> tuple[Vec, Vec] | None:
+        """The ramp's set point at t_ns as (p, R 3x3) arrays, or None when no ramp is active."""
+        out = self._held
+        if not self._hold_at(self._address, float(t_ns), _pointer(out), _pointer(out[3:])):
+            return None
+        return out[:3].copy(), out[3:].reshape(3, 3).copy()
 
 
 class WorldCore(_CState):
@@ -469,6 +493,13 @@ class WorldCore(_CState):
     def record(self, t: float) -> None:
         """Record the platform's pose now, at time t (s)."""
         self._lib.world_record(self.handle, t)
+
+    def platform_pose(self, t: float, lead: float) -> tuple[bool, Vec]:
+        """(True, the recorded row (t, p (3), R (9)) nearest to t (s; the oldest of equally near ones)), or
+        (False, [the oldest row's t, the newest's, ...]) if t is before the oldest row (less 1e-9 s) or more
+        than ``lead`` s after the newest."""
+        out = np.empty(HISTORY_ROW)
+        return not self._lib.world_platform_pose(self.handle, t, lead, _pointer(out)), out
 
     def history(self) -> Vec:
         """The recorded rows (t, p (3), R (9)), oldest first: a copy."""

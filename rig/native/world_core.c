@@ -70,21 +70,65 @@ void so3_exp(const double w[3], double out[9]) {
 
 /* --- the followed platform (rig.world.FollowedPlatform) ------------------------------------------------- */
 
-/* The platform's state: p (3), R (9), v, w, a, alpha (3 each), t (NaN before the first sample), the target's
- * p (3) and R (9): PLATFORM_STATE doubles. */
+/* The platform's state: p (3), R (9), v, w, a, alpha (3 each), t (s; NaN before the first sample), the
+ * target's p (3) and R (9), t again in integer ns (a double: exact below 2^53 ns), and the set-point ramp
+ * (a first-order hold between set points): from p (3), R (9), to p (3), R (9), the rotation vector
+ * log(R_to R_from^T) (3), its start t0 (ns), its period (ns), active (0/1): PLATFORM_STATE doubles. */
 enum {
     P_P = 0, P_R = 3, P_V = 12, P_W = 15, P_A = 18, P_ALPHA = 21, P_T = 24, P_TARGET_P = 25, P_TARGET_R = 28,
-    PLATFORM_STATE = 37
+    P_T_NS = 37, H_FROM_P = 38, H_FROM_R = 41, H_TO_P = 50, H_TO_R = 53, H_W = 62, H_T0 = 65, H_PERIOD = 66,
+    H_ACTIVE = 67, PLATFORM_STATE = 68
 };
 
+/* The ramp's set point at t_ns into p, R: from the previous set point to the newest over one period after
+ * its arrival, linear in position, exp(s w) R_from in rotation, the newest itself once the period has passed
+ * (what hil.system's FirstOrderHold.at_floats computed, operation for operation). 0 (nothing written) when
+ * no ramp is active. */
+int platform_hold_at(const double *s, double t_ns, double p[3], double R[9]) {
+    if (s[H_ACTIVE] == 0.0) return 0;
+    double f = (t_ns - s[H_T0]) / s[H_PERIOD];
+    if (f >= 1.0) {
+        memcpy(p, s + H_TO_P, 3 * sizeof(double));
+        memcpy(R, s + H_TO_R, 9 * sizeof(double));
+        return 1;
+    }
+    f = f > 0.0 ? f : 0.0;
+    const double *pa = s + H_FROM_P, *pb = s + H_TO_P, *w = s + H_W;
+    for (int i = 0; i < 3; ++i) p[i] = pa[i] + f * (pb[i] - pa[i]);
+    double fw[3] = {f * w[0], f * w[1], f * w[2]}, E[9];
+    so3_exp(fw, E);
+    mm(E, s + H_FROM_R, R);
+    return 1;
+}
+
+/* A new set point (p, R) arriving at t_ns, ramped to over period_ns from the set point held at t_ns (the
+ * first one, with no ramp before it, is taken at once). The target is the ramp's from then on. */
+void platform_ramp(double *s, int64_t t_ns, const double *p, const double *R, int64_t period_ns) {
+    double from_p[3], from_R[9], E[9];
+    if (!platform_hold_at(s, (double)t_ns, from_p, from_R)) {
+        memcpy(from_p, p, 3 * sizeof(double));
+        memcpy(from_R, R, 9 * sizeof(double));
+    }
+    memcpy(s + H_FROM_P, from_p, 3 * sizeof(double));
+    memcpy(s + H_FROM_R, from_R, 9 * sizeof(double));
+    memcpy(s + H_TO_P, p, 3 * sizeof(double));
+    memcpy(s + H_TO_R, R, 9 * sizeof(double));
+    mmt(R, from_R, E);
+    so3_log(E, s + H_W);
+    s[H_T0] = (double)t_ns, s[H_PERIOD] = (double)period_ns, s[H_ACTIVE] = 1.0;
+    platform_hold_at(s, (double)t_ns, s + P_TARGET_P, s + P_TARGET_R);
+}
+
 /* Advance the critically damped second-order filter of natural frequency omega towards the target to time t
- * (one semi-implicit Euler step, the rotation on SO(3)); 1 if the state moved, 0 if t is not later. */
-int platform_follow(double *s, double omega, double t) {
+ * (s; t_ns the same in ns): one semi-implicit Euler step, the rotation on SO(3), the target the ramp's set
+ * point at the step's start when a ramp is active; 1 if the state moved, 0 if t is not later. */
+int platform_follow(double *s, double omega, double t, int64_t t_ns) {
     if (isnan(s[P_T])) {
-        s[P_T] = t;
+        s[P_T] = t, s[P_T_NS] = (double)t_ns;
         return 0;
     }
     if (!(t > s[P_T])) return 0;
+    platform_hold_at(s, s[P_T_NS], s + P_TARGET_P, s + P_TARGET_R);
     double h = t - s[P_T], k = omega * omega, c = 2.0 * omega, Rerr[9], e[3];
     double *p = s + P_P, *R = s + P_R, *v = s + P_V, *w = s + P_W, *a = s + P_A, *alpha = s + P_ALPHA;
     const double *p_t = s + P_TARGET_P;
@@ -102,7 +146,7 @@ int platform_follow(double *s, double omega, double t) {
     double hw[3] = {h * w[0], h * w[1], h * w[2]}, E[9];
     so3_exp(hw, E);
     mm(E, R, R);
-    s[P_T] = t;
+    s[P_T] = t, s[P_T_NS] = (double)t_ns;
     return 1;
 }
 
@@ -309,6 +353,29 @@ int64_t world_record(world_t *w, double t) {
 
 int64_t world_history_count(const world_t *w) { return w->history_count; }
 
+/* The recorded platform pose nearest to t (s; the oldest of equally near ones) into out (t, p, R: a history
+ * row), for the cameras: 0, or 1 if t is before the oldest row (less 1e-9 s) or more than lead s after the
+ * newest (out[0], out[1] = the oldest and the newest row's time). */
+int world_platform_pose(const world_t *w, double t, double lead, double *out) {
+    int64_t count = w->history_count, capacity = w->history_capacity;
+    int64_t rows = count < capacity ? count : capacity, first = count - rows;
+    const double *oldest = w->history + HISTORY_ROW * (first % capacity);
+    const double *newest = w->history + HISTORY_ROW * ((count - 1) % capacity);
+    if (t < oldest[0] - 1e-9 || t > newest[0] + lead) {
+        out[0] = oldest[0], out[1] = newest[0];
+        return 1;
+    }
+    const double *best = oldest;
+    double best_distance = fabs(oldest[0] - t);
+    for (int64_t k = first + 1; k < count; ++k) {
+        const double *row = w->history + HISTORY_ROW * (k % capacity);
+        double distance = fabs(row[0] - t);
+        if (distance < best_distance) best = row, best_distance = distance;
+    }
+    memcpy(out, best, HISTORY_ROW * sizeof(double));
+    return 0;
+}
+
 /* The world's tcp now: p (3), R (9), v (3), w (3), world axes. */
 void world_tcp(world_t *w, double *out) { tcp_in_world(w, out, out + 3, out + 12, out + 15); }
 
@@ -355,7 +422,7 @@ int world_advance(world_t *w, int64_t t0_ns, int64_t span_ns, int n) {
         arm_step(w->arm, h, w->grasped ? w->arm_wrench : NULL);
         now = end;
         double t_s = (double)end * 1e-9;
-        if (w->followed && platform_follow(w->platform, w->omega, t_s)) world_base_motion(w);
+        if (w->followed && platform_follow(w->platform, w->omega, t_s, end)) world_base_motion(w);
         world_record(w, t_s);
     }
     return arm_finite(w->arm);

@@ -6,7 +6,6 @@ import pinocchio as pin
 import pytest
 
 from hil.frames import Pose, rotation_vector
-from hil.system.components import FirstOrderHold
 from rig import vec3
 from rig.objects import GraspCoupling, Valve, ValveParams
 from rig.world import FollowedPlatform
@@ -98,18 +97,3 @@ def test_followed_platform_float_path_is_the_filter() -> None:
     np.testing.assert_allclose(got.twist, np.concatenate([v, w]), atol=1e-10)
     np.testing.assert_allclose(got.acceleration, np.concatenate([a, alpha]), atol=1e-8)
     assert platform.target is not None and np.allclose(platform.target.position, target.position)
-
-
-def test_first_order_hold_interpolates_on_the_geodesic() -> None:
-    """FirstOrderHold.at: linear in position, exp(s log(R_b R_a^T)) R_a in rotation, the newest pose itself
-    after one period (hand formula with Pinocchio's exp3/log3)."""
-    hold = FirstOrderHold(0.03)
-    a = Pose(np.array([0.0, 0.0, 1.0]), _rotation(np.array([0.1, 0.0, 0.0])))
-    b = Pose(np.array([0.03, -0.02, 1.01]), _rotation(np.array([0.1, 0.05, -0.02])))
-    hold.push(0, a)
-    hold.push(30_000_000, b)
-    at_half = hold.at(45_000_000)
-    np.testing.assert_allclose(at_half.position, 0.5 * (a.position + b.position), atol=1e-15)
-    expected = pin.exp3(0.5 * pin.log3(b.rotation @ a.rotation.T)) @ a.rotation
-    np.testing.assert_allclose(at_half.rotation, expected, atol=1e-14)
-    assert hold.at(60_000_000) is b

@@ -9,9 +9,9 @@ from hil.control.arm_controller import ArmController, ArmControlParams
 from hil.frames import Pose
 from hil.planning.tasks import TASK_POINT, pendulum_task, valve_task
 from hil.system.build import pendulum_reference, valve_reference
-from hil.system.components import ArmControllerComponent, FirstOrderHold, FtSensorComponent
+from hil.system.components import ArmControllerComponent, FtSensorComponent, WorldComponent
 from rig.arm.model import ArmModel
-from rig.world import World, valve_at_tcp
+from rig.world import FollowedPlatform, World, valve_at_tcp
 
 
 def test_valve_reference_ends_at_the_planner_s_last_contact_pose():
@@ -31,17 +31,25 @@ def test_pendulum_reference_follows_the_arc_of_the_planner_s_task():
         np.testing.assert_allclose(at(k / 18).matrix(), T, atol=1e-12)
 
 
-def test_first_order_hold_ramps_from_the_previous_set_point_over_one_period():
-    hold = FirstOrderHold(0.03)
+def test_the_world_component_ramps_the_platform_from_the_previous_set_point_over_one_period():
+    # WorldComponent hands each new platform target to FollowedPlatform.ramp_to at its tick: half a period
+    # after b arrived the set point is halfway (hand value) and turned by 45 deg of b's 90 deg about z
     a = Pose(np.array([0.0, 0.0, 1.0]))
     b = Pose(np.array([0.03, 0.0, 1.0]), np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]))
-    hold.push(0, a)
-    assert hold.at(5_000_000).position == pytest.approx(a.position)
-    hold.push(10_000_000, b)
-    half = hold.at(25_000_000)  # half a period after b arrived: halfway, and turned by 45 deg about z
+    world = World(platform=FollowedPlatform(a))
+    component = WorldComponent(world, 1000.0, platform_period_s=0.03)
+    inputs = {"command": None, "platform": a, "stop_arm": False}
+    for k in range(11):
+        component.step(k * 1_000_000, inputs | {"platform": a if k < 10 else b})
+    held = world.platform.held_target
+    assert held(5_000_000).position == pytest.approx(a.position)
+    half = held(25_000_000)
     assert half.position == pytest.approx([0.015, 0.0, 1.0])
     assert math.degrees(math.atan2(half.rotation[1, 0], half.rotation[0, 0])) == pytest.approx(45.0)
-    assert hold.at(40_000_000).position == pytest.approx(b.position)  # held at b after the period
+    assert held(40_000_000).position == pytest.approx(b.position)  # held at b after the period
+    q, qd = component.step(11_000_000, inputs | {"platform": b})["joints"]
+    np.testing.assert_array_equal(q, world.arm.q)  # the joints measured at the tick ...
+    assert q is not world.arm._q and qd is not world.arm._qd  # ... as copies of the arm's state
 
 
 def test_rdt_and_direct_f_t_paths_read_the_same_sensor():

@@ -166,3 +166,114 @@ def test_the_core_so3_maps_equal_rig_vec3(angle):
         R = np.array(vec3.exp3(tuple(w)))
         np.testing.assert_array_equal(native.so3_exp(w).ravel(), R)
         np.testing.assert_allclose(native.so3_log(R.reshape(3, 3)), vec3.log3(tuple(R)), rtol=0, atol=1e-15)
+
+
+class ReferenceHold:
+    """The set-point ramp as hil.system's FirstOrderHold computed it in Python before it moved into the core
+    (one evaluation per 1 ms tick, handed to the platform with set_target_floats): the reference of
+    FollowedPlatform.ramp_to."""
+
+    def __init__(self, period_ns: int) -> None:
+        self.period_ns = period_ns
+        self.a: tuple[vec3.V3, vec3.M3] | None = None
+        self.b: tuple[vec3.V3, vec3.M3] | None = None
+        self.t0 = 0
+        self.w: vec3.V3 = (0.0, 0.0, 0.0)
+
+    def push(self, t_ns: int, p: vec3.V3, R: vec3.M3) -> None:
+        self.a = self.at(t_ns) if self.b is not None else (p, R)
+        self.b, self.t0 = (p, R), t_ns
+        self.w = vec3.log3(vec3.mmt(R, self.a[1]))
+
+    def at(self, t_ns: int) -> tuple[vec3.V3, vec3.M3]:
+        assert self.a is not None and self.b is not None
+        s = (t_ns - self.t0) / self.period_ns
+        if s >= 1.0:
+            return self.b
+        s = max(s, 0.0)
+        (pa, Ra), pb, w = self.a, self.b[0], self.w
+        p = (pa[0] + s * (pb[0] - pa[0]), pa[1] + s * (pb[1] - pa[1]), pa[2] + s * (pb[2] - pa[2]))
+        return p, vec3.mm(vec3.exp3((s * w[0], s * w[1], s * w[2])), Ra)
+
+
+@pytest.mark.parametrize("python_path", [False, True])
+def test_the_core_s_set_point_ramp_equals_a_hold_evaluated_every_tick(python_path):
+    """FollowedPlatform.ramp_to (the ramp evaluated by the core at each filter step's start) against the
+    same first-order hold evaluated in Python at every 1 ms tick and set as the target (ReferenceHold, the
+    code the ramp replaced): 0.6 s of a valve turn with 33 Hz set points arriving off the ms grid (applied at
+    the next tick, as WorldComponent does), in the core and on the Python path. Identical to the last bit
+    (the same operations in the same order)."""
+    period_ns = round(1e9 / 33)
+    worlds = [make_world("valve", "followed", python_path) for _ in range(2)]
+    ramped, reference = worlds
+    hold = ReferenceHold(period_ns)
+    v = np.array([0.05, -0.05, 0.05, 0.1, -0.1, 0.8])
+    rows: list[list[np.ndarray]] = [[], []]
+    next_set_point = 1
+    for k in range(1, 601):
+        t_ns = k * H_NS
+        for world, out in zip(worlds, rows, strict=True):
+            world.advance_to(t_ns)
+            if k % 8 == 0:
+                world.arm.servo(UR3_HOME + v * world.t, v)
+            out.append(np.concatenate([world.arm.q, world.arm.qd, world.base_velocity, world.arm.g_base]))
+        if t_ns >= round(next_set_point * 1e9 / 33) + H_NS:  # the CAN latency: applied at the next tick
+            p, R = platform_target(next_set_point / 33)
+            ramped.platform.ramp_to(vec3.pose(p, R), t_ns, period_ns)
+            hold.push(t_ns, p, R)
+            next_set_point += 1
+        if hold.b is not None:
+            reference.platform.set_target_floats(*hold.at(t_ns))
+            held = ramped.platform.held_target(t_ns)
+            np.testing.assert_array_equal(held.position, hold.at(t_ns)[0])
+            np.testing.assert_array_equal(held.rotation.ravel(), hold.at(t_ns)[1])
+    assert next_set_point > 15
+    got, expected = np.array(rows[0]), np.array(rows[1])
+    assert np.abs(expected[:, 12:18]).max() > 0.05  # the base moves (m/s, rad/s)
+    np.testing.assert_array_equal(got, expected)
+
+
+def test_the_ramp_s_set_point_and_its_end():
+    """held_target: the first set point taken at once; a second one reached linearly in position and along
+    the geodesic in rotation (hand formula: exp(s log(R_b R_a^T)) R_a with Pinocchio), then held; set_target
+    ends the ramp; a period <= 0 is refused."""
+    import pinocchio as pin
+
+    a = Pose(np.array([0.0, 0.0, 1.0]), pin.exp3(np.array([0.1, 0.0, 0.0])))
+    b = Pose(np.array([0.03, -0.02, 1.01]), pin.exp3(np.array([0.1, 0.05, -0.02])))
+    platform = FollowedPlatform(NOMINAL_PLATFORM_POSE)
+    platform.ramp_to(a, 0, 30_000_000)
+    np.testing.assert_array_equal(platform.held_target(10_000_000).position, a.position)
+    platform.ramp_to(b, 30_000_000, 30_000_000)
+    half = platform.held_target(45_000_000)
+    np.testing.assert_allclose(half.position, 0.5 * (a.position + b.position), atol=1e-15)
+    expected = pin.exp3(0.5 * pin.log3(b.rotation @ a.rotation.T)) @ a.rotation
+    np.testing.assert_allclose(half.rotation, expected, atol=1e-14)
+    np.testing.assert_array_equal(platform.held_target(29_000_000).position, a.position)  # before: from
+    np.testing.assert_array_equal(platform.held_target(60_000_000).rotation, b.rotation)
+    platform.sample(0.045)  # the state's time 45 ms: its target is the ramp's there
+    np.testing.assert_allclose(platform.target.position, half.position, atol=1e-15)
+    platform.set_target(a)
+    assert platform.held_target(45_000_000) is a and platform.target is a
+    with pytest.raises(ValueError, match="period_ns"):
+        platform.ramp_to(b, 0, 0)
+
+
+def test_the_core_s_platform_pose_is_the_nearest_recorded():
+    """World.platform_pose (a search of the core's ring) against numpy's argmin over the recorded history
+    (the oldest of equally near rows), inside and at the edges of the window; ValueError outside it."""
+    world = make_world("valve", "followed", python_path=False)
+    for k in range(300):  # more than the ring holds (256)
+        world.platform.set_target_floats(*platform_target(k * 1e-3))
+        world.step(1e-3)
+    history = world._core.history()
+    times = history[:, 0]
+    assert times.shape[0] == 256 and times[-1] == pytest.approx(0.3)
+    for t_ns in (45_000_000, 100_400_000, 100_500_000, 250_700_000, 299_999_999, 300_000_000, 309_000_000):
+        row = history[int(np.argmin(np.abs(times - t_ns * 1e-9)))]
+        got = world.platform_pose(t_ns)
+        np.testing.assert_array_equal(got.position, row[1:4])
+        np.testing.assert_array_equal(got.rotation.ravel(), row[4:13])
+    for t_ns in (44_000_000 - 2, 311_000_000):
+        with pytest.raises(ValueError, match="outside the recorded"):
+            world.platform_pose(t_ns)
