@@ -357,6 +357,7 @@ class World:
         )
         self._core.base_motion()
         self._core.record(0.0)
+        self._advance_core = self._core.advance
         self._native_key: tuple[object, ...] | None = None  # (obj, grasp, hinge pose) the core was given
         self._native = False  # the core runs the sub-steps (set by _native_ready)
         self._hinge_written: HingeState | None = None  # the hinge state the core holds
@@ -440,16 +441,17 @@ class World:
         if obj is not None and obj.state is not self._hinge_written:  # set from outside since the last span
             hinge = self._hinge_state
             hinge[0], hinge[1] = obj.state.angle, obj.state.rate
-        finite = self._core.advance(start, span, n)
+        finite = self._advance_core(start, span, n)
         if obj is not None:
             angle, rate, stuck = self._hinge_state.tolist()
             obj.state = self._hinge_written = HingeState(angle, rate, stuck != 0.0)
         if n == 1:
-            steps = [span * 1e-9]
+            self.arm.stepped_by_core(span * 1e-9, self.grasp is not None)
         else:
             ends = [start + (span * k) // n for k in range(n + 1)]
-            steps = [(ends[k] - ends[k - 1]) * 1e-9 for k in range(1, n + 1)]
-        self.arm.stepped_by_core(steps, self.grasp is not None)
+            self.arm.stepped_by_core(
+                [(ends[k] - ends[k - 1]) * 1e-9 for k in range(1, n + 1)], self.grasp is not None
+            )
         self.t_ns = start + span
         self.t = self.t_ns * 1e-9
         if self._followed:

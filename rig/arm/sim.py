@@ -100,10 +100,9 @@ class ServoJTracker:
         return self._start + s * (self._goal - self._start)
 
     def command(self, q_cmd: Vec) -> None:
-        """A new set point (already checked finite, shape (6,))."""
-        self._start[:] = self.target()
-        self._goal[:] = q_cmd
-        self._misc[:2] = 0.0  # elapsed, not stopping
+        """A new set point (already checked finite, shape (6,)): the interpolation restarts from the
+        interpolated target now (rig.native's `servoj_command`, which SimulatedArm.servo calls directly)."""
+        native.servoj_command(self.servo, self.state, q_cmd)
 
     def stop(self, deceleration: float) -> None:
         """Leave servo mode: the reference decelerates to rest at ``deceleration`` rad/s^2."""
@@ -197,9 +196,7 @@ class SimulatedArm:
         self._error_integral = np.zeros(6)
         self._g = GRAVITY_AT_REST.copy()
         self._model_gravity: tuple[float, ...] | None = None  # what the Pinocchio plant model holds
-        self._no_wrench = np.zeros(6)
-        self.wrench_tcp = self._no_wrench
-        self._wrench_arg: Vec | None = None
+        self._contact = False  # the last step had a contact wrench (in the core's wrench buffer)
         self.qd_cmd = np.zeros(6)
         loop = self.joint_loop
         flags = (
@@ -241,6 +238,16 @@ class SimulatedArm:
             name: native.FramePose(self._core, frames[fid].parentJoint - 1, frames[fid].placement)
             for name, fid in ((name, self.model.frame_id(name)) for name in ("ft_sensor", "tcp"))
         }
+        # servo()'s C call: its argument buffers and the limits, bound once
+        self._command_q, self._command_qd = np.zeros(6), np.zeros(6)
+        self._command_limits = tuple(  # owned copies: the C call holds their addresses
+            np.array(x, dtype=float, order="C") for x in (self.model.q_min, self.model.q_max, self._qd_limit)
+        )
+        self._servoj_command = self._core._lib.servoj_command
+        self._servoj_command_args = (
+            6, self.tracker.servo.ctypes.data, self.tracker.state.ctypes.data, self._command_q.ctypes.data,
+            self._command_qd.ctypes.data, *(x.ctypes.data for x in self._command_limits),
+        )  # fmt: skip
         self._connected = True
 
     # --- the state (copies: the core updates its arrays in place) -------------------------------------------
@@ -278,15 +285,28 @@ class SimulatedArm:
 
     def servo(self, q_cmd: Vec, qd_cmd: Vec) -> None:
         """One servoJ set point. Like servoJ, the servo follows positions: qd_cmd is checked (finite, within
-        the speed limits) and kept for logging, not fed forward. ValueError on a bad command (ignored)."""
+        the speed limits) and kept for logging, not fed forward. ValueError on a bad command (ignored).
+
+        The checks and the tracker's command run in one C call (`rig.native.servoj_command`, at the
+        controller's 125 Hz); a refused command is checked again by `_check_command` for the message."""
+        if getattr(q_cmd, "shape", None) != (6,) or getattr(qd_cmd, "shape", None) != (6,):
+            q_cmd, qd_cmd = self._check_command(q_cmd, qd_cmd)  # ValueError, or (6,) float arrays
+        self._command_q[:] = q_cmd
+        self._command_qd[:] = qd_cmd
+        if self._servoj_command(*self._servoj_command_args) != 0:
+            self._check_command(self._command_q, self._command_qd)
+            raise AssertionError("servoj_command refused a command the Python checks accept")
+        self.qd_cmd = np.asarray(qd_cmd, dtype=float)
+
+    def _check_command(self, q_cmd: Vec, qd_cmd: Vec) -> tuple[Vec, Vec]:
+        """The servo's checks (ValueError naming the argument), as the C call makes them."""
         q = check_joint_vector(q_cmd, "q_cmd")
         qd = check_joint_vector(qd_cmd, "qd_cmd")
         if ((q < self.model.q_min) | (q > self.model.q_max)).any():
             raise ValueError(f"q_cmd outside the joint limits: {q}")
         if (np.abs(qd) > self._qd_limit).any():  # a command clamped at the limit passes
             raise ValueError(f"qd_cmd exceeds the joint speed limits {self.model.qd_max}: {qd}")
-        self.tracker.command(q)
-        self.qd_cmd = qd
+        return q, qd
 
     def read(self) -> ArmState:
         """The simulated joint state: tau the servo torque, wrench_tcp the contact wrench (arm_base axes)."""
@@ -321,14 +341,10 @@ class SimulatedArm:
         h Kd, MuJoCo's implicit damping; joints whose torque saturated keep it explicit), then semi-implicit
         Euler (qd += h qdd, q += h qd) and hard stops at the position limits.
         """
-        if wrench_tcp is None:
-            self.wrench_tcp, self._wrench_arg = self._no_wrench, None
-            self._core.step(h, False)
-        else:
-            w = np.asarray(wrench_tcp, dtype=float)
-            self._wrench[:] = w
-            self.wrench_tcp = self._wrench_arg = w
-            self._core.step(h, True)
+        self._contact = wrench_tcp is not None
+        if self._contact:
+            self._wrench[:] = np.asarray(wrench_tcp, dtype=float)
+        self._core.step(h, self._contact)
         self.t += h
 
     @property
@@ -336,15 +352,21 @@ class SimulatedArm:
         """The compiled core stepping this arm (rig.native.WorldCore steps it within the world's span)."""
         return self._core
 
-    def stepped_by_core(self, steps: list[float], contact: bool) -> None:
-        """The world's core (rig.native.WorldCore) has stepped the arm by ``steps`` (s), the last under the
-        contact wrench it left in the core's wrench buffer (``contact``) or none: the time and the wrench."""
-        for h in steps:
-            self.t += h
-        if contact:
-            self.wrench_tcp = self._wrench_arg = self._wrench.copy()
+    def stepped_by_core(self, steps: list[float] | float, contact: bool) -> None:
+        """The world's core (rig.native.WorldCore) has stepped the arm by ``steps`` (s; a list, or one step),
+        the last under the contact wrench it left in the core's wrench buffer (``contact``) or none."""
+        if isinstance(steps, float):
+            self.t += steps
         else:
-            self.wrench_tcp, self._wrench_arg = self._no_wrench, None
+            for h in steps:
+                self.t += h
+        self._contact = contact
+
+    @property
+    def wrench_tcp(self) -> Vec:
+        """The environment's wrench on the tcp in the last step ([f; tau], arm_base axes; zero without
+        contact): a copy."""
+        return self._wrench.copy() if self._contact else np.zeros(6)
 
     def is_finite(self) -> bool:
         """True while the joint state is finite (a diverged simulation is not)."""
@@ -360,7 +382,7 @@ class SimulatedArm:
         if self._model_gravity != g:
             self.model.set_gravity(self._g)
             self._model_gravity = g
-        return self.model.base_wrench(self._q, self._qd, self._qdd, self._wrench_arg)
+        return self.model.base_wrench(self._q, self._qd, self._qdd, self._wrench if self._contact else None)
 
     def frame_floats(self, frame: str) -> tuple[list[float], list[float]]:
         """The pose of "ft_sensor" or "tcp" in arm_base now as floats: (p, R row-major), from the core's

@@ -57,6 +57,7 @@ _SIGNATURES: dict[str, tuple[type | None, list[type]]] = {
     "chain_forward_dynamics": (_I, [_P, _P, _P, _P, _P, _P, _P, _P]),
     "chain_frame_motion": (None, [_P, _P, _P, _I, _P, _P, _P]),
     "servoj_update": (None, [_I, _P, _P, _P, _D]),
+    "servoj_command": (_I, [_I, _P, _P, _P, _P, _P, _P, _P]),
     "arm_new": (_P, [_P, _P, _I, _P, _P, _P, _P, _I, _P]),
     "arm_free": (None, [_P]),
     "arm_bind": (None, [_P, _P, _P, _P, _P, _P, _P, _P]),
@@ -281,6 +282,27 @@ def servoj_update(servo: Vec, qd_max: Vec, state: Vec, h: float) -> None:
     if state.shape != (4 * n + TRACKER_MISC,) or servo.shape != (3,) or not state.flags.c_contiguous:
         raise ValueError(f"state must have shape ({4 * n + TRACKER_MISC},) and servo (3,)")
     library().servoj_update(n, _pointer(servo), _pointer(qd_max), _pointer(state), h)
+
+
+def servoj_command(
+    servo: Vec, state: Vec, q: Vec, qd: Vec | None = None, limits: tuple[Vec, Vec, Vec] | None = None
+) -> int:
+    """A new servoJ set point q into the tracker's state (`servoj_update`'s layout; servo: time, gain,
+    lookahead) in place: the interpolation restarts from the interpolated target now. With ``limits``
+    (q_min, q_max, qd_limit) and qd, checked first: 1 if q is not finite, 2 if qd is not, 3 if q is outside
+    the limits, 4 if |qd| exceeds qd_limit, and nothing changes; else 0. All float64 C-contiguous (n,)."""
+    n = q.shape[0]
+    if state.shape != (4 * n + TRACKER_MISC,) or servo.shape != (3,) or not state.flags.c_contiguous:
+        raise ValueError(f"state must have shape ({4 * n + TRACKER_MISC},) and servo (3,)")
+    q = _doubles(q, (n,))
+    if limits is None:
+        return library().servoj_command(n, _pointer(servo), _pointer(state), _pointer(q), None, None, None, None)
+    qd = _doubles(qd, (n,))
+    low, high, speed = (_doubles(x, (n,)) for x in limits)
+    return library().servoj_command(
+        n, _pointer(servo), _pointer(state), _pointer(q), _pointer(qd), _pointer(low), _pointer(high),
+        _pointer(speed),
+    )  # fmt: skip
 
 
 class ArmCore(_CState):

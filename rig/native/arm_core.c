@@ -403,6 +403,34 @@ void servoj_update(int n, const double *servo, const double *qd_max, double *sta
     }
 }
 
+/* A new set point q for servoJ (rig.arm.sim.ServoJTracker.command): the interpolation restarts from the
+ * interpolated target now (start + min(elapsed / time, 1) (goal - start)) towards q, not stopping. With
+ * limits (q_min, q_max, qd_limit: n each; NULL: no check), SimulatedArm.servo's checks first: 1 if q is not
+ * finite, 2 if qd is not, 3 if q is outside [q_min, q_max], 4 if |qd| > qd_limit (then nothing changes);
+ * else 0. */
+int servoj_command(int n, const double *servo, double *state, const double *q, const double *qd,
+                   const double *q_min, const double *q_max, const double *qd_limit) {
+    if (q_min != NULL) {
+        for (int i = 0; i < n; ++i)
+            if (!isfinite(q[i])) return 1;
+        for (int i = 0; i < n; ++i)
+            if (!isfinite(qd[i])) return 2;
+        for (int i = 0; i < n; ++i)
+            if (q[i] < q_min[i] || q[i] > q_max[i]) return 3;
+        for (int i = 0; i < n; ++i)
+            if (fabs(qd[i]) > qd_limit[i]) return 4;
+    }
+    double *start = state + 2 * n, *goal = state + 3 * n, *misc = state + 4 * n;
+    double s = misc[0] / servo[0];
+    if (s > 1.0) s = 1.0;
+    for (int i = 0; i < n; ++i) {
+        start[i] = start[i] + s * (goal[i] - start[i]);
+        goal[i] = q[i];
+    }
+    misc[0] = misc[1] = 0.0; /* elapsed, not stopping */
+    return 0;
+}
+
 /* --- the simulated arm (rig.arm.sim.SimulatedArm.step) -------------------------------------------------- */
 
 enum { LOOP_ENABLED = 1, LOOP_INTEGRAL = 2, LOOP_FEEDFORWARD = 4 };
