@@ -296,7 +296,8 @@ def servoj_command(
         raise ValueError(f"state must have shape ({4 * n + TRACKER_MISC},) and servo (3,)")
     q = _doubles(q, (n,))
     if limits is None:
-        return library().servoj_command(n, _pointer(servo), _pointer(state), _pointer(q), None, None, None, None)
+        lib = library()
+        return lib.servoj_command(n, _pointer(servo), _pointer(state), _pointer(q), None, None, None, None)
     qd = _doubles(qd, (n,))
     low, high, speed = (_doubles(x, (n,)) for x in limits)
     return library().servoj_command(

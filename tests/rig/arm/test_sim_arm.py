@@ -171,20 +171,46 @@ def test_passive_arm_energy_drift_is_bounded_and_first_order():
 
 
 @pytest.mark.parametrize(
-    ("q_cmd", "qd_cmd"),
+    ("q_cmd", "qd_cmd", "message"),
     [
-        (np.full(6, np.nan), np.zeros(6)),
-        (UR3_HOME, np.full(6, 10.0)),  # over the speed limits
-        (np.full(5, 0.0), np.zeros(6)),
-        (UR3_HOME + np.array([0.0, 0.0, 4.0, 0.0, 0.0, 0.0]), np.zeros(6)),  # elbow beyond +-pi
+        (np.full(6, np.nan), np.zeros(6), "q_cmd must be finite"),
+        (UR3_HOME, np.array([0.0, np.inf, 0, 0, 0, 0]), "qd_cmd must be finite"),
+        (UR3_HOME, np.full(6, 10.0), "qd_cmd exceeds"),  # over the speed limits
+        (np.full(5, 0.0), np.zeros(6), r"q_cmd must have shape \(6,\)"),
+        (list(UR3_HOME), [0.0] * 5, r"qd_cmd must have shape \(6,\)"),
+        (UR3_HOME + np.array([0.0, 0.0, 4.0, 0.0, 0.0, 0.0]), np.zeros(6), "outside the joint limits"),
     ],
 )
-def test_bad_commands_are_refused(q_cmd, qd_cmd):
+def test_bad_commands_are_refused(q_cmd, qd_cmd, message):
+    """The C call's checks (rig.native.servoj_command) refuse what the Python checks name, and leave the
+    tracker as it was."""
     arm = SimulatedArm()
-    with pytest.raises(ValueError):
+    before = arm.tracker.state.copy()
+    with pytest.raises(ValueError, match=message):
         arm.servo(q_cmd, qd_cmd)
+    np.testing.assert_array_equal(arm.tracker.state, before)
     settle(arm, 0.05)
     np.testing.assert_allclose(arm.tracker.q_r, UR3_HOME)
+
+
+def test_a_command_restarts_the_interpolation_from_the_interpolated_target():
+    """servoJ's command (rig.native.servoj_command): start = start + min(elapsed / time, 1) (goal - start)
+    (numpy, by hand), goal = the command, elapsed 0, not stopping; a list command is accepted as an array."""
+    arm = SimulatedArm()
+    tracker = arm.tracker
+    first, second = UR3_HOME + 0.01, UR3_HOME - 0.02
+    arm.servo(first, np.zeros(6))
+    for _ in range(3):
+        arm.step(1e-3)
+    n = 6
+    start, goal, elapsed = tracker.state[2 * n : 3 * n].copy(), tracker.state[3 * n : 4 * n].copy(), 3e-3
+    assert tracker.state[4 * n] == pytest.approx(elapsed)
+    expected_start = start + min(tracker.state[4 * n] / arm.servo_params.time, 1.0) * (goal - start)
+    arm.servo(list(second), [0.0] * 6)
+    np.testing.assert_array_equal(tracker.state[2 * n : 3 * n], expected_start)
+    np.testing.assert_array_equal(tracker.state[3 * n : 4 * n], second)
+    assert tracker.state[4 * n] == 0.0 and tracker.state[4 * n + 1] == 0.0
+    np.testing.assert_array_equal(arm.qd_cmd, np.zeros(6))
 
 
 @pytest.mark.parametrize(("kwargs", "name"), [({"lookahead": 0.01}, "lookahead"), ({"gain": 50.0}, "gain")])
