@@ -358,6 +358,10 @@ class World:
         self._core.base_motion()
         self._core.record(0.0)
         self._advance_core = self._core.advance
+        frames = self.arm.frames
+        self._ft_wrench = native.FtWrench(
+            self._core, frames["ft_sensor"], frames["tcp"], self.ft_load.mass, self.ft_load.com
+        )
         self._native_key: tuple[object, ...] | None = None  # (obj, grasp, hinge pose) the core was given
         self._native = False  # the core runs the sub-steps (set by _native_ready)
         self._hinge_written: HingeState | None = None  # the hinge state the core holds
@@ -527,19 +531,9 @@ class World:
 
     def ft_wrench(self) -> Vec:
         """The ideal F/T reading: contact wrench + the load beyond the sensor in the effective gravity, sensor
-        axes at the sensor origin (the load's acceleration relative to the base is neglected)."""
-        arm = self.arm
-        p_s, R_s = arm.frame_floats("ft_sensor")
-        p_t, _ = arm.frame_floats("tcp")
-        w = arm.wrench_tcp.tolist()  # arm_base axes, at the tcp
-        f = w[:3]
-        weight = vec3.scale(self.ft_load.mass, arm.g_base.tolist())  # arm_base axes, at the load's com
-        com = vec3.add(vec3.mv(R_s, self.ft_load.com.tolist()), p_s)
-        force = vec3.add(f, weight)
-        moment = vec3.add(
-            vec3.add(w[3:], vec3.cross(vec3.sub(p_t, p_s), f)), vec3.cross(vec3.sub(com, p_s), weight)
-        )
-        return np.array(vec3.mtv(R_s, force) + vec3.mtv(R_s, moment))
+        axes at the sensor origin (the load's acceleration relative to the base is neglected). In the core
+        (`rig.native.FtWrench`)."""
+        return self._ft_wrench(self.arm.in_contact)
 
     def state(self) -> WorldState:
         """The state now, with the sensors' truths."""

@@ -363,6 +363,16 @@ class SimulatedArm:
         self._contact = contact
 
     @property
+    def frames(self) -> dict[str, native.FramePose]:
+        """The core's "ft_sensor" and "tcp" frames (their joints and placements, for the world's core)."""
+        return dict(self._frames)
+
+    @property
+    def in_contact(self) -> bool:
+        """True if the last step had a contact wrench."""
+        return self._contact
+
+    @property
     def wrench_tcp(self) -> Vec:
         """The environment's wrench on the tcp in the last step ([f; tau], arm_base axes; zero without
         contact): a copy."""

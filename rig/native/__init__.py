@@ -75,6 +75,7 @@ _SIGNATURES: dict[str, tuple[type | None, list[type]]] = {
     "world_free": (None, [_P]),
     "world_set_object": (None, [_P, _I, _P, _I, _P]),
     "world_tcp": (None, [_P, _P]),
+    "world_ft_wrench": (None, [_P, _I, _P, _I, _P, _D, _P, _I, _P]),
     "world_base_motion": (None, [_P]),
     "world_advance": (_I, [_P, ctypes.c_int64, ctypes.c_int64, _I]),
 }
@@ -366,13 +367,15 @@ class ArmCore(_CState):
 
 class FramePose:
     """A frame fixed to one of an `ArmCore`'s joints (0-based) at ``placement``: its pose in the base at the
-    arm's q now, from the kinematics the step and the tcp motion share (one C call)."""
+    arm's q now, from the kinematics the step and the tcp motion share (one C call). ``joint`` and
+    ``placement`` (R (9) then p (3), float64) as the core takes them."""
 
     def __init__(self, arm: ArmCore, joint: int, placement: pin.SE3) -> None:
         if not 0 <= joint < arm.n:
             raise ValueError(f"joint must be in [0, {arm.n}), got {joint}")
         self._arm = arm  # the core points at it
-        self._placement = _doubles(
+        self.joint = joint
+        self.placement = self._placement = _doubles(
             np.concatenate([np.asarray(placement.rotation).ravel(), placement.translation])
         )
         self._out = np.empty(12)
@@ -532,3 +535,25 @@ class WorldCore(_CState):
             return self._ring[:count].copy()
         start = count % capacity
         return np.concatenate([self._ring[start:], self._ring[:start]])
+
+
+class FtWrench:
+    """The ideal F/T reading of a `WorldCore`'s arm now (world_core.c's world_ft_wrench: the contact wrench
+    plus the weight of the load beyond the sensor in the effective gravity, sensor axes at its origin), its
+    arguments bound once: the sensor's and the tcp's frames, the load's mass and com (sensor frame)."""
+
+    def __init__(self, world: WorldCore, sensor: FramePose, tcp: FramePose, mass: float, com: Vec) -> None:
+        self._refs = (world, sensor, tcp)  # the call points at their arrays
+        self._com = _doubles(np.array(com, dtype=np.float64), (3,))
+        self._out = np.empty(6)
+        self._call = world._lib.world_ft_wrench
+        self._args = (
+            world.handle, sensor.joint, _pointer(sensor.placement), tcp.joint, _pointer(tcp.placement),
+            float(mass), _pointer(self._com),
+        )  # fmt: skip
+        self._out_address = _pointer(self._out)
+
+    def __call__(self, contact: bool) -> Vec:
+        """[f; tau] (6), with the arm's contact wrench (``contact``) or none."""
+        self._call(*self._args, contact, self._out_address)
+        return self._out.copy()

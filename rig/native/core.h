@@ -49,6 +49,7 @@ static inline double dot(const double a[3], const double b[3]) {
 typedef struct arm arm_t;
 void arm_step(arm_t *a, double h, const double *wrench);
 void arm_tcp_motion(arm_t *a, double *out);
+void arm_frame(arm_t *a, int j, const double *placement, double *out);
 int arm_finite(const arm_t *a);
 
 #endif

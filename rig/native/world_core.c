@@ -379,6 +379,35 @@ int world_platform_pose(const world_t *w, double t, double lead, double *out) {
 /* The world's tcp now: p (3), R (9), v (3), w (3), world axes. */
 void world_tcp(world_t *w, double *out) { tcp_in_world(w, out, out + 3, out + 12, out + 15); }
 
+/* The ideal F/T reading now (rig.world.World.ft_wrench): the contact wrench at the tcp (the arm's wrench
+ * buffer when contact, else none) plus the weight of the load beyond the sensor (mass, its com in the sensor
+ * frame) in the arm's effective gravity, moved to the sensor's origin, in sensor axes: out = [f; tau]. The
+ * sensor and the tcp are frames fixed to joints ft_joint and tcp_joint at placements (R (9), p (3)). */
+void world_ft_wrench(world_t *w, int ft_joint, const double *ft_placement, int tcp_joint,
+                     const double *tcp_placement, double mass, const double *com_local, int contact,
+                     double *out) {
+    double s[12], t[12], f[3] = {0.0, 0.0, 0.0}, m[3] = {0.0, 0.0, 0.0}, weight[3], com[3], force[3];
+    double d[3], c1[3], c2[3], moment[3];
+    arm_frame(w->arm, ft_joint, ft_placement, s); /* p_s (3), R_s (9) */
+    arm_frame(w->arm, tcp_joint, tcp_placement, t);
+    if (contact) {
+        memcpy(f, w->arm_wrench, 3 * sizeof(double));
+        memcpy(m, w->arm_wrench + 3, 3 * sizeof(double));
+    }
+    const double *p_s = s, *R_s = s + 3, *g = w->arm_gravity;
+    for (int i = 0; i < 3; ++i) weight[i] = mass * g[i];
+    mv(R_s, com_local, com);
+    for (int i = 0; i < 3; ++i) com[i] = com[i] + p_s[i];
+    for (int i = 0; i < 3; ++i) force[i] = f[i] + weight[i];
+    for (int i = 0; i < 3; ++i) d[i] = t[i] - p_s[i];
+    cross(d, f, c1);
+    for (int i = 0; i < 3; ++i) d[i] = com[i] - p_s[i];
+    cross(d, weight, c2);
+    for (int i = 0; i < 3; ++i) moment[i] = (m[i] + c1[i]) + c2[i];
+    mtv(R_s, force, out);
+    mtv(R_s, moment, out + 3);
+}
+
 /* The base's motion and the arm's effective gravity from the platform's state now. */
 void world_base_motion(world_t *w) {
     base_motion(w->platform, w->mount_p, w->mount_R, w->g_world, w->base, w->arm_gravity);

@@ -277,3 +277,30 @@ def test_the_core_s_platform_pose_is_the_nearest_recorded():
     for t_ns in (44_000_000 - 2, 311_000_000):
         with pytest.raises(ValueError, match="outside the recorded"):
             world.platform_pose(t_ns)
+
+
+def test_the_core_s_f_t_truth_equals_pinocchio_s_frames():
+    """World.ft_wrench (rig.native.FtWrench) against the wrench transfer by hand with Pinocchio's frame
+    placements (ArmModel.placement): f = f_c + m g, tau = tau_c + (p_t - p_s) x f_c + (c - p_s) x m g in
+    arm_base axes, then rotated into the sensor's (R_s^T); in contact and without."""
+    world = make_world("valve", "fixed", python_path=False)
+    world.arm.servo(UR3_HOME + 0.05, np.zeros(6))
+    arm, load = world.arm, world.ft_load
+    for k in range(40):
+        if k == 30:
+            world.detach()
+        world.step(1e-3)
+        q = arm.q
+        sensor, tcp = arm.model.placement(q, "ft_sensor"), arm.model.placement(q, "tcp")
+        contact = arm.wrench_tcp
+        weight = load.mass * arm.g_base
+        com = sensor.rotation @ load.com + sensor.position
+        force = contact[:3] + weight
+        moment = (
+            contact[3:]
+            + np.cross(tcp.position - sensor.position, contact[:3])
+            + np.cross(com - sensor.position, weight)
+        )
+        expected = np.concatenate([sensor.rotation.T @ force, sensor.rotation.T @ moment])
+        np.testing.assert_allclose(world.ft_wrench(), expected, rtol=0, atol=1e-12)
+    assert not arm.in_contact and np.linalg.norm(expected) > 1.0  # the gripper's weight alone
