@@ -365,6 +365,7 @@ class World:
         self._native_key: tuple[object, ...] | None = None  # (obj, grasp, hinge pose) the core was given
         self._native = False  # the core runs the sub-steps (set by _native_ready)
         self._hinge_written: HingeState | None = None  # the hinge state the core holds
+        self._hinge_floats: list[float] = []  # ... as the core's floats (angle, rate, stuck)
         self.grasp: GraspCoupling | None = None
         if obj is not None and grasped:
             self.attach(grasp)
@@ -447,8 +448,10 @@ class World:
             hinge[0], hinge[1] = obj.state.angle, obj.state.rate
         finite = self._advance_core(start, span, n)
         if obj is not None:
-            angle, rate, stuck = self._hinge_state.tolist()
-            obj.state = self._hinge_written = HingeState(angle, rate, stuck != 0.0)
+            hinge = self._hinge_state.tolist()
+            if hinge != self._hinge_floats or obj.state is not self._hinge_written:  # a new HingeState
+                self._hinge_floats = hinge
+                obj.state = self._hinge_written = HingeState(hinge[0], hinge[1], hinge[2] != 0.0)
         if n == 1:
             self.arm.stepped_by_core(span * 1e-9, self.grasp is not None)
         else:
