@@ -234,6 +234,7 @@ class EstimatorComponent(Component):
         self.kf = kf
         self.arm_mount = arm_mount
         self._R_f, self._p_f = vec3.mat(arm_mount.rotation), vec3.vec(arm_mount.position)
+        self._R_ft = vec3.mat(arm_mount.rotation.T)
         self._last: TagMeasurement | None = None
         kf.reset(0, start)  # the platform's start displacement (measured before the run)
 
@@ -252,10 +253,9 @@ class EstimatorComponent(Component):
         """rig.camera.frames.displacement_in_frame (F^-1 D F for the fixed mount F) with the closed-form rpy
         conversions of rig.stewart.geometry, on floats: scipy's Rotation cost ~1 ms a tick here, numpy's
         per-call cost on 3-vectors most of the rest (tested equal)."""
-        R_f, p_f = self._R_f, self._p_f
+        R_f, p_f, R_ft = self._R_f, self._p_f, self._R_ft
         x, y, z, roll, pitch, yaw = d.tolist()
         R_d = rpy_to_rows(roll, pitch, yaw)
-        R_ft = (R_f[0], R_f[3], R_f[6], R_f[1], R_f[4], R_f[7], R_f[2], R_f[5], R_f[8])
         R = vec3.mm(R_ft, vec3.mm(R_d, R_f))
         p = vec3.mv(R_ft, vec3.sub(vec3.add(vec3.mv(R_d, p_f), (x, y, z)), p_f))
         return np.array([*p, *rows_to_rpy(R)])
@@ -668,6 +668,8 @@ class MonitorComponent(Component):
         self.in_task: list[bool] = []
         self.o_points: list[float] = []
         self._next_point = 0
+        self._task_reference: Pose | None = None
+        self._reference: Pose | None = None
 
     def _index(self, q: Vec) -> tuple[float, float]:
         if self.weights is None:
@@ -680,7 +682,11 @@ class MonitorComponent(Component):
 
     def step(self, t_ns: int, inputs: dict[str, Any]) -> dict[str, Any]:
         tcp, _ = self.world.tcp_in_world()
-        reference = self.nominal_base @ inputs["reference"]
+        task_reference = inputs["reference"]
+        if task_reference is not self._task_reference:  # a new sample (Poses are immutable: kept as is)
+            self._task_reference = task_reference
+            self._reference = self.nominal_base @ task_reference
+        reference = self._reference
         error = tcp.position - reference.position
         progress = float(inputs["progress"])
         self.errors.append(error)
