@@ -25,6 +25,7 @@ of the platform; the camera (rig.camera.frames.CameraRig) looks along +x at a ta
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -135,6 +136,10 @@ class FollowedPlatform:
     log(R_target R^T) (world axes); the orientation is advanced on SO(3) with exp. One semi-implicit Euler
     step per sample, in the compiled core (`rig.native.PlatformFilter`; the world's core steps the same
     state within its span). ``state``: the filter's state array (rig.native's platform layout).
+
+    A target is either held (`set_target`) or ramped to (`ramp_to`: a first-order hold between the 33 Hz set
+    points, evaluated by the core at the start of every filter step, so that the set points' staircase is
+    not fed to the filter; see `ramp_to`).
     """
 
     def __init__(self, initial: Pose = NOMINAL_PLATFORM_POSE, bandwidth_hz: float = 20.0) -> None:
@@ -148,23 +153,50 @@ class FollowedPlatform:
         self._floats_t = np.nan  # the state's time when _floats were made
 
     def set_target(self, pose: Pose) -> None:
-        """A new platform pose set point (world -> platform)."""
+        """A new platform pose set point (world -> platform), held from now on (it ends an active ramp)."""
         self.set_target_floats(pose.position, pose.rotation.ravel())
         self._target_pose = pose
 
     def set_target_floats(self, position: vec3.V3 | Vec, rotation: vec3.M3 | Vec) -> None:
-        """`set_target` with the position and the row-major rotation as floats (the 1 kHz path)."""
+        """`set_target` with the position and the row-major rotation as floats or arrays."""
         self._target_pose = None
         t = native.PLATFORM_TARGET
         self.state[t : t + 3] = position
-        self.state[t + 3 :] = rotation
+        self.state[t + 3 : t + 12] = rotation
+        self.state[native.PLATFORM_RAMP_ACTIVE] = 0.0
+
+    def ramp_to(self, pose: Pose, t_ns: int, period_ns: int) -> None:
+        """A new set point (world -> platform) arriving at t_ns, reached over period_ns: from the set point
+        held at t_ns (the ramp's, or for the first one the new set point itself) to ``pose``, linear in
+        position and along the geodesic in rotation, exp(s log(R_new R_from^T)) R_from with s = (t - t_ns) /
+        period_ns, then held. A filter step from t follows the ramp's set point at t.
+
+        Why: the platform's legs move continuously between the controller's 33 Hz cycles; held as a staircase,
+        the followed platform would see a position step every cycle (0.18 m/s x 30 ms = 5.4 mm in Exp. 1) and
+        its 20 Hz filter would turn each into ~85 m/s^2 of base acceleration, which the F/T reads as the
+        gripper's weight swinging by tens of newtons. The price is one period of delay (30 ms at 33 Hz).
+        """
+        self._target_pose = None
+        self._filter.ramp(int(t_ns), pose.position, pose.rotation, int(period_ns))
+
+    def held_target(self, t_ns: int) -> Pose:
+        """The set point in force at t_ns: the ramp's at t_ns while a ramp is active, else the target."""
+        held = self._filter.held(t_ns)
+        if held is None:
+            return self.target
+        return Pose(*held)
 
     @property
     def target(self) -> Pose:
-        """The current set point (world -> platform)."""
+        """The current set point (world -> platform): with a ramp, its set point at the state's time."""
+        state = self.state
+        if state[native.PLATFORM_RAMP_ACTIVE] != 0.0 and math.isfinite(state[native.PLATFORM_T_NS]):
+            return self.held_target(int(state[native.PLATFORM_T_NS]))
         if self._target_pose is None:
             t = native.PLATFORM_TARGET
-            self._target_pose = Pose(self.state[t : t + 3].copy(), self.state[t + 3 :].reshape(3, 3).copy())
+            self._target_pose = Pose(
+                self.state[t : t + 3].copy(), self.state[t + 3 : t + 12].reshape(3, 3).copy()
+            )
         return self._target_pose
 
     def sample(self, t: float) -> PlatformSample:
@@ -172,9 +204,10 @@ class FollowedPlatform:
         p, R, v, w, a, alpha = floats = self.floats()
         return PlatformSample(vec3.pose(p, R), np.array(v + w), np.array(a + alpha), floats)
 
-    def advance(self, t: float) -> bool:
-        """Advance the filter to time t (s; non-decreasing); True if the state moved."""
-        return self._filter.advance(t)
+    def advance(self, t: float, t_ns: int | None = None) -> bool:
+        """Advance the filter to time t (s; non-decreasing; t_ns: the same in integer ns, default
+        round(t 1e9)); True if the state moved."""
+        return self._filter.advance(t, t_ns)
 
     def floats(self) -> tuple[vec3.V3, vec3.M3, vec3.V3, vec3.V3, vec3.V3, vec3.V3]:
         """The state now as Python floats: (p, R row-major, v, w, a, alpha)."""
@@ -324,9 +357,15 @@ class World:
         )
         self._core.base_motion()
         self._core.record(0.0)
+        self._advance_core = self._core.advance
+        frames = self.arm.frames
+        self._ft_wrench = native.FtWrench(
+            self._core, frames["ft_sensor"], frames["tcp"], self.ft_load.mass, self.ft_load.com
+        )
         self._native_key: tuple[object, ...] | None = None  # (obj, grasp, hinge pose) the core was given
         self._native = False  # the core runs the sub-steps (set by _native_ready)
         self._hinge_written: HingeState | None = None  # the hinge state the core holds
+        self._hinge_floats: list[float] = []  # ... as the core's floats (angle, rate, stuck)
         self.grasp: GraspCoupling | None = None
         if obj is not None and grasped:
             self.attach(grasp)
@@ -387,7 +426,7 @@ class World:
         self.t_ns = end_ns
         self.t = end_ns * 1e-9
         if isinstance(self.platform, FollowedPlatform):
-            if self.platform.advance(self.t):
+            if self.platform.advance(self.t, end_ns):
                 self._sample = None
                 self._core.base_motion()
                 self._base_pose = None
@@ -407,16 +446,19 @@ class World:
         if obj is not None and obj.state is not self._hinge_written:  # set from outside since the last span
             hinge = self._hinge_state
             hinge[0], hinge[1] = obj.state.angle, obj.state.rate
-        finite = self._core.advance(start, span, n)
+        finite = self._advance_core(start, span, n)
         if obj is not None:
-            angle, rate, stuck = self._hinge_state.tolist()
-            obj.state = self._hinge_written = HingeState(angle, rate, stuck != 0.0)
+            hinge = self._hinge_state.tolist()
+            if hinge != self._hinge_floats or obj.state is not self._hinge_written:  # a new HingeState
+                self._hinge_floats = hinge
+                obj.state = self._hinge_written = HingeState(hinge[0], hinge[1], hinge[2] != 0.0)
         if n == 1:
-            steps = [span * 1e-9]
+            self.arm.stepped_by_core(span * 1e-9, self.grasp is not None)
         else:
             ends = [start + (span * k) // n for k in range(n + 1)]
-            steps = [(ends[k] - ends[k - 1]) * 1e-9 for k in range(1, n + 1)]
-        self.arm.stepped_by_core(steps, self.grasp is not None)
+            self.arm.stepped_by_core(
+                [(ends[k] - ends[k - 1]) * 1e-9 for k in range(1, n + 1)], self.grasp is not None
+            )
         self.t_ns = start + span
         self.t = self.t_ns * 1e-9
         if self._followed:
@@ -485,30 +527,16 @@ class World:
         nearest to t (the last PLATFORM_HISTORY sub-steps are kept). A capture up to LEAD_TOLERANCE_S ahead
         of the world (a camera ticking between two world steps) gets the latest pose. ValueError for a time
         outside that window (the caller is out of step with the world)."""
-        t = t_ns * 1e-9
-        history = self._core.history()
-        times = history[:, 0]
-        oldest, newest = times[0], times[-1]
-        if t < oldest - 1e-9 or t > newest + LEAD_TOLERANCE_S:
-            raise ValueError(f"t_ns = {t_ns} is outside the recorded [{oldest:.6f}, {newest:.6f}] s")
-        row = history[int(np.argmin(np.abs(times - t)))]  # the first (oldest) of equally near ones
+        found, row = self._core.platform_pose(t_ns * 1e-9, LEAD_TOLERANCE_S)  # the oldest of equally near
+        if not found:
+            raise ValueError(f"t_ns = {t_ns} is outside the recorded [{row[0]:.6f}, {row[1]:.6f}] s")
         return Pose(row[1:4], row[4:13].reshape(3, 3))
 
     def ft_wrench(self) -> Vec:
         """The ideal F/T reading: contact wrench + the load beyond the sensor in the effective gravity, sensor
-        axes at the sensor origin (the load's acceleration relative to the base is neglected)."""
-        arm = self.arm
-        p_s, R_s = arm.frame_floats("ft_sensor")
-        p_t, _ = arm.frame_floats("tcp")
-        w = arm.wrench_tcp.tolist()  # arm_base axes, at the tcp
-        f = w[:3]
-        weight = vec3.scale(self.ft_load.mass, arm.g_base.tolist())  # arm_base axes, at the load's com
-        com = vec3.add(vec3.mv(R_s, self.ft_load.com.tolist()), p_s)
-        force = vec3.add(f, weight)
-        moment = vec3.add(
-            vec3.add(w[3:], vec3.cross(vec3.sub(p_t, p_s), f)), vec3.cross(vec3.sub(com, p_s), weight)
-        )
-        return np.array(vec3.mtv(R_s, force) + vec3.mtv(R_s, moment))
+        axes at the sensor origin (the load's acceleration relative to the base is neglected). In the core
+        (`rig.native.FtWrench`)."""
+        return self._ft_wrench(self.arm.in_contact)
 
     def state(self) -> WorldState:
         """The state now, with the sensors' truths."""
