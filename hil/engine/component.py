@@ -21,6 +21,14 @@ Values are passed by reference: a component must not mutate a value after return
 inputs it received. ``reset()`` puts the component back into its initial state (called once before every
 run); ``close()`` releases resources (called when the run ends, also on Ctrl-C or an exception).
 Components know nothing about scheduling beyond their rate.
+
+``batchable=True`` (a periodic, not offloaded component; opt-in): the component also implements
+``advance(t_from_ns, t_to_ns, ticks, inputs) -> outputs``, which must do exactly what ``step`` at each of
+its ``ticks`` ticks from t_from_ns to t_to_ns (both included) would do with ``inputs`` held at every one of
+them (zero-order hold), and return, for each output port updated at any of those ticks, its value after
+the last one. Run as fast as possible, the scheduler then advances such a component over the ticks where
+nothing else needs it in one call (a continuous-state system integrated between discrete events, or an
+FMU's doStep over a communication step with internal steps); see docs/engine.md "Batched advance".
 """
 
 from __future__ import annotations
@@ -56,6 +64,7 @@ class Component:
         outputs: Mapping[str, Any] | Iterable[str] = (),
         priority: int = 0,
         latency_ns: int | None = None,
+        batchable: bool = False,
     ) -> None:
         if not name or "." in name:
             raise ValueError(f"component name must be non-empty and contain no '.', got {name!r}")
@@ -74,6 +83,11 @@ class Component:
         ):
             raise ValueError(f"component {name!r}: latency_ns must be an integer > 0, got {latency_ns!r}")
         self.latency_ns = latency_ns
+        if batchable and (rate_hz is None or latency_ns is not None):
+            raise ValueError(f"component {name!r}: batchable needs rate_hz and no latency_ns")
+        if batchable and type(self).advance is Component.advance:
+            raise ValueError(f"component {name!r}: batchable, but {type(self).__name__} has no advance()")
+        self.batchable = bool(batchable)
 
     @property
     def rate_hz(self) -> float | None:
@@ -82,6 +96,11 @@ class Component:
     def step(self, t_ns: int, inputs: dict[str, Any]) -> PortValues:
         """Advance to time t_ns with the held inputs; return the outputs updated at t_ns."""
         raise NotImplementedError(f"{type(self).__name__}.step")
+
+    def advance(self, t_from_ns: int, t_to_ns: int, ticks: int, inputs: dict[str, Any]) -> PortValues:
+        """(Batchable components.) The same as ``step`` at each of the ``ticks`` ticks in [t_from_ns,
+        t_to_ns] with ``inputs`` held; return each output port updated at any of them with its last value."""
+        raise NotImplementedError(f"{type(self).__name__}.advance")
 
     def reset(self) -> None:
         """Return to the initial state. The default holds no state."""

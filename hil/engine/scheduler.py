@@ -8,12 +8,19 @@ its trigger port visible at t — is stepped once, in ``System.order()``. Each i
 visible at t (zero-order hold): a sample produced at t' on a connection with delay d is visible from
 t' + d on (strictly after t' for a zero-delay feedback connection). Before any sample, an input holds its
 declared initial value, or the source output's initial value when the input's is None.
+
+Batched advance (as fast as possible only): a component declared ``batchable`` whose outputs feed only
+zero-delay connections into ports that are not triggers of event components and not inputs of other
+batchable components is advanced, between two instants where anything else happens, over all its ticks
+before the next one in one ``advance`` call, as long as no new sample becomes visible on its inputs there.
+Its outputs are emitted (and observed) at the last tick of each such span; its ticks are counted one by one.
 """
 
 from __future__ import annotations
 
 import heapq
 import time
+from array import array
 from collections import deque
 from collections.abc import Callable, Iterable, Mapping
 from concurrent.futures import Future, ThreadPoolExecutor
@@ -125,6 +132,8 @@ class _Run:
         observers: list[Observer],
         pacer: Pacer,
         timing_period_ns: int = NS_PER_S,
+        batched: frozenset[str] = frozenset(),
+        end_ns: int = _NEVER,
     ) -> None:
         comps = system.components
         incoming: dict[str, list[tuple[str, _Link]]] = {n: [] for n in comps}
@@ -160,6 +169,11 @@ class _Run:
         self.in_flight: list[tuple[int, int, Future[Any]]] = []  # heap of (delivery time, index, result)
         self.workers: dict[int, ThreadPoolExecutor] = {}
         self.timing = TimingRecorder([c.name for c in order], self.realtime, timing_period_ns)
+        # batched advance only as fast as possible: paced, every tick keeps its own wall-clock deadline
+        self.batched = [] if self.realtime else [i for i, c in enumerate(order) if c.name in batched]
+        periodic = [i for i in range(n) if self.next_tick[i] is not None]
+        self.unbatched_ticks = [i for i in periodic if i not in self.batched]
+        self.end_ns = end_ns
 
     def due(self, i: int, t: int) -> bool:
         """Periodic: its next tick is t. Event-triggered: a sample on its trigger port is visible at t."""
@@ -233,14 +247,64 @@ class _Run:
             obs(t, self.order[i].name, outputs)
 
     def next_instant(self, t: int) -> int:
-        """The earliest pending periodic tick, trigger-port arrival or offloaded delivery after t."""
-        candidates = [k for k in self.next_tick if k is not None]
+        """The earliest pending periodic tick, trigger-port arrival or offloaded delivery after t.
+
+        First the batched components are advanced over their ticks before the earliest of everything
+        else (the other components' ticks, arrivals and deliveries, the end of the timing window and of
+        the run), so only the ticks where they cannot be batched remain instants of their own."""
+        next_tick = self.next_tick
+        candidates = [next_tick[i] for i in self.unbatched_ticks]
         if self.in_flight:
             candidates.append(self.in_flight[0][0])
         for link in self.trigger:
             if link is not None and link.queue and link.queue[0][0] > t:
                 candidates.append(link.queue[0][0])
+        if self.batched:
+            limit = min(candidates, default=_NEVER)
+            limit = min(limit, self.end_ns, self.timing.next_window_ns)
+            for i in self.batched:
+                self.advance(i, limit)
+                candidates.append(next_tick[i])
         return min(candidates) if candidates else _NEVER
+
+    def advance(self, i: int, limit: int) -> None:
+        """Advance batched component i over its ticks in [next tick, horizon) in one call, the horizon
+        being ``limit`` or the first time a new sample becomes visible on one of its inputs, whichever
+        is earlier. The inputs are read at the first tick (they hold over the span) and the outputs are
+        emitted at the last; steps and timing count every tick."""
+        tick = self.next_tick[i]
+        assert tick is not None
+        if tick >= limit:
+            return
+        horizon = limit
+        for _, link in self.fed[i]:
+            for visible, _ in link.queue:  # in order of visibility: one delay per link
+                seen_from = visible + 1 if link.strict else visible
+                if seen_from > tick:  # a sample the first tick does not see yet: the span ends before it
+                    horizon = min(horizon, seen_from)
+                    break
+        comp = self.order[i]
+        rate = comp.rate
+        k = self.tick_index[i]
+        last, after = tick, rate.time_ns(k + 1)
+        ticks = 1
+        while after < horizon:
+            last = after
+            ticks += 1
+            after = rate.time_ns(k + ticks)
+        inputs = dict(self.defaults[i])
+        for name, link in self.fed[i]:
+            inputs[name] = link.read(tick)
+        start = _now_ns()
+        outputs = comp.step(tick, inputs) if ticks == 1 else comp.advance(tick, last, ticks, inputs)
+        duration_ns = _now_ns() - start
+        # one duration per tick (the span's mean): the window's durations and counts stay one per step
+        self.timing.step_ns[i].extend(array("q", [duration_ns // ticks]) * ticks)
+        if outputs:
+            self.emit(i, last, outputs)
+        self.steps[i] += ticks
+        self.tick_index[i] = k + ticks
+        self.next_tick[i] = after
 
     def close_windows(self, t: int, observers: list[TimingObserver]) -> None:
         """Close every timing window that ends by t (windows end on multiples of the period), and hand
@@ -294,10 +358,26 @@ def _timed_step(comp: Component, t: int, inputs: dict[str, Any]) -> tuple[Any, i
     return outputs, time.perf_counter_ns() - start
 
 
+def _batchable(system: System) -> frozenset[str]:
+    """The batchable components that can be batched in this system: each of their outputs feeds only
+    zero-delay connections (a delayed sample of an intermediate tick would become visible inside a later
+    span), none into a trigger port (every sample would be an event) or another batchable component
+    (whose inputs would change within its span)."""
+    comps = system.components
+    candidates = {name for name, c in comps.items() if c.batchable}
+    for conn in system.connections:
+        if conn.source in candidates:
+            dest = comps[conn.dest]
+            if conn.delay_ns != 0 or dest.batchable or dest.trigger == conn.input:
+                candidates.discard(conn.source)
+    return frozenset(candidates)
+
+
 class Scheduler:
     """Steps the components of a System over [0, duration) in the documented deterministic order.
 
     The system is read when the scheduler is made: add components and connections first.
+    ``batch=False`` steps batchable components at every tick too (``batched``: the ones that are batched).
     """
 
     def __init__(
@@ -307,6 +387,7 @@ class Scheduler:
         observers: Iterable[Observer] = (),
         timing_observers: Iterable[TimingObserver] = (),
         timing_period_ns: int = NS_PER_S,
+        batch: bool = True,
     ) -> None:
         self.system = system
         self.order = system.order()
@@ -322,6 +403,7 @@ class Scheduler:
                 raise ValueError(
                     f"{comp.name!r} is triggered by input {comp.trigger!r}, which is not connected"
                 )
+        self.batched = _batchable(system) if batch else frozenset()
 
     def run(
         self,
@@ -342,7 +424,9 @@ class Scheduler:
             raise ValueError(f"duration_ns must be an integer > 0, got {duration_ns!r}")
         pacer = pacer if pacer is not None else AsFastAsPossible()
         every = progress_every_ns if progress_every_ns is not None else max(duration_ns // 100, 1)
-        run = _Run(self.system, self.order, self.observers, pacer, self.timing_period_ns)
+        run = _Run(
+            self.system, self.order, self.observers, pacer, self.timing_period_ns, self.batched, duration_ns
+        )
         timing_observers = self.timing_observers
         n = len(self.order)
         if reset:

@@ -22,6 +22,7 @@ import functools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from fractions import Fraction
 from typing import Any
 
 import numpy as np
@@ -70,6 +71,11 @@ class WorldComponent(Component):
     point held at its arrival (`FollowedPlatform.ramp_to`, evaluated by the world's core at every sub-step).
     Output ``joints`` = (q, qd) measured at t; the other sensors read the world at their own ticks, ordered
     after this step by a connection from ``joints``.
+
+    Batchable (hil.engine, docs/engine.md "Batched advance"): between the ticks where another component
+    reads or writes it, the world is advanced over several of its ticks in one ``World.advance_to``; with
+    the inputs held, the ticks after the first apply nothing, and when the tick period is a whole number of
+    physics sub-steps one call does the same sub-steps as one call per tick.
     """
 
     def __init__(self, world: World, rate_hz: float, platform_period_s: float | None = None) -> None:
@@ -78,7 +84,13 @@ class WorldComponent(Component):
             rate_hz=rate_hz,
             inputs={"command": None, "platform": None, "stop_arm": False},
             outputs={"joints": (world.arm.q, world.arm.qd)},
+            batchable=True,
         )
+        assert self.rate is not None
+        period = Fraction(NS_PER_S) / Fraction(rate_hz)
+        # ticks on a grid of whole sub-steps: advance_to over many ticks splits the span the same way
+        substep_ns = max(1, round(world.max_step * NS_PER_S))  # as World.advance_to splits a span
+        self._whole_substeps = period.denominator == 1 and period.numerator % substep_ns == 0
         self.world = world
         self._command: ArmCommand | None = None
         self._platform: Pose | None = None
@@ -109,6 +121,21 @@ class WorldComponent(Component):
             else:
                 world.platform.ramp_to(target, t_ns, self._period_ns)
         return {"joints": (arm.q, arm.qd)}  # SimulatedArm.q and qd are copies
+
+    def advance(self, t_from_ns: int, t_to_ns: int, ticks: int, inputs: dict[str, Any]) -> dict[str, Any]:
+        """The ticks t_from_ns .. t_to_ns with the inputs held: the first applies them (as ``step``), the
+        others only advance the physics (their inputs are the ones already applied)."""
+        self.step(t_from_ns, inputs)
+        world = self.world
+        if self._whole_substeps:
+            world.advance_to(t_to_ns)
+        else:  # tick by tick: each tick's span is split into sub-steps of its own
+            assert self.rate is not None
+            k = self.rate.ticks_before(t_from_ns)
+            for j in range(1, ticks):
+                world.advance_to(self.rate.time_ns(k + j))
+        arm = world.arm
+        return {"joints": (arm.q, arm.qd)}
 
 
 class FtSensorComponent(Component):
