@@ -263,7 +263,8 @@ class _Run:
             limit = min(candidates, default=_NEVER)
             limit = min(limit, self.end_ns, self.timing.next_window_ns)
             for i in self.batched:
-                self.advance(i, limit)
+                while next_tick[i] < limit:  # a span ended by an arrival: the next one starts there
+                    self.advance(i, limit)
                 candidates.append(next_tick[i])
         return min(candidates) if candidates else _NEVER
 
@@ -274,8 +275,6 @@ class _Run:
         emitted at the last; steps and timing count every tick."""
         tick = self.next_tick[i]
         assert tick is not None
-        if tick >= limit:
-            return
         horizon = limit
         for _, link in self.fed[i]:
             for visible, _ in link.queue:  # in order of visibility: one delay per link
