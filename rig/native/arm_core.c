@@ -150,6 +150,20 @@ static void kinematics(const chain_t *c, const double *q, kinematics_t *k) {
 /* RNEA on given local placements: tau = M(q) qdd + C(q, qd) qd + g(q) - sum_i J_i^T fext_i, with gravity g
  * (base axes) and fext (n x 6, each joint's external force in its frame, or NULL). Featherstone, Rigid Body
  * Dynamics Algorithms (2008), table 5.1. */
+/* RNEA's backward pass: each body's spatial force f_i projected on its joint axis (tau_i = S_i^T f_i) and
+ * carried to its parent (f_p += X_i^* f_i); f is consumed. */
+static void backward_pass(const chain_t *c, const placement_t *local, double f[][6], double *tau) {
+    for (int i = c->n - 1; i >= 0; --i) {
+        tau[i] = dot(c->axis[i], f[i] + 3);
+        int p = c->parent[i];
+        if (p >= 0) {
+            double fp[6];
+            force_to_parent(&local[i], f[i], fp);
+            for (int k = 0; k < 6; ++k) f[p][k] += fp[k];
+        }
+    }
+}
+
 static void rnea_local(const chain_t *c, const placement_t *local, const double *qd, const double *qdd,
                        const double gravity[3], const double *fext, double *tau) {
     int n = c->n;
@@ -191,15 +205,7 @@ static void rnea_local(const chain_t *c, const placement_t *local, const double 
         if (fext)
             for (int k = 0; k < 6; ++k) f[i][k] -= fext[6 * i + k];
     }
-    for (int i = n - 1; i >= 0; --i) {
-        tau[i] = dot(c->axis[i], f[i] + 3);
-        int p = c->parent[i];
-        if (p >= 0) {
-            double fp[6];
-            force_to_parent(&local[i], f[i], fp);
-            for (int k = 0; k < 6; ++k) f[p][k] += fp[k];
-        }
-    }
+    backward_pass(c, local, f, tau);
 }
 
 /* RNEA at rest: the generalised gravity g(q) (a_i = X_i a_parent from the base's -g, f_i = I_i a_i). */
@@ -216,15 +222,7 @@ static void gravity_local(const chain_t *c, const placement_t *local, const doub
         motion_to_child(&local[i], ap, a[i]);
         inertia_times(c->mass[i], c->h[i], c->inertia[i], a[i], f[i]);
     }
-    for (int i = n - 1; i >= 0; --i) {
-        tau[i] = dot(c->axis[i], f[i] + 3);
-        int p = c->parent[i];
-        if (p >= 0) {
-            double fp[6];
-            force_to_parent(&local[i], f[i], fp);
-            for (int k = 0; k < 6; ++k) f[p][k] += fp[k];
-        }
-    }
+    backward_pass(c, local, f, tau);
 }
 
 /* CRBA on given local placements: the joint-space inertia M(q), n x n row-major, full. Featherstone (2008),
