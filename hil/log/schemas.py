@@ -122,15 +122,16 @@ def time_msg(t_ns: int) -> Message:
     return {"sec": sec, "nsec": nsec}
 
 
-def quat_xyzw(R: np.ndarray) -> tuple[float, float, float, float]:
+def quat_xyzw(R: np.ndarray | Sequence[Sequence[float]]) -> tuple[float, float, float, float]:
     """Unit quaternion (x, y, z, w), w >= 0, of a rotation matrix (Shepperd's method).
 
-    Written out instead of scipy's Rotation because the log converts a frame tree every control tick
-    and Rotation.from_matrix costs ~20 us a call; tested against scipy.
+    R: a 3x3 array, or its rows as sequences of floats (what ``ndarray.tolist()`` gives; a 3x4 or 4x4
+    homogeneous matrix's rows also do, the translation column is ignored). Written out on Python floats
+    instead of scipy's Rotation because the log converts a frame tree every control tick (Rotation.from_matrix
+    costs ~20 us a call, indexing a numpy array element by element ~0.4 us a read); tested against scipy.
     """
-    m00, m01, m02 = float(R[0, 0]), float(R[0, 1]), float(R[0, 2])
-    m10, m11, m12 = float(R[1, 0]), float(R[1, 1]), float(R[1, 2])
-    m20, m21, m22 = float(R[2, 0]), float(R[2, 1]), float(R[2, 2])
+    rows = R.tolist() if isinstance(R, np.ndarray) else R
+    (m00, m01, m02, *_), (m10, m11, m12, *_), (m20, m21, m22, *_) = rows[0], rows[1], rows[2]
     trace = m00 + m11 + m22
     if trace >= max(m00, m11, m22):
         s = 2.0 * math.sqrt(max(1.0 + trace, 0.0))
@@ -150,22 +151,43 @@ def quat_xyzw(R: np.ndarray) -> tuple[float, float, float, float]:
     return (q[0] / n, q[1] / n, q[2] / n, q[3] / n)
 
 
+def _floats(v: Any) -> list[float]:
+    """A vector as Python floats: one ``tolist`` for a float64 array (no per-element numpy scalar)."""
+    if isinstance(v, np.ndarray) and v.dtype == np.float64:
+        return v.tolist()
+    return [float(x) for x in v]
+
+
 def _vec3(v: Any) -> Message:
-    return {"x": float(v[0]), "y": float(v[1]), "z": float(v[2])}
+    x, y, z = _floats(v)[:3]
+    return {"x": x, "y": y, "z": z}
 
 
-def _quat(R: np.ndarray) -> Message:
+def _quat(R: np.ndarray | Sequence[Sequence[float]]) -> Message:
     x, y, z, w = quat_xyzw(R)
     return {"x": x, "y": y, "z": z, "w": w}
 
 
-def frame_transform_msg(t_ns: int, parent: str, child: str, pose: Pose) -> Message:
+Transform = Pose | Sequence[Sequence[float]]
+"""A frame tree edge's pose: a Pose, or a 4x4 (or 3x4) homogeneous matrix as rows of floats, e.g.
+``pinocchio.SE3.homogeneous.tolist()`` (one call instead of a Pose and two arrays per edge)."""
+
+
+def frame_transform_msg(
+    t_ns: int, parent: str, child: str, pose: Transform, stamp: Message | None = None
+) -> Message:
+    """foxglove.FrameTransform; ``stamp``: time_msg(t_ns) if the caller has it (a tree's edges share it)."""
+    if isinstance(pose, Pose):
+        translation, rotation = _vec3(pose.position), _quat(pose.rotation)
+    else:
+        translation = {"x": float(pose[0][3]), "y": float(pose[1][3]), "z": float(pose[2][3])}
+        rotation = _quat(pose)
     return {
-        "timestamp": time_msg(t_ns),
+        "timestamp": stamp if stamp is not None else time_msg(t_ns),
         "parent_frame_id": parent,
         "child_frame_id": child,
-        "translation": _vec3(pose.position),
-        "rotation": _quat(pose.rotation),
+        "translation": translation,
+        "rotation": rotation,
     }
 
 
@@ -179,11 +201,12 @@ def pose_in_frame_msg(t_ns: int, frame_id: str, pose: Pose) -> Message:
 
 def wrench_msg(t_ns: int, frame_id: str, wrench: Any) -> Message:
     """wrench: 6-vector [f; tau] (the project's order)."""
+    f = _floats(wrench)
     return {
         "timestamp": time_msg(t_ns),
         "frame_id": frame_id,
-        "force": _vec3(wrench[:3]),
-        "torque": _vec3(wrench[3:6]),
+        "force": {"x": f[0], "y": f[1], "z": f[2]},
+        "torque": {"x": f[3], "y": f[4], "z": f[5]},
     }
 
 
@@ -202,9 +225,9 @@ def joint_state_msg(
     return {
         "timestamp": time_msg(t_ns),
         "name": list(names),
-        "position": [float(x) for x in position],
-        "velocity": [float(x) for x in velocity],
-        "effort": [float(x) for x in effort],
+        "position": _floats(position),
+        "velocity": _floats(velocity),
+        "effort": _floats(effort),
     }
 
 

@@ -27,6 +27,8 @@ from hil.log import schemas
 from hil.log.channels import FRAME_PARENT, HIL_CHANNELS, ChannelSpec, channel_table
 
 CHUNK_SIZE = 512 * 1024
+# one encoder for every message: json.dumps with non-default options builds a new JSONEncoder per call
+_encode_json = json.JSONEncoder(allow_nan=False, separators=(",", ":")).encode
 PACKAGES = (
     "vms-hil",
     "numpy",
@@ -132,7 +134,7 @@ class RunLog:
         if channel is None:
             raise KeyError(f"no channel {topic!r} in this log (have: {', '.join(self.specs)})")
         try:
-            data = json.dumps(message, allow_nan=False, separators=(",", ":")).encode()
+            data = _encode_json(message).encode()
         except ValueError:
             raise ValueError(f"{topic}: NaN or inf in a message at t = {t_ns} ns") from None
         channel.log(data, log_time=int(t_ns))
@@ -145,8 +147,11 @@ class RunLog:
         if spec.schema_name != schema["title"]:
             raise TypeError(f"channel {topic!r} carries {spec.schema_name}, not {schema['title']}")
 
-    def transforms(self, t_ns: int, edges: Sequence[tuple[str, str, Pose]], topic: str = "/tf") -> None:
-        """Log (parent, child, pose of child in parent) edges as one foxglove.FrameTransforms message.
+    def transforms(
+        self, t_ns: int, edges: Sequence[tuple[str, str, schemas.Transform]], topic: str = "/tf"
+    ) -> None:
+        """Log (parent, child, pose of child in parent) edges as one foxglove.FrameTransforms message; a
+        pose is a Pose or a homogeneous matrix's rows (schemas.Transform).
 
         A child frame of the project's tree must keep its parent (FRAME_PARENT); frames outside it are free.
         """
@@ -155,7 +160,8 @@ class RunLog:
             expected = FRAME_PARENT.get(child)
             if expected is not None and expected != parent:
                 raise ValueError(f"frame {child!r} has parent {expected!r} in the frame tree, not {parent!r}")
-        msg = {"transforms": [schemas.frame_transform_msg(t_ns, p, c, pose) for p, c, pose in edges]}
+        stamp = schemas.time_msg(t_ns)
+        msg = {"transforms": [schemas.frame_transform_msg(t_ns, p, c, pose, stamp) for p, c, pose in edges]}
         self.write(topic, t_ns, msg)
 
     def pose(self, topic: str, t_ns: int, frame_id: str, pose: Pose) -> None:

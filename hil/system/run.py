@@ -16,6 +16,7 @@ from hil.engine.progress import progress_bar
 from hil.frames import Pose
 from hil.log import Recorder, RunLog, write_run_header, write_run_result
 from hil.log.channels import ARM_LINKS
+from hil.log.schemas import Transform
 from hil.safety.supervisor import STOP_ACTION
 from hil.scenario.models import Scenario
 from hil.system import metrics
@@ -72,28 +73,35 @@ class _Events:
             log.event(t_ns, text, level)
 
 
-def _link_edges(handles: SystemHandles, sample: MonitorSample, q: np.ndarray) -> list[tuple[str, str, Pose]]:
-    """The frame tree (hil.log.FRAME_PARENT) at one arm tick."""
+def _link_edges(
+    handles: SystemHandles, sample: MonitorSample, q: np.ndarray, link_frames: list[tuple[str, int]]
+) -> list[tuple[str, str, Transform]]:
+    """The frame tree (hil.log.FRAME_PARENT) at one arm tick.
+
+    link_frames: (name, Pinocchio frame id) of the arm's links and tool0, in chain order. One kinematics
+    pass for all of them; each link in its parent link is Pinocchio's SE3.actInv, handed to the log as the
+    rows of its homogeneous matrix (plain floats: no Pose and no arrays per edge).
+    """
     world = handles.world
     model = handles.model
     pm, data = model.pin_model, model.data
     pin.framesForwardKinematics(pm, data, q)
-    edges: list[tuple[str, str, Pose]] = []
+    edges: list[tuple[str, str, Transform]] = []
     platform = handles.platform_now()
     edges.append(("world", "vehicle", sample.vehicle))
     edges.append(("vehicle", "platform", sample.vehicle.inverse() @ platform))
     edges.append(("platform", "arm_base", world.arm_mount))
-    parent_name, parent = "arm_base", Pose()
-    for link in (*ARM_LINKS, "tool0"):
-        M = data.oMf[pm.getFrameId(link)]
-        pose = Pose(M.translation.copy(), M.rotation.copy())
-        edges.append((parent_name, link, parent.inverse() @ pose))
-        parent_name, parent = link, pose
+    oMf = data.oMf  # placements in arm_base, the model's root
+    parent_name, parent = "arm_base", None
+    for link, frame_id in link_frames:
+        M = oMf[frame_id]
+        edges.append((parent_name, link, (M if parent is None else parent.actInv(M)).homogeneous.tolist()))
+        parent_name, parent = link, M
     tool = model.tool
     if tool is not None:
         edges.append(("tool0", "ft_sensor", tool.ft_sensor))
         edges.append(("tool0", "tcp", tool.tcp))
-    edges.append(("tcp", "contact", Pose()))
+    edges.append(("tcp", "contact", _IDENTITY))
     edges.append(("platform", "camera", world.camera_rig.camera_in_platform))
     obj = world.obj
     if obj is not None:
@@ -101,13 +109,18 @@ def _link_edges(handles: SystemHandles, sample: MonitorSample, q: np.ndarray) ->
     return edges
 
 
+_IDENTITY = Pose()
+
+
 def _make_recorder(log: RunLog, handles: SystemHandles, events: _Events) -> Recorder:
     rec = Recorder(log)
     world = handles.world
+    pm = handles.model.pin_model
+    link_frames = [(link, pm.getFrameId(link)) for link in (*ARM_LINKS, "tool0")]
 
     def monitor(lg: RunLog, t: int, s: MonitorSample) -> None:
         q, qd = world.arm.q, world.arm.qd
-        lg.transforms(t, _link_edges(handles, s, q))
+        lg.transforms(t, _link_edges(handles, s, q, link_frames))
         lg.pose("/tcp/pose", t, "world", s.tcp)
         lg.pose("/tcp/reference", t, "world", s.reference)
         e = s.error
