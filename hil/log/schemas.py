@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from hil.frames import Pose
+from hil.log import json_text
 
 JsonSchema = dict[str, Any]
 Message = dict[str, Any]
@@ -158,56 +159,69 @@ def _floats(v: Any) -> list[float]:
     return [float(x) for x in v]
 
 
-def _vec3(v: Any) -> Message:
-    x, y, z = _floats(v)[:3]
-    return {"x": x, "y": y, "z": z}
-
-
-def _quat(R: np.ndarray | Sequence[Sequence[float]]) -> Message:
-    x, y, z, w = quat_xyzw(R)
-    return {"x": x, "y": y, "z": z, "w": w}
-
-
 Transform = Pose | Sequence[Sequence[float]]
 """A frame tree edge's pose: a Pose, or a 4x4 (or 3x4) homogeneous matrix as rows of floats, e.g.
 ``pinocchio.SE3.homogeneous.tolist()`` (one call instead of a Pose and two arrays per edge)."""
 
 
-def frame_transform_msg(
-    t_ns: int, parent: str, child: str, pose: Transform, stamp: Message | None = None
-) -> Message:
-    """foxglove.FrameTransform; ``stamp``: time_msg(t_ns) if the caller has it (a tree's edges share it)."""
+def _translation_quaternion(pose: Transform) -> tuple[float, ...]:
+    """(x, y, z, qx, qy, qz, qw) of a Transform, finite."""
     if isinstance(pose, Pose):
-        translation, rotation = _vec3(pose.position), _quat(pose.rotation)
+        values = (*_floats(pose.position)[:3], *quat_xyzw(pose.rotation))
     else:
-        translation = {"x": float(pose[0][3]), "y": float(pose[1][3]), "z": float(pose[2][3])}
-        rotation = _quat(pose)
-    return {
-        "timestamp": stamp if stamp is not None else time_msg(t_ns),
-        "parent_frame_id": parent,
-        "child_frame_id": child,
-        "translation": translation,
-        "rotation": rotation,
-    }
+        values = (float(pose[0][3]), float(pose[1][3]), float(pose[2][3]), *quat_xyzw(pose))
+    json_text.check_finite(values)
+    return values
 
 
-def pose_in_frame_msg(t_ns: int, frame_id: str, pose: Pose) -> Message:
-    return {
-        "timestamp": time_msg(t_ns),
-        "frame_id": frame_id,
-        "pose": {"position": _vec3(pose.position), "orientation": _quat(pose.rotation)},
-    }
+# Messages of a fixed layout are written as JSON text filled into their schema's template (hil.log.json_text);
+# a non-finite number raises json_text.NonFiniteError.
+_FRAME_TRANSFORMS = json_text.template(FRAME_TRANSFORMS)
+_FRAME_TRANSFORM = json_text.template(FRAME_TRANSFORM)
+_POSE_IN_FRAME = json_text.template(POSE_IN_FRAME)
+_WRENCH = json_text.template(WRENCH)
+_JOINT_STATE = json_text.template(JOINT_STATE)
 
 
-def wrench_msg(t_ns: int, frame_id: str, wrench: Any) -> Message:
-    """wrench: 6-vector [f; tau] (the project's order)."""
-    f = _floats(wrench)
-    return {
-        "timestamp": time_msg(t_ns),
-        "frame_id": frame_id,
-        "force": {"x": f[0], "y": f[1], "z": f[2]},
-        "torque": {"x": f[3], "y": f[4], "z": f[5]},
-    }
+def frame_transforms_json(t_ns: int, edges: Sequence[tuple[str, str, Transform]]) -> str:
+    """foxglove.FrameTransforms of (parent, child, pose of child in parent) edges, all stamped t_ns."""
+    sec, nsec = divmod(int(t_ns), 1_000_000_000)
+    string = json_text.string
+    transforms = ",".join(
+        _FRAME_TRANSFORM % (sec, nsec, string(parent), string(child), *_translation_quaternion(pose))
+        for parent, child, pose in edges
+    )
+    return _FRAME_TRANSFORMS % f"[{transforms}]"
+
+
+def pose_in_frame_json(t_ns: int, frame_id: str, pose: Pose) -> str:
+    """foxglove.PoseInFrame."""
+    sec, nsec = divmod(int(t_ns), 1_000_000_000)
+    return _POSE_IN_FRAME % (sec, nsec, json_text.string(frame_id), *_translation_quaternion(pose))
+
+
+def wrench_json(t_ns: int, frame_id: str, wrench: Any) -> str:
+    """hil.Wrench of a 6-vector [f; tau] (the project's order)."""
+    sec, nsec = divmod(int(t_ns), 1_000_000_000)
+    f = _floats(wrench)[:6]
+    json_text.check_finite(f)
+    return _WRENCH % (sec, nsec, json_text.string(frame_id), *f)
+
+
+def joint_state_json(
+    t_ns: int, names: Sequence[str], position: Any, velocity: Any = (), effort: Any = ()
+) -> str:
+    """hil.JointState (sensor_msgs/JointState's fields)."""
+    sec, nsec = divmod(int(t_ns), 1_000_000_000)
+    numbers = json_text.numbers
+    return _JOINT_STATE % (
+        sec,
+        nsec,
+        json_text.strings(names),
+        numbers(_floats(position)),
+        numbers(_floats(velocity)),
+        numbers(_floats(effort)),
+    )
 
 
 def _number(x: Any) -> float | None:
@@ -217,18 +231,6 @@ def _number(x: Any) -> float | None:
 
 def scalars_msg(t_ns: int, values: Mapping[str, Any]) -> Message:
     return {"timestamp": time_msg(t_ns), **{k: _number(v) for k, v in values.items()}}
-
-
-def joint_state_msg(
-    t_ns: int, names: Sequence[str], position: Any, velocity: Any = (), effort: Any = ()
-) -> Message:
-    return {
-        "timestamp": time_msg(t_ns),
-        "name": list(names),
-        "position": _floats(position),
-        "velocity": _floats(velocity),
-        "effort": _floats(effort),
-    }
 
 
 def component_timing_msg(timing: Any) -> Message:

@@ -14,7 +14,7 @@ import json
 import platform
 import subprocess
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from types import TracebackType
 from typing import Any
@@ -25,6 +25,7 @@ from foxglove.mcap import MCAPCompression, MCAPWriteOptions
 from hil.frames import Pose
 from hil.log import schemas
 from hil.log.channels import FRAME_PARENT, HIL_CHANNELS, ChannelSpec, channel_table
+from hil.log.json_text import NonFiniteError
 
 CHUNK_SIZE = 512 * 1024
 # one encoder for every message: json.dumps with non-default options builds a new JSONEncoder per call
@@ -130,15 +131,29 @@ class RunLog:
     # --- records -------------------------------------------------------------------------------------------
     def write(self, topic: str, t_ns: int, message: Mapping[str, Any]) -> None:
         """Log one message (already in the channel's schema) at sim time t_ns."""
+        try:
+            text = _encode_json(message)
+        except ValueError:
+            raise ValueError(f"{topic}: NaN or inf in a message at t = {t_ns} ns") from None
+        self._log(topic, t_ns, text)
+
+    def _log(self, topic: str, t_ns: int, text: str) -> None:
         channel = self._channels.get(topic)
         if channel is None:
             raise KeyError(f"no channel {topic!r} in this log (have: {', '.join(self.specs)})")
-        try:
-            data = _encode_json(message).encode()
-        except ValueError:
-            raise ValueError(f"{topic}: NaN or inf in a message at t = {t_ns} ns") from None
-        channel.log(data, log_time=int(t_ns))
+        channel.log(text.encode(), log_time=int(t_ns))
         self.counts[topic] += 1
+
+    def _log_encoded(
+        self, topic: str, schema: dict[str, Any], t_ns: int, encode: Callable[..., str], *args: Any
+    ) -> None:
+        """Log the JSON text ``encode(t_ns, *args)`` (a hil.log.schemas ``*_json`` encoder of ``schema``)."""
+        self._check_schema(topic, schema)
+        try:
+            text = encode(t_ns, *args)
+        except NonFiniteError:
+            raise ValueError(f"{topic}: NaN or inf in a message at t = {t_ns} ns") from None
+        self._log(topic, t_ns, text)
 
     def _check_schema(self, topic: str, schema: dict[str, Any]) -> None:
         spec = self.specs.get(topic)
@@ -155,29 +170,25 @@ class RunLog:
 
         A child frame of the project's tree must keep its parent (FRAME_PARENT); frames outside it are free.
         """
-        self._check_schema(topic, schemas.FRAME_TRANSFORMS)
         for parent, child, _ in edges:
             expected = FRAME_PARENT.get(child)
             if expected is not None and expected != parent:
                 raise ValueError(f"frame {child!r} has parent {expected!r} in the frame tree, not {parent!r}")
-        stamp = schemas.time_msg(t_ns)
-        msg = {"transforms": [schemas.frame_transform_msg(t_ns, p, c, pose, stamp) for p, c, pose in edges]}
-        self.write(topic, t_ns, msg)
+        self._log_encoded(topic, schemas.FRAME_TRANSFORMS, t_ns, schemas.frame_transforms_json, edges)
 
     def pose(self, topic: str, t_ns: int, frame_id: str, pose: Pose) -> None:
-        self._check_schema(topic, schemas.POSE_IN_FRAME)
-        self.write(topic, t_ns, schemas.pose_in_frame_msg(t_ns, frame_id, pose))
+        self._log_encoded(topic, schemas.POSE_IN_FRAME, t_ns, schemas.pose_in_frame_json, frame_id, pose)
 
     def wrench(self, topic: str, t_ns: int, frame_id: str, wrench: Any) -> None:
         """wrench: 6-vector [f; tau] in the axes of frame_id."""
-        self._check_schema(topic, schemas.WRENCH)
-        self.write(topic, t_ns, schemas.wrench_msg(t_ns, frame_id, wrench))
+        self._log_encoded(topic, schemas.WRENCH, t_ns, schemas.wrench_json, frame_id, wrench)
 
     def joints(
         self, topic: str, t_ns: int, names: Sequence[str], position: Any, velocity: Any = (), effort: Any = ()
     ) -> None:
-        self._check_schema(topic, schemas.JOINT_STATE)
-        self.write(topic, t_ns, schemas.joint_state_msg(t_ns, names, position, velocity, effort))
+        self._log_encoded(
+            topic, schemas.JOINT_STATE, t_ns, schemas.joint_state_json, names, position, velocity, effort
+        )
 
     def scalars(self, topic: str, t_ns: int, values: Mapping[str, Any]) -> None:
         """Named numbers on a hil.Scalars channel; names must be the channel's fields."""

@@ -1,15 +1,16 @@
-"""The log's float encoders: quaternions from rotation matrices (array or rows of floats), frame tree edges
-given as Poses or as homogeneous matrices, vectors of any dtype as JSON floats."""
+"""The log's encoders: quaternions from rotation matrices (array or rows of floats), the JSON text of
+fixed-layout messages (against json.dumps of the message as a dict), frame tree edges as Poses or matrices."""
 
 import json
 
 import numpy as np
 import pinocchio as pin
+import pytest
 from scipy.spatial.transform import Rotation
 
 from hil.frames import Pose
-from hil.log import schemas
-from hil.log.schemas import frame_transform_msg, quat_xyzw, wrench_msg
+from hil.log import json_text, schemas
+from hil.log.schemas import quat_xyzw
 
 
 def rotations_with_half_turns() -> np.ndarray:
@@ -39,6 +40,87 @@ def test_quaternion_of_rows_equals_quaternion_of_array_and_scipy():
         assert all(type(x) is float for x in q)
 
 
+def dumps(message: dict) -> str:
+    """What the log wrote before its JSON text encoders: json.dumps of the message as a dict."""
+    return json.dumps(message, separators=(",", ":"), allow_nan=False)
+
+
+def test_json_text_equals_json_dumps_of_the_message_dict():
+    """Each fixed-layout encoder's text against json.dumps of the message written out here as a dict, field
+    by field from Foxglove's JSON schemas (foxglove.PoseInFrame, foxglove.FrameTransforms) and ours."""
+    t_ns = 3_000_000_007
+    stamp = {"sec": 3, "nsec": 7}
+    R = Rotation.from_rotvec([0.3, -1.2, 2.9]).as_matrix()
+    p = np.array([0.1, -2.5e-17, 1e16])
+    pose = Pose(p, R)
+    x, y, z, w = quat_xyzw(R)
+    position = {"x": 0.1, "y": -2.5e-17, "z": 1e16}
+    orientation = {"x": x, "y": y, "z": z, "w": w}
+    expected = {
+        "timestamp": stamp,
+        "frame_id": "world",
+        "pose": {"position": position, "orientation": orientation},
+    }
+    assert schemas.pose_in_frame_json(t_ns, "world", pose) == dumps(expected)
+
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = R, p
+
+    def edge(parent: str, child: str) -> dict:
+        return {
+            "timestamp": stamp,
+            "parent_frame_id": parent,
+            "child_frame_id": child,
+            "translation": position,
+            "rotation": orientation,
+        }
+
+    text = schemas.frame_transforms_json(t_ns, [("world", "vehicle", pose), ("tool0", "tcp", T.tolist())])
+    assert text == dumps({"transforms": [edge("world", "vehicle"), edge("tool0", "tcp")]})
+
+    f = [1.5, -2.0, 0.0, -0.0, 3.25e-5, 7.0]
+    expected = {
+        "timestamp": stamp,
+        "frame_id": "ft_sensor",
+        "force": {"x": 1.5, "y": -2.0, "z": 0.0},
+        "torque": {"x": -0.0, "y": 3.25e-5, "z": 7.0},
+    }
+    assert schemas.wrench_json(t_ns, "ft_sensor", np.array(f)) == dumps(expected)
+    # an integer vector is written as JSON floats (2.0, not 2), as float() of each element is
+    ints = schemas.wrench_json(t_ns, "ft_sensor", np.arange(6))
+    assert json.loads(ints)["force"] == {"x": 0.0, "y": 1.0, "z": 2.0} and '"y":1.0' in ints
+
+    names = ["joint_1", 'odd "name"']
+    expected = {
+        "timestamp": stamp,
+        "name": names,
+        "position": [0.5, -1.0],
+        "velocity": [],
+        "effort": [2.0, 3.0],
+    }
+    assert schemas.joint_state_json(t_ns, names, np.array([0.5, -1.0]), (), [2, 3]) == dumps(expected)
+
+
+def test_json_text_rejects_non_finite_numbers():
+    for encode in (
+        lambda: schemas.pose_in_frame_json(0, "world", Pose(np.array([0.0, np.inf, 0.0]))),
+        lambda: schemas.wrench_json(0, "ft_sensor", np.array([0, 0, 0, 0, np.nan, 0])),
+        lambda: schemas.joint_state_json(0, ["a"], [np.nan]),
+        lambda: schemas.frame_transforms_json(
+            0, [("a", "b", [[np.nan, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0]])]
+        ),
+    ):
+        with pytest.raises(json_text.NonFiniteError):
+            encode()
+
+
+def test_template_follows_the_schema_property_order():
+    schema = {"type": "object", "properties": {"b": {"type": "integer"}, "a%": {"type": "number"}}}
+    assert json_text.template(schema) % (1, 0.5) == '{"b":1,"a%":0.5}'
+    with pytest.raises(ValueError, match="no fixed JSON layout"):
+        json_text.template({"type": ["number", "null"]})
+
+
 def test_frame_edge_as_pinocchio_matrix_equals_pose_composition():
     """A link in its parent link: Pinocchio's SE3.actInv as homogeneous rows (how hil.system.run encodes the
     arm's links) against hil.frames' Pose algebra (parent.inverse() @ child), to rounding."""
@@ -47,22 +129,14 @@ def test_frame_edge_as_pinocchio_matrix_equals_pose_composition():
         R1, R2 = Rotation.random(2, random_state=int(rng.integers(1 << 30))).as_matrix()
         p1, p2 = rng.normal(size=3), rng.normal(size=3)
         M1, M2 = pin.SE3(R1, p1), pin.SE3(R2, p2)
-        from_pin = frame_transform_msg(0, "a", "b", M1.actInv(M2).homogeneous.tolist())
-        from_pose = frame_transform_msg(0, "a", "b", Pose(p1, R1).inverse() @ Pose(p2, R2))
-        assert from_pin.keys() == from_pose.keys()
+        from_pin = json.loads(
+            schemas.frame_transforms_json(0, [("a", "b", M1.actInv(M2).homogeneous.tolist())])
+        )
+        from_pose = json.loads(
+            schemas.frame_transforms_json(0, [("a", "b", Pose(p1, R1).inverse() @ Pose(p2, R2))])
+        )
+        a, b = from_pin["transforms"][0], from_pose["transforms"][0]
         for part in ("translation", "rotation"):
-            assert from_pin[part].keys() == from_pose[part].keys()
-            for k, v in from_pin[part].items():
-                assert abs(v - from_pose[part][k]) < 1e-12
-
-
-def test_shared_stamp_and_float_fields():
-    stamp = schemas.time_msg(1_500_000_123)
-    assert stamp == {"sec": 1, "nsec": 500_000_123}
-    msg = frame_transform_msg(1_500_000_123, "world", "vehicle", Pose(), stamp)
-    assert msg["timestamp"] is stamp and msg["rotation"] == {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}
-    # an integer (or float32) vector is written as JSON floats, as float() of each element would
-    text = json.dumps(wrench_msg(0, "ft_sensor", np.arange(6)))
-    assert '"force": {"x": 0.0, "y": 1.0, "z": 2.0}' in text
-    w32 = np.array([0.1, 0, 0, 0, 0, 0], dtype=np.float32)
-    assert wrench_msg(0, "ft_sensor", w32)["force"]["x"] == float(np.float32(0.1))
+            assert a[part].keys() == b[part].keys()
+            for k, v in a[part].items():
+                assert abs(v - b[part][k]) < 1e-12

@@ -1,0 +1,63 @@
+"""JSON text of fixed-layout messages, filled into a template compiled from the message's JSON Schema.
+
+``json.dumps`` of a message dict builds a dict per object and encodes every key at every message; a 12 s run
+logs ~18,000 messages, most of them of a fixed layout (foxglove.FrameTransform, foxglove.PoseInFrame,
+hil.Wrench, hil.JointState). The schema stays the one definition of the layout: ``template`` turns it into a
+printf template with the keys in the schema's property order, and an encoder fills in the leaves in that
+order. The text is what ``json.dumps(message, separators=(",", ":"), allow_nan=False)`` gives for the same
+message as a dict (tests/hil/log/test_log_encoding.py checks it byte for byte).
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import math
+from collections.abc import Iterable, Sequence
+from typing import Any
+
+
+class NonFiniteError(ValueError):
+    """A NaN or an infinity where JSON has no number."""
+
+
+def template(schema: dict[str, Any]) -> str:
+    """A printf template of the JSON text of a message of ``schema`` (an object of objects and leaves).
+
+    Leaves, in the schema's property order: a number is ``%r`` (a finite Python float: its repr is JSON's
+    number, as json writes it), an integer ``%d``, a string or an array ``%s`` (JSON text from ``string``,
+    ``numbers`` or ``strings``).
+    """
+    kind = schema.get("type")
+    if kind == "object":
+        props = schema["properties"].items()
+        fields = [f"{json.dumps(k).replace('%', '%%')}:{template(v)}" for k, v in props]
+        return "{" + ",".join(fields) + "}"
+    if kind == "number":
+        return "%r"
+    if kind == "integer":
+        return "%d"
+    if kind in ("string", "array"):
+        return "%s"
+    raise ValueError(f"schema: no fixed JSON layout for a leaf of type {kind!r}")
+
+
+@functools.lru_cache(maxsize=1024)
+def string(text: str) -> str:
+    """A JSON string (frame ids and names repeat: each is encoded once)."""
+    return json.dumps(text)
+
+
+def check_finite(values: Iterable[float]) -> None:
+    if not all(map(math.isfinite, values)):
+        raise NonFiniteError("NaN or inf in a message")
+
+
+def numbers(values: Sequence[float]) -> str:
+    """A JSON array of finite Python floats."""
+    check_finite(values)
+    return "[" + ",".join(map(float.__repr__, values)) + "]"
+
+
+def strings(values: Sequence[str]) -> str:
+    return "[" + ",".join(map(string, values)) + "]"
