@@ -224,13 +224,17 @@ def joint_state_json(
     )
 
 
-def _number(x: Any) -> float | None:
+def _number_json(x: Any) -> str:
     v = float(x)
-    return v if math.isfinite(v) else None
+    return repr(v) if math.isfinite(v) else "null"
 
 
-def scalars_msg(t_ns: int, values: Mapping[str, Any]) -> Message:
-    return {"timestamp": time_msg(t_ns), **{k: _number(v) for k, v in values.items()}}
+def scalars_json(t_ns: int, values: Mapping[str, Any]) -> str:
+    """hil.Scalars: the timestamp, then the named numbers in the order given (NaN and inf as null)."""
+    sec, nsec = divmod(int(t_ns), 1_000_000_000)
+    string = json_text.string
+    fields = "".join(f",{string(k)}:{_number_json(v)}" for k, v in values.items())
+    return f'{{"timestamp":{{"sec":{sec},"nsec":{nsec}}}{fields}}}'
 
 
 def component_timing_msg(timing: Any) -> Message:

@@ -67,6 +67,11 @@ class RunLog:
             raise ValueError(f"compression must be 'zstd' or 'lz4', got {compression!r}")
         self.path = Path(path) if path is not None else None
         self.specs = channel_table(channels)
+        self._scalar_fields = {
+            topic: frozenset(spec.schema["properties"]) - {"timestamp"}
+            for topic, spec in self.specs.items()
+            if spec.schema_name == "hil.Scalars"
+        }
         self.live = live
         self.live_host = live_host
         self.live_port_requested = live_port
@@ -195,10 +200,10 @@ class RunLog:
         spec = self.specs.get(topic)
         if spec is None or spec.schema_name != "hil.Scalars":
             raise KeyError(f"no hil.Scalars channel {topic!r} in this log")
-        unknown = set(values) - set(spec.schema["properties"])
+        unknown = values.keys() - self._scalar_fields[topic]
         if unknown:
             raise KeyError(f"channel {topic!r} has no fields {sorted(unknown)}")
-        self.write(topic, t_ns, schemas.scalars_msg(t_ns, values))
+        self._log(topic, t_ns, schemas.scalars_json(t_ns, values))
 
     def timing(self, summaries: Sequence[Any], topic: str = "/engine/timing") -> None:
         """Engine timing windows (hil.engine.ComponentTiming), one hil.ComponentTiming message each, at the

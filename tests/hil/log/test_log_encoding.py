@@ -101,6 +101,12 @@ def test_json_text_equals_json_dumps_of_the_message_dict():
     assert schemas.joint_state_json(t_ns, names, np.array([0.5, -1.0]), (), [2, 3]) == dumps(expected)
 
 
+def test_scalars_text_keeps_the_given_order_and_writes_non_finite_as_null():
+    values = {"o": np.float64(0.25), "sigma_min": np.nan, "x": -np.inf, "n": 3}
+    expected = {"timestamp": {"sec": 0, "nsec": 12}, "o": 0.25, "sigma_min": None, "x": None, "n": 3.0}
+    assert schemas.scalars_json(12, values) == dumps(expected)
+
+
 def test_json_text_rejects_non_finite_numbers():
     for encode in (
         lambda: schemas.pose_in_frame_json(0, "world", Pose(np.array([0.0, np.inf, 0.0]))),
