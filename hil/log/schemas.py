@@ -6,6 +6,11 @@ no generated code (the protobuf runtime is not a dependency of this project). Th
 well-known types follows Foxglove's published JSON schemas: time as {sec, nsec}, Vector3 {x, y, z},
 Quaternion {x, y, z, w}. Types Foxglove has no schema for (wrench, named scalars, joint state) are ours,
 named ``hil.*``.
+
+The encoders of the messages logged at the control rate (``*_json``: frame tree, poses, wrenches, joint
+states, scalars) return the message's JSON text directly, filled into a template compiled from its schema
+(hil.log.json_text); the rare ones (``*_msg``: events, timing windows) return a dict for ``RunLog.write``.
+Both give the text ``json.dumps(message, separators=(",", ":"), allow_nan=False)`` gives.
 """
 
 from __future__ import annotations
