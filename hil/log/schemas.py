@@ -6,6 +6,11 @@ no generated code (the protobuf runtime is not a dependency of this project). Th
 well-known types follows Foxglove's published JSON schemas: time as {sec, nsec}, Vector3 {x, y, z},
 Quaternion {x, y, z, w}. Types Foxglove has no schema for (wrench, named scalars, joint state) are ours,
 named ``hil.*``.
+
+The encoders of the messages logged at the control rate (``*_json``: frame tree, poses, wrenches, joint
+states, scalars) return the message's JSON text directly, filled into a template compiled from its schema
+(hil.log.json_text); the rare ones (``*_msg``: events, timing windows) return a dict for ``RunLog.write``.
+Both give the text ``json.dumps(message, separators=(",", ":"), allow_nan=False)`` gives.
 """
 
 from __future__ import annotations
@@ -17,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from hil.frames import Pose
+from hil.log import json_text
 
 JsonSchema = dict[str, Any]
 Message = dict[str, Any]
@@ -122,15 +128,16 @@ def time_msg(t_ns: int) -> Message:
     return {"sec": sec, "nsec": nsec}
 
 
-def quat_xyzw(R: np.ndarray) -> tuple[float, float, float, float]:
+def quat_xyzw(R: np.ndarray | Sequence[Sequence[float]]) -> tuple[float, float, float, float]:
     """Unit quaternion (x, y, z, w), w >= 0, of a rotation matrix (Shepperd's method).
 
-    Written out instead of scipy's Rotation because the log converts a frame tree every control tick
-    and Rotation.from_matrix costs ~20 us a call; tested against scipy.
+    R: a 3x3 array, or its rows as sequences of floats (what ``ndarray.tolist()`` gives; a 3x4 or 4x4
+    homogeneous matrix's rows also do, the translation column is ignored). Written out on Python floats
+    instead of scipy's Rotation because the log converts a frame tree every control tick (Rotation.from_matrix
+    costs ~20 us a call, indexing a numpy array element by element ~0.4 us a read); tested against scipy.
     """
-    m00, m01, m02 = float(R[0, 0]), float(R[0, 1]), float(R[0, 2])
-    m10, m11, m12 = float(R[1, 0]), float(R[1, 1]), float(R[1, 2])
-    m20, m21, m22 = float(R[2, 0]), float(R[2, 1]), float(R[2, 2])
+    rows = R.tolist() if isinstance(R, np.ndarray) else R
+    (m00, m01, m02, *_), (m10, m11, m12, *_), (m20, m21, m22, *_) = rows[0], rows[1], rows[2]
     trace = m00 + m11 + m22
     if trace >= max(m00, m11, m22):
         s = 2.0 * math.sqrt(max(1.0 + trace, 0.0))
@@ -150,62 +157,89 @@ def quat_xyzw(R: np.ndarray) -> tuple[float, float, float, float]:
     return (q[0] / n, q[1] / n, q[2] / n, q[3] / n)
 
 
-def _vec3(v: Any) -> Message:
-    return {"x": float(v[0]), "y": float(v[1]), "z": float(v[2])}
+def _floats(v: Any) -> list[float]:
+    """A vector as Python floats: one ``tolist`` for a float64 array (no per-element numpy scalar)."""
+    if isinstance(v, np.ndarray) and v.dtype == np.float64:
+        return v.tolist()
+    return [float(x) for x in v]
 
 
-def _quat(R: np.ndarray) -> Message:
-    x, y, z, w = quat_xyzw(R)
-    return {"x": x, "y": y, "z": z, "w": w}
+Transform = Pose | Sequence[Sequence[float]]
+"""A frame tree edge's pose: a Pose, or a 4x4 (or 3x4) homogeneous matrix as rows of floats, e.g.
+``pinocchio.SE3.homogeneous.tolist()`` (one call instead of a Pose and two arrays per edge)."""
 
 
-def frame_transform_msg(t_ns: int, parent: str, child: str, pose: Pose) -> Message:
-    return {
-        "timestamp": time_msg(t_ns),
-        "parent_frame_id": parent,
-        "child_frame_id": child,
-        "translation": _vec3(pose.position),
-        "rotation": _quat(pose.rotation),
-    }
+def _translation_quaternion(pose: Transform) -> tuple[float, ...]:
+    """(x, y, z, qx, qy, qz, qw) of a Transform, finite."""
+    if isinstance(pose, Pose):
+        values = (*_floats(pose.position)[:3], *quat_xyzw(pose.rotation))
+    else:
+        values = (float(pose[0][3]), float(pose[1][3]), float(pose[2][3]), *quat_xyzw(pose))
+    json_text.check_finite(values)
+    return values
 
 
-def pose_in_frame_msg(t_ns: int, frame_id: str, pose: Pose) -> Message:
-    return {
-        "timestamp": time_msg(t_ns),
-        "frame_id": frame_id,
-        "pose": {"position": _vec3(pose.position), "orientation": _quat(pose.rotation)},
-    }
+# Messages of a fixed layout are written as JSON text filled into their schema's template (hil.log.json_text);
+# a non-finite number raises json_text.NonFiniteError.
+_FRAME_TRANSFORMS = json_text.template(FRAME_TRANSFORMS)
+_FRAME_TRANSFORM = json_text.template(FRAME_TRANSFORM)
+_POSE_IN_FRAME = json_text.template(POSE_IN_FRAME)
+_WRENCH = json_text.template(WRENCH)
+_JOINT_STATE = json_text.template(JOINT_STATE)
 
 
-def wrench_msg(t_ns: int, frame_id: str, wrench: Any) -> Message:
-    """wrench: 6-vector [f; tau] (the project's order)."""
-    return {
-        "timestamp": time_msg(t_ns),
-        "frame_id": frame_id,
-        "force": _vec3(wrench[:3]),
-        "torque": _vec3(wrench[3:6]),
-    }
+def frame_transforms_json(t_ns: int, edges: Sequence[tuple[str, str, Transform]]) -> str:
+    """foxglove.FrameTransforms of (parent, child, pose of child in parent) edges, all stamped t_ns."""
+    sec, nsec = divmod(int(t_ns), 1_000_000_000)
+    string = json_text.string
+    transforms = ",".join(
+        _FRAME_TRANSFORM % (sec, nsec, string(parent), string(child), *_translation_quaternion(pose))
+        for parent, child, pose in edges
+    )
+    return _FRAME_TRANSFORMS % f"[{transforms}]"
 
 
-def _number(x: Any) -> float | None:
-    v = float(x)
-    return v if math.isfinite(v) else None
+def pose_in_frame_json(t_ns: int, frame_id: str, pose: Pose) -> str:
+    """foxglove.PoseInFrame."""
+    sec, nsec = divmod(int(t_ns), 1_000_000_000)
+    return _POSE_IN_FRAME % (sec, nsec, json_text.string(frame_id), *_translation_quaternion(pose))
 
 
-def scalars_msg(t_ns: int, values: Mapping[str, Any]) -> Message:
-    return {"timestamp": time_msg(t_ns), **{k: _number(v) for k, v in values.items()}}
+def wrench_json(t_ns: int, frame_id: str, wrench: Any) -> str:
+    """hil.Wrench of a 6-vector [f; tau] (the project's order)."""
+    sec, nsec = divmod(int(t_ns), 1_000_000_000)
+    f = _floats(wrench)[:6]
+    json_text.check_finite(f)
+    return _WRENCH % (sec, nsec, json_text.string(frame_id), *f)
 
 
-def joint_state_msg(
+def joint_state_json(
     t_ns: int, names: Sequence[str], position: Any, velocity: Any = (), effort: Any = ()
-) -> Message:
-    return {
-        "timestamp": time_msg(t_ns),
-        "name": list(names),
-        "position": [float(x) for x in position],
-        "velocity": [float(x) for x in velocity],
-        "effort": [float(x) for x in effort],
-    }
+) -> str:
+    """hil.JointState (sensor_msgs/JointState's fields)."""
+    sec, nsec = divmod(int(t_ns), 1_000_000_000)
+    numbers = json_text.numbers
+    return _JOINT_STATE % (
+        sec,
+        nsec,
+        json_text.strings(names),
+        numbers(_floats(position)),
+        numbers(_floats(velocity)),
+        numbers(_floats(effort)),
+    )
+
+
+def _number_json(x: Any) -> str:
+    v = float(x)
+    return repr(v) if math.isfinite(v) else "null"
+
+
+def scalars_json(t_ns: int, values: Mapping[str, Any]) -> str:
+    """hil.Scalars: the timestamp, then the named numbers in the order given (NaN and inf as null)."""
+    sec, nsec = divmod(int(t_ns), 1_000_000_000)
+    string = json_text.string
+    fields = "".join(f",{string(k)}:{_number_json(v)}" for k, v in values.items())
+    return f'{{"timestamp":{{"sec":{sec},"nsec":{nsec}}}{fields}}}'
 
 
 def component_timing_msg(timing: Any) -> Message:
