@@ -139,6 +139,14 @@ def directional_index(J: Vec, R_base_contact: Vec, weights: DirectionalWeights |
     R_t = np.moveaxis(np.broadcast_to(R, batch + (3, 3)).reshape(-1, 3, 3), 0, -1)
     A = contact_gram(J_t, R_t)
     order, selected = _velocity_last(weights)
+    if A.shape[-1] == 1:  # one configuration (the monitor's tick): two LAPACK calls beat the batched loops
+        try:
+            np.linalg.cholesky(A[..., 0])  # positive definite; a singular A takes the batched path below
+        except np.linalg.LinAlgError:
+            pass
+        else:
+            inv_diag = np.diagonal(np.linalg.inv(A[..., 0]))[selected][:, None]
+            return _index_from_gram(A, inv_diag, weights).reshape(batch)
     L, positive = batched_cholesky(A, order)
     inv_diag = inverse_diagonal(L, int(selected.sum()))
     if not np.all(positive):  # singular matrices: the eigendecomposition gives inf where it must

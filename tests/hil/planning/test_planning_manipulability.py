@@ -11,7 +11,7 @@ from hil.planning.manipulability import (
     manipulability,
     trajectory_cost,
 )
-from rig.arm.model import DEFAULT_TOOL
+from rig.arm.model import DEFAULT_TOOL, ArmModel
 
 J_DIAG = np.diag([0.2, 0.3, 0.4, 1.0, 2.0, 3.0])
 # Contact frame rotated +90 deg about base y: contact x = -base z, contact y = base y, contact z = base x.
@@ -100,3 +100,22 @@ def test_bad_weights_raise():
         DirectionalWeights(force_axes=(0, 0, 2, 1, 1, 0))
     with pytest.raises(ValueError, match="length_scale"):
         DirectionalWeights(length_scale=-1.0)
+
+
+def test_one_configuration_equals_the_batched_path():
+    """The single-configuration path (LAPACK) and the batched one (our Cholesky) are two ways to the same
+    eq. (8): equal to rounding on random UR3 postures, and a singular posture is as huge (or inf) in both, the
+    docstring's contract (rounding decides whether the last pivot of a singular J J^T is 0 or ~1e-17)."""
+    model = ArmModel.ur3()
+    rng = np.random.default_rng(11)
+    qs = rng.uniform(-np.pi, np.pi, (40, 6))
+    J = np.stack([model.jacobian(q, "tcp") for q in qs])
+    R = np.stack([model.placement(q, "tcp").rotation for q in qs])
+    batched = directional_index(J, R)  # (40,): the batched path
+    one_by_one = np.array([directional_index(J[i], R[i]) for i in range(len(qs))])
+    # random postures include ill-conditioned ones (cond(J J^T) ~1e5), where rounding differs by ~1e-10
+    np.testing.assert_allclose(one_by_one, batched, rtol=1e-9)
+    singular = J[0].copy()
+    singular[:, 5] = 0.0  # a joint that moves nothing: J J^T is singular
+    assert directional_index(singular, R[0]) > 1e12
+    assert directional_index(singular[None], R[0][None])[0] > 1e12
