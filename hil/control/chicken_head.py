@@ -27,7 +27,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from numpy.typing import NDArray
 
-from hil.control.arm_controller import ArmController, ArmControlParams, ArmInputs
+from hil.control.arm_controller import ArmController, ArmControlParams, ArmInputs, tool_weight_reading
 from hil.control.fdc import FdcParams
 from hil.estimation.kalman import BaseMotionFilter, BaseMotionFilterParams
 from rig.arm.interface import ServoJParams
@@ -185,10 +185,8 @@ def _gripper_weight_reading(model: ArmModel, params: ArmControlParams) -> Callab
     """The F/T reading of the gripper's weight alone (free space), as a function of the tcp's rotation."""
     tool = model.tool
     R_tcp_ft = (tool.tcp.inverse() @ tool.ft_sensor).rotation
-    com = np.array(params.ft_load_com)
 
     def reading(R_tcp: Vec) -> Vec:
-        f = params.ft_load_mass * ((R_tcp @ R_tcp_ft).T @ np.array([0.0, 0.0, -params.gravity]))
-        return np.concatenate([f, np.cross(com, f)])
+        return tool_weight_reading(params, R_tcp @ R_tcp_ft)
 
     return reading

@@ -9,7 +9,13 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from hil.control.arm_controller import ArmCommand, ArmController, ArmControlParams, ArmInputs
+from hil.control.arm_controller import (
+    ArmCommand,
+    ArmController,
+    ArmControlParams,
+    ArmInputs,
+    tool_weight_reading,
+)
 from hil.frames import Pose
 from rig.arm.model import ArmModel
 
@@ -20,12 +26,6 @@ Q0 = np.array([0.0, -1.2, 1.5, -1.9, -1.5708, 0.0])  # tcp pointing down, 0.4 m 
 @pytest.fixture(scope="module")
 def model() -> ArmModel:
     return ArmModel.ur3()
-
-
-def _load_reading(params: ArmControlParams, R_world_sensor: np.ndarray) -> np.ndarray:
-    """What the sensor reads of the gripper hanging on it: its weight m g at its com (sensor frame)."""
-    f = params.ft_load_mass * (R_world_sensor.T @ np.array([0.0, 0.0, -params.gravity]))
-    return np.concatenate([f, np.cross(np.array(params.ft_load_com), f)])
 
 
 def _run(
@@ -56,7 +56,7 @@ def _run(
         world = base_pose @ tcp
         world_tcp[k], world_rot[k] = world.position, world.rotation
         R_ws = world.rotation @ ft_in_tcp.rotation
-        wrench = _load_reading(params, R_ws) + rng.normal(scale=[0.05] * 3 + [0.002] * 3)
+        wrench = tool_weight_reading(params, R_ws) + rng.normal(scale=[0.05] * 3 + [0.002] * 3)
         if contact is not None:
             wrench[2] += contact(world_tcp[k])  # along the sensor z = tcp z (coaxial tool)
         measured_base = base if feed_base_motion else np.zeros(6)
@@ -202,7 +202,7 @@ def test_target_does_not_run_away_from_a_blocked_arm(model):
     ctrl = ArmController(model, ArmControlParams.for_task("hold"))
     tcp0 = model.placement(Q0, "tcp")
     ctrl.reset(Q0, Pose(tcp0.position + np.array([0.2, 0.0, 0.0]), tcp0.rotation))
-    load = _load_reading(ctrl.params, model.placement(Q0, "ft_sensor").rotation)
+    load = tool_weight_reading(ctrl.params, model.placement(Q0, "ft_sensor").rotation)
     for k in range(250):
         cmd = ctrl.step(ArmInputs(k * DT, Q0.copy(), np.zeros(6), load, np.zeros(6)))
     lead = np.linalg.norm(ctrl.target.position - tcp0.position)
@@ -215,7 +215,7 @@ def test_nan_or_inf_reading_holds_the_last_safe_command(model):
     ctrl.reset(Q0, model.placement(Q0, "tcp"))
     params = ctrl.params
     R_ws = model.placement(Q0, "ft_sensor").rotation
-    good = _load_reading(params, R_ws)
+    good = tool_weight_reading(params, R_ws)
     first = ctrl.step(ArmInputs(0.0, Q0.copy(), np.zeros(6), good, np.array([0.0, 0.005, 0, 0, 0, 0])))
     assert first.fault is None
     assert not np.allclose(first.q, Q0)  # the base moved 5 mm: the controller commanded a correction

@@ -10,7 +10,7 @@ the admittance's displacement tracked by the reset PI on the force axes).
 import numpy as np
 import pytest
 
-from hil.control.arm_controller import ArmController, ArmControlParams, ArmInputs
+from hil.control.arm_controller import ArmController, ArmControlParams, ArmInputs, tool_weight_reading
 from hil.control.reset import follow_reference_motion, stabilised_reference_values
 from hil.frames import Pose
 from rig.arm.model import ArmModel
@@ -31,11 +31,6 @@ RUNNER = {
 @pytest.fixture(scope="module")
 def model() -> ArmModel:
     return ArmModel.ur3()
-
-
-def _gripper_weight(params: ArmControlParams, R_world_sensor: np.ndarray) -> np.ndarray:
-    f = params.ft_load_mass * (R_world_sensor.T @ np.array([0.0, 0.0, -params.gravity]))
-    return np.concatenate([f, np.cross(np.array(params.ft_load_com), f)])
 
 
 def _settle(
@@ -61,7 +56,7 @@ def _settle(
         world = tcp.position + d
         push = 0.0 if rest is None else K_GRASP * (world - rest) @ z  # the valve pushes back along -z
         R_ws = tcp.rotation @ (model.tool.tcp.inverse() @ model.tool.ft_sensor).rotation
-        wrench = _gripper_weight(params, R_ws)
+        wrench = tool_weight_reading(params, R_ws)
         wrench[2] -= push  # the sensor's z is the tcp's (coaxial tool)
         cmd = ctrl.step(ArmInputs(k * DT, q.copy(), np.zeros(6), wrench, np.concatenate([d, np.zeros(3)])))
         assert cmd.fault is None
@@ -123,7 +118,7 @@ def test_tracked_force_axes_follow_the_base_as_the_velocity_axes_do(model):
             T = np.array([3.0, 2.25, 4.5])
             d = 0.02 * (np.sin(2 * np.pi * t / T + np.array([np.pi / 2, 0.0, np.pi])) - [1.0, 0.0, 0.0])
             R_ws = model.placement(q, "ft_sensor").rotation
-            wrench = _gripper_weight(params, R_ws)
+            wrench = tool_weight_reading(params, R_ws)
             cmd = ctrl.step(ArmInputs(t, q.copy(), np.zeros(6), wrench, np.concatenate([d, np.zeros(3)])))
             out.append(cmd.q)
             q = cmd.q.copy()
@@ -151,7 +146,7 @@ def test_target_follows_the_reference_trajectory(model):
         )
         ctrl = ArmController(model, params)
         ctrl.reset(Q0, tcp0)
-        load = _gripper_weight(params, model.placement(Q0, "ft_sensor").rotation)
+        load = tool_weight_reading(params, model.placement(Q0, "ft_sensor").rotation)
         target0 = ctrl.target
         ctrl.step(ArmInputs(0.0, Q0.copy(), np.zeros(6), load, base, ref1))
         base_pose = Pose.from_rpy(base[:3], base[3:])
