@@ -1,4 +1,4 @@
-"""3-vectors and 3x3 matrices as tuples of Python floats, for the world's 1 kHz sub-step.
+"""3-vectors and 3x3 matrices as tuples of Python floats, for the per-tick paths (33 Hz to 1 kHz).
 
 A numpy operation on a 3-vector costs ~1-4 us of call overhead (on the shared development machine), the
 same arithmetic on Python floats ~0.05-0.5 us; the world's sub-step does some hundred of them. Vectors are
@@ -111,6 +111,23 @@ def sub(a: Sequence[float], b: Sequence[float]) -> V3:
 def scale(s: float, a: Sequence[float]) -> V3:
     """s a."""
     return (s * a[0], s * a[1], s * a[2])
+
+
+def rpy_rows(roll: float, pitch: float, yaw: float) -> M3:
+    """R = Rz(yaw) Ry(pitch) Rx(roll) (fixed axes, the convention of hil.frames.Pose.from_rpy), row-major."""
+    cr, cp, cy = math.cos(roll), math.cos(pitch), math.cos(yaw)
+    sr, sp, sy = math.sin(roll), math.sin(pitch), math.sin(yaw)
+    return (
+        cy * cp,
+        cy * sp * sr - sy * cr,
+        cy * sp * cr + sy * sr,
+        sy * cp,
+        sy * sp * sr + cy * cr,
+        sy * sp * cr - cy * sr,
+        -sp,
+        cp * sr,
+        cp * cr,
+    )
 
 
 def log3(R: Sequence[float]) -> V3:

@@ -3,8 +3,8 @@
 numpy's fixed cost per call (1-5 µs on the shared machine) is far more than the arithmetic of a 3x3 product
 (27 multiplications), so the tick's small rigid-body algebra runs on nested lists of floats. Matrices are
 row lists [[r00, r01, r02], [r10, ...], ...]; the results equal numpy's to rounding (tested).
-`rig.vec3` is the same algebra on flat tuples for the world's 1 kHz sub-step; the SO(3) exp map is
-implemented there once. `log_so3` is not `rig.vec3.log3`: log3 matches hil.frames.rotation_vector (acos of
+`rig.vec3` is the same algebra on flat tuples for the rig's per-tick paths; the SO(3) exp map and the rpy
+rotation are implemented there once and adapted here. `log_so3` is not `rig.vec3.log3`: log3 matches hil.frames.rotation_vector (acos of
 the trace, which loses digits near a half turn), log_so3 takes atan2 and pin.log3 beyond pi/2 (tested to
 1e-14 against scipy up to pi - 1e-6).
 """
@@ -70,15 +70,10 @@ def rotate_t(R: Mat3, x: Vec3) -> Vec3:
 
 
 def rpy_rows(roll: float, pitch: float, yaw: float) -> Mat3:
-    """R = Rz(yaw) Ry(pitch) Rx(roll) (fixed axes, as Pose.from_rpy)."""
-    cr, sr = math.cos(roll), math.sin(roll)
-    cp, sp = math.cos(pitch), math.sin(pitch)
-    cy, sy = math.cos(yaw), math.sin(yaw)
-    return [
-        [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-        [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-        [-sp, cp * sr, cp * cr],
-    ]
+    """R = Rz(yaw) Ry(pitch) Rx(roll) (fixed axes, as Pose.from_rpy): `rig.vec3.rpy_rows`, its one
+    implementation, as rows."""
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = vec3.rpy_rows(roll, pitch, yaw)
+    return [[r00, r01, r02], [r10, r11, r12], [r20, r21, r22]]
 
 
 def exp_so3(w: Vec3) -> Mat3:

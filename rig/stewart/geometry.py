@@ -40,21 +40,8 @@ def rpy_to_matrix(rpy: Vec) -> Vec:
     return np.array(rpy_to_rows(roll, pitch, yaw)).reshape(3, 3)
 
 
-def rpy_to_rows(roll: float, pitch: float, yaw: float) -> vec3.M3:
-    """:func:`rpy_to_matrix` on floats: R as a row-major 9-tuple (rig.vec3)."""
-    cr, cp, cy = math.cos(roll), math.cos(pitch), math.cos(yaw)
-    sr, sp, sy = math.sin(roll), math.sin(pitch), math.sin(yaw)
-    return (
-        cy * cp,
-        cy * sp * sr - sy * cr,
-        cy * sp * cr + sy * sr,
-        sy * cp,
-        sy * sp * sr + cy * cr,
-        sy * sp * cr - cy * sr,
-        -sp,
-        cp * sr,
-        cp * cr,
-    )
+rpy_to_rows = vec3.rpy_rows
+""":func:`rpy_to_matrix` on floats: R as a row-major 9-tuple (`rig.vec3.rpy_rows`)."""
 
 
 def matrix_to_rpy(R: Vec) -> Vec:
