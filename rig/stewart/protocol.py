@@ -7,6 +7,7 @@ value that spans two messages is taken only when both carry the same counter.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
@@ -179,6 +180,17 @@ class MessageLayout:
         return out
 
 
+def load_dbc(path: Path) -> Any:
+    """The cantools database of a DBC file, parsed once per file version (~22 ms a parse: the driver and the
+    simulated controller of every run each make a codec). Read-only after loading: codecs share it."""
+    return _load_dbc(str(path.resolve()), path.stat().st_mtime_ns)
+
+
+@functools.lru_cache(maxsize=8)
+def _load_dbc(path: str, mtime_ns: int) -> Any:
+    return cantools.database.load_file(path)
+
+
 class StewartCanCodec:
     """Encodes and decodes the DBC's messages, with counter and checksum.
 
@@ -187,7 +199,7 @@ class StewartCanCodec:
     cantools' per-call validation."""
 
     def __init__(self, dbc_path: Path = DBC_PATH) -> None:
-        self.db = cantools.database.load_file(str(dbc_path))
+        self.db = load_dbc(Path(dbc_path))
         self._by_id = {m.frame_id: m for m in self.db.messages}
         self._layouts = {m.name: MessageLayout.of(m) for m in self.db.messages}
         # the messages with a layout by id (the others decode through cantools)

@@ -102,3 +102,20 @@ def test_decode_rejects_a_value_outside_the_dbc_range():
 
     with pytest.raises(MalformedFrame, match="Mode"):
         CODEC.decode(can.Message(arbitration_id=message.frame_id, data=payload, is_extended_id=False))
+
+
+def test_codecs_share_one_parse_of_the_dbc_until_the_file_changes(tmp_path):
+    """The DBC is parsed once per file version: two codecs of one file share the database; a rewritten file
+    (a new modification time) is parsed again."""
+    import os
+    import shutil
+
+    from rig.stewart.protocol import DBC_PATH, StewartCanCodec
+
+    copy = tmp_path / "stewart.dbc"
+    shutil.copy(DBC_PATH, copy)
+    first, second = StewartCanCodec(copy), StewartCanCodec(copy)
+    assert first.db is second.db
+    stat = copy.stat()
+    os.utime(copy, ns=(stat.st_atime_ns, stat.st_mtime_ns + 1_000_000_000))
+    assert StewartCanCodec(copy).db is not first.db
