@@ -149,9 +149,15 @@ def compensate_ft(
         raise ValueError(f"R_sensor_in_world must be 3x3, got shape {R.shape}")
     if not (np.isfinite(g) and g >= 0.0):
         raise ValueError(f"g must be finite and >= 0, got {g}")
-    f_weight = tool_mass * (R.T @ np.array([0.0, 0.0, -g]))
-    weight = np.concatenate([f_weight, skew(com) @ f_weight])  # skew: np.cross costs ~10x more
-    return raw - bias - weight
+    return raw - bias - tool_weight_wrench(tool_mass, com, R, g)
+
+
+def tool_weight_wrench(tool_mass: float, tool_com: Vec, R_sensor_in_world: Vec, g: float = 9.81) -> Vec:
+    """What the F/T sensor reads of the tool's own weight in free space (what `compensate_ft` removes):
+    f_w = m R^T [0, 0, -g] at tool_com, [f; tau] in the sensor frame (arguments as compensate_ft's)."""
+    f_weight = tool_mass * (np.asarray(R_sensor_in_world, dtype=float).T @ np.array([0.0, 0.0, -g]))
+    com = np.asarray(tool_com, dtype=float)
+    return np.concatenate([f_weight, skew(com) @ f_weight])  # skew: np.cross costs ~10x more
 
 
 def wrench_on_environment(f_s: Vec) -> Vec:

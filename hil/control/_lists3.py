@@ -4,9 +4,9 @@ numpy's fixed cost per call (1-5 µs on the shared machine) is far more than the
 (27 multiplications), so the tick's small rigid-body algebra runs on nested lists of floats. Matrices are
 row lists [[r00, r01, r02], [r10, ...], ...]; the results equal numpy's to rounding (tested).
 `rig.vec3` is the same algebra on flat tuples for the rig's per-tick paths; the SO(3) exp map and the rpy
-rotation are implemented there once and adapted here. `log_so3` is not `rig.vec3.log3`: log3 matches hil.frames.rotation_vector (acos of
-the trace, which loses digits near a half turn), log_so3 takes atan2 and pin.log3 beyond pi/2 (tested to
-1e-14 against scipy up to pi - 1e-6).
+rotation are implemented there once and adapted here. `log_so3` is not `rig.vec3.log3`: log3 matches
+hil.frames.rotation_vector (acos of the trace, which loses digits near a half turn), log_so3 takes atan2 and
+pin.log3 beyond pi/2 (tested to 1e-14 against scipy up to pi - 1e-6).
 """
 
 from __future__ import annotations

@@ -428,15 +428,6 @@ class ArmController:
         return cmd
 
 
-def tool_weight_reading(params: ArmControlParams, R_world_sensor: Vec) -> Vec:
-    """What the F/T sensor reads of the load hanging beyond it (``params.ft_load_mass`` at
-    ``params.ft_load_com``, sensor frame) in free space: its weight m g, sensor axes, and the moment about the
-    sensor origin; ``R_world_sensor`` the sensor's rotation in the z-up world. The reading the controller's
-    compensation (``compensate_ft``) removes: for simulations and tests that feed it a free-space sensor."""
-    f = params.ft_load_mass * (np.asarray(R_world_sensor).T @ np.array([0.0, 0.0, -params.gravity]))
-    return np.concatenate([f, np.cross(np.array(params.ft_load_com), f)])
-
-
 def _gravity_wrench_map(mass: float, com: Vec, g: float) -> Vec:
     """The 6x3 map W with compensate_ft(raw, bias, mass, com, R, g) = raw - bias - W (R^T e_z).
 

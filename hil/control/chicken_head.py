@@ -27,9 +27,10 @@ from dataclasses import dataclass, replace
 import numpy as np
 from numpy.typing import NDArray
 
-from hil.control.arm_controller import ArmController, ArmControlParams, ArmInputs, tool_weight_reading
+from hil.control.arm_controller import ArmController, ArmControlParams, ArmInputs
 from hil.control.fdc import FdcParams
 from hil.estimation.kalman import BaseMotionFilter, BaseMotionFilterParams
+from hil.frames import tool_weight_wrench
 from rig.arm.interface import ServoJParams
 from rig.arm.model import STANDARD_GRAVITY, ArmModel
 from rig.arm.sim import UR3_HOME, SimulatedArm
@@ -187,6 +188,6 @@ def _gripper_weight_reading(model: ArmModel, params: ArmControlParams) -> Callab
     R_tcp_ft = (tool.tcp.inverse() @ tool.ft_sensor).rotation
 
     def reading(R_tcp: Vec) -> Vec:
-        return tool_weight_reading(params, R_tcp @ R_tcp_ft)
+        return tool_weight_wrench(params.ft_load_mass, params.ft_load_com, R_tcp @ R_tcp_ft, params.gravity)
 
     return reading

@@ -14,9 +14,8 @@ from hil.control.arm_controller import (
     ArmController,
     ArmControlParams,
     ArmInputs,
-    tool_weight_reading,
 )
-from hil.frames import Pose
+from hil.frames import Pose, tool_weight_wrench
 from rig.arm.model import ArmModel
 
 DT = 1.0 / 125.0
@@ -56,7 +55,7 @@ def _run(
         world = base_pose @ tcp
         world_tcp[k], world_rot[k] = world.position, world.rotation
         R_ws = world.rotation @ ft_in_tcp.rotation
-        wrench = tool_weight_reading(params, R_ws) + rng.normal(scale=[0.05] * 3 + [0.002] * 3)
+        wrench = _weight(params, R_ws) + rng.normal(scale=[0.05] * 3 + [0.002] * 3)
         if contact is not None:
             wrench[2] += contact(world_tcp[k])  # along the sensor z = tcp z (coaxial tool)
         measured_base = base if feed_base_motion else np.zeros(6)
@@ -202,7 +201,7 @@ def test_target_does_not_run_away_from_a_blocked_arm(model):
     ctrl = ArmController(model, ArmControlParams.for_task("hold"))
     tcp0 = model.placement(Q0, "tcp")
     ctrl.reset(Q0, Pose(tcp0.position + np.array([0.2, 0.0, 0.0]), tcp0.rotation))
-    load = tool_weight_reading(ctrl.params, model.placement(Q0, "ft_sensor").rotation)
+    load = _weight(ctrl.params, model.placement(Q0, "ft_sensor").rotation)
     for k in range(250):
         cmd = ctrl.step(ArmInputs(k * DT, Q0.copy(), np.zeros(6), load, np.zeros(6)))
     lead = np.linalg.norm(ctrl.target.position - tcp0.position)
@@ -215,7 +214,7 @@ def test_nan_or_inf_reading_holds_the_last_safe_command(model):
     ctrl.reset(Q0, model.placement(Q0, "tcp"))
     params = ctrl.params
     R_ws = model.placement(Q0, "ft_sensor").rotation
-    good = tool_weight_reading(params, R_ws)
+    good = _weight(params, R_ws)
     first = ctrl.step(ArmInputs(0.0, Q0.copy(), np.zeros(6), good, np.array([0.0, 0.005, 0, 0, 0, 0])))
     assert first.fault is None
     assert not np.allclose(first.q, Q0)  # the base moved 5 mm: the controller commanded a correction
@@ -279,3 +278,8 @@ def test_task_axes_presets():
     assert hold.force_axes == (0,) * 6 and hold.velocity_axes == (1,) * 6 and hold.pi_kp_position == 10.0
     with pytest.raises(ValueError, match="task"):
         ArmControlParams.for_task("juggle")
+
+
+def _weight(params: ArmControlParams, R_world_sensor: np.ndarray) -> np.ndarray:
+    """The F/T reading of the gripper alone (hil.frames.tool_weight_wrench with the controller's load)."""
+    return tool_weight_wrench(params.ft_load_mass, params.ft_load_com, R_world_sensor, params.gravity)

@@ -10,9 +10,9 @@ the admittance's displacement tracked by the reset PI on the force axes).
 import numpy as np
 import pytest
 
-from hil.control.arm_controller import ArmController, ArmControlParams, ArmInputs, tool_weight_reading
+from hil.control.arm_controller import ArmController, ArmControlParams, ArmInputs
 from hil.control.reset import follow_reference_motion, stabilised_reference_values
-from hil.frames import Pose
+from hil.frames import Pose, tool_weight_wrench
 from rig.arm.model import ArmModel
 from rig.objects import GraspCoupling
 
@@ -56,7 +56,7 @@ def _settle(
         world = tcp.position + d
         push = 0.0 if rest is None else K_GRASP * (world - rest) @ z  # the valve pushes back along -z
         R_ws = tcp.rotation @ (model.tool.tcp.inverse() @ model.tool.ft_sensor).rotation
-        wrench = tool_weight_reading(params, R_ws)
+        wrench = _weight(params, R_ws)
         wrench[2] -= push  # the sensor's z is the tcp's (coaxial tool)
         cmd = ctrl.step(ArmInputs(k * DT, q.copy(), np.zeros(6), wrench, np.concatenate([d, np.zeros(3)])))
         assert cmd.fault is None
@@ -118,7 +118,7 @@ def test_tracked_force_axes_follow_the_base_as_the_velocity_axes_do(model):
             T = np.array([3.0, 2.25, 4.5])
             d = 0.02 * (np.sin(2 * np.pi * t / T + np.array([np.pi / 2, 0.0, np.pi])) - [1.0, 0.0, 0.0])
             R_ws = model.placement(q, "ft_sensor").rotation
-            wrench = tool_weight_reading(params, R_ws)
+            wrench = _weight(params, R_ws)
             cmd = ctrl.step(ArmInputs(t, q.copy(), np.zeros(6), wrench, np.concatenate([d, np.zeros(3)])))
             out.append(cmd.q)
             q = cmd.q.copy()
@@ -146,7 +146,7 @@ def test_target_follows_the_reference_trajectory(model):
         )
         ctrl = ArmController(model, params)
         ctrl.reset(Q0, tcp0)
-        load = tool_weight_reading(params, model.placement(Q0, "ft_sensor").rotation)
+        load = _weight(params, model.placement(Q0, "ft_sensor").rotation)
         target0 = ctrl.target
         ctrl.step(ArmInputs(0.0, Q0.copy(), np.zeros(6), load, base, ref1))
         base_pose = Pose.from_rpy(base[:3], base[3:])
@@ -174,3 +174,8 @@ def _rot(axis: np.ndarray, angle: float) -> np.ndarray:
     k = axis / np.linalg.norm(axis)
     K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
     return np.eye(3) + np.sin(angle) * K + (1.0 - np.cos(angle)) * (K @ K)
+
+
+def _weight(params: ArmControlParams, R_world_sensor: np.ndarray) -> np.ndarray:
+    """The F/T reading of the gripper alone (hil.frames.tool_weight_wrench with the controller's load)."""
+    return tool_weight_wrench(params.ft_load_mass, params.ft_load_com, R_world_sensor, params.gravity)
