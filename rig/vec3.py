@@ -1,9 +1,16 @@
 """3-vectors and 3x3 matrices as tuples of Python floats, for the per-tick paths (33 Hz to 1 kHz).
 
 A numpy operation on a 3-vector costs ~1-4 us of call overhead (on the shared development machine), the
-same arithmetic on Python floats ~0.05-0.5 us; the world's sub-step does some hundred of them. Vectors are
-3-tuples, matrices 9-tuples in row-major order (R[3 i + j] = R_ij). numpy arrays are made at the boundary
-(Pinocchio's calls, the public Pose-based API), never inside.
+same arithmetic on Python floats ~0.05-0.5 us; the world's sub-step does some hundred of them, the 125 Hz
+arm controller's tick some tens. The one module of this algebra, for rig (the world, the Stewart platform,
+the camera) and hil (hil.control's tick, hil.system's components). Vectors are 3-tuples, matrices 9-tuples
+in row-major order (R[3 i + j] = R_ij); any sequence of floats in that layout is accepted. numpy arrays are
+made at the boundary (`mat`, `vec`, `pose`: Pinocchio's calls, the public Pose-based API), never inside.
+
+Two SO(3) log maps: `rotation_vector` is the accurate one (atan2 of the antisymmetric and the trace
+parts; beyond a quarter turn the axis from the symmetric part), for new code; `log3` is the acos form the
+compiled core mirrors operation for operation (rig/native/world_core.c `so3_log`), kept for the paths whose
+Python and C forms are compared to the bit (the grasp spring of rig.objects, the platform's set-point ramp).
 """
 
 from __future__ import annotations
@@ -13,7 +20,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from hil.frames import Pose, rotation_vector
+from hil.frames import Pose
 
 V3 = tuple[float, float, float]
 M3 = tuple[float, float, float, float, float, float, float, float, float]
@@ -68,6 +75,23 @@ def mm(A: Sequence[float], B: Sequence[float]) -> M3:
         a6 * b0 + a7 * b3 + a8 * b6,
         a6 * b1 + a7 * b4 + a8 * b7,
         a6 * b2 + a7 * b5 + a8 * b8,
+    )
+
+
+def mtm(A: Sequence[float], B: Sequence[float]) -> M3:
+    """A^T @ B."""
+    a0, a1, a2, a3, a4, a5, a6, a7, a8 = A
+    b0, b1, b2, b3, b4, b5, b6, b7, b8 = B
+    return (
+        a0 * b0 + a3 * b3 + a6 * b6,
+        a0 * b1 + a3 * b4 + a6 * b7,
+        a0 * b2 + a3 * b5 + a6 * b8,
+        a1 * b0 + a4 * b3 + a7 * b6,
+        a1 * b1 + a4 * b4 + a7 * b7,
+        a1 * b2 + a4 * b5 + a7 * b8,
+        a2 * b0 + a5 * b3 + a8 * b6,
+        a2 * b1 + a5 * b4 + a8 * b7,
+        a2 * b2 + a5 * b5 + a8 * b8,
     )
 
 
@@ -130,22 +154,57 @@ def rpy_rows(roll: float, pitch: float, yaw: float) -> M3:
     )
 
 
+def rotation_vector(R: Sequence[float]) -> V3:
+    """The rotation vector of R (the SO(3) log map, as pin.log3), accurate to rounding at every angle.
+
+    With v = vee(R - R^T) = 2 sin(t) n and c = (tr R - 1) / 2 = cos(t), the angle is t = atan2(|v| / 2, c):
+    both arguments carry absolute errors of rounding only, so t does too (acos(c) loses digits near 0 and
+    pi, ~eps / sin(t)). Up to a quarter turn (c >= 0) w = t / (2 sin t) v. Beyond it v shrinks towards the
+    half turn, so the axis is taken from the symmetric part, (R + R^T) / 2 = c I + (1 - c) n n^T with
+    1 - c >= 1: n_k from the largest diagonal element, the others from row k, the sign from v_k.
+    """
+    a, b, c, d, e, f, g, h, i = R
+    vx, vy, vz = h - f, c - g, d - b  # 2 sin(t) times the axis
+    cos_t = 0.5 * (a + e + i - 1.0)
+    two_sin_t = math.sqrt(vx * vx + vy * vy + vz * vz)
+    t = math.atan2(0.5 * two_sin_t, cos_t)
+    if cos_t >= 0.0:
+        # t / (2 sin t), its series 1/2 + t^2/12 below 1e-4 (next term 7 t^4 / 720 < 1e-18)
+        k = 0.5 + t * t / 12.0 if t < 1e-4 else t / two_sin_t
+        return (k * vx, k * vy, k * vz)
+    one_minus_cos = 1.0 - cos_t
+    k = 0 if a >= e and a >= i else (1 if e >= i else 2)  # n_k^2 = (R_kk - c) / (1 - c) >= 1/3: the largest
+    n_k = math.copysign(math.sqrt((R[4 * k] - cos_t) / one_minus_cos), (vx, vy, vz)[k])
+    s = t / (2.0 * one_minus_cos * n_k)  # t n_j from (R_kj + R_jk) / 2 = (1 - c) n_k n_j
+    w = [s * (R[3 * k + j] + R[3 * j + k]) for j in range(3)]
+    w[k] = t * n_k
+    return (w[0], w[1], w[2])
+
+
 def log3(R: Sequence[float]) -> V3:
-    """The rotation vector of R (the SO(3) log map), the closed form of hil.frames.rotation_vector."""
+    """The rotation vector of R by acos of the trace: the form rig/native/world_core.c's `so3_log` mirrors
+    operation for operation, for the paths whose Python and compiled forms agree to the bit (rig.objects'
+    grasp spring, the platform's set-point ramp). Its angle loses digits near 0 and near a half turn
+    (~eps / sin(angle)); elsewhere use `rotation_vector`."""
     cos_angle = min(1.0, max(-1.0, (R[0] + R[4] + R[8] - 1.0) / 2.0))
     angle = math.acos(cos_angle)
     axis_sin = (0.5 * (R[7] - R[5]), 0.5 * (R[2] - R[6]), 0.5 * (R[3] - R[1]))  # axis * sin(angle)
     if angle < 1e-6:
         return axis_sin  # sin(angle) = angle to first order
-    if angle > math.pi - 1e-6:  # near a half turn: hil.frames.rotation_vector's branch on R + I
-        return vec(rotation_vector(np.array(R).reshape(3, 3)))
+    if angle > math.pi - 1e-6:  # near a half turn the antisymmetric part vanishes: the axis from (R + I) / 2
+        B = [(R[j] + (1.0 if j % 4 == 0 else 0.0)) / 2.0 for j in range(9)]  # as the core: (R + I) / 2
+        k = 0
+        for j in (1, 2):  # the first largest diagonal element
+            if B[4 * j] > B[4 * k]:
+                k = j
+        root = math.sqrt(B[4 * k])
+        return (B[k] / root * angle, B[3 + k] / root * angle, B[6 + k] / root * angle)
     s = angle / math.sin(angle)
     return (axis_sin[0] * s, axis_sin[1] * s, axis_sin[2] * s)
 
 
 def exp3(w: Sequence[float]) -> M3:
-    """The rotation exp([w]x) (Rodrigues' formula), as Pinocchio's exp3 (also the control tick's, through
-    hil.control._lists3.exp_so3)."""
+    """The rotation exp([w]x) (Rodrigues' formula), as Pinocchio's exp3."""
     x, y, z = w
     t2 = x * x + y * y + z * z
     if t2 < 1e-12:  # second-order Taylor series: the exact formula loses precision near 0

@@ -47,7 +47,6 @@ from dataclasses import dataclass, field, fields
 import numpy as np
 from numpy.typing import NDArray
 
-from hil.control import _lists3 as m3
 from hil.control.admittance import Admittance
 from hil.control.fdc import FdcParams, ForwardDynamicsController
 from hil.control.reset import (
@@ -59,6 +58,7 @@ from hil.control.reset import (
     stabilised_reference_values,
 )
 from hil.frames import Pose, compensate_ft, wrench_on_environment, wrench_transform
+from rig import vec3
 from rig.arm.model import GRIPPER_BODY_HEIGHT, GRIPPER_MASS, ArmModel
 
 Vec = NDArray[np.float64]
@@ -296,7 +296,7 @@ class ArmController:
         self._led_p, self._led_R = self._reference_p, self._reference_R
         self._reference_t: float | None = None
         self.target = self.model.placement(q, "tcp")
-        self._target_p, self._target_R = self.target.position.tolist(), self.target.rotation.tolist()
+        self._target_p, self._target_R = vec3.vec(self.target.position), vec3.mat(self.target.rotation)
         self.reset_pi.clear()
         self.admittance.clear()
         self.fdc.reset(q)
@@ -306,9 +306,9 @@ class ArmController:
 
     def _set_reference(self, reference: Pose) -> None:
         self.reference = reference
-        self._reference_p, self._reference_R = reference.position.tolist(), reference.rotation.tolist()
+        self._reference_p, self._reference_R = vec3.vec(reference.position), vec3.mat(reference.rotation)
 
-    def _led_reference(self, p_now: m3.Vec3, R_now: m3.Mat3, t: float) -> tuple[m3.Vec3, m3.Mat3]:
+    def _led_reference(self, p_now: vec3.V3, R_now: vec3.M3, t: float) -> tuple[vec3.V3, vec3.M3]:
         """The new reference extrapolated ``reference_lead_s`` ahead along its motion since the previous
         one (a first-order hold: p + s (p - p_prev), exp(s log(R R_prev^T)) R, s = lead / interval)."""
         lead, t_prev = self.params.reference_lead_s, self._reference_t
@@ -317,8 +317,8 @@ class ArmController:
         s = lead / (t - t_prev)
         p0 = self._reference_p
         p = [p_now[i] + s * (p_now[i] - p0[i]) for i in range(3)]
-        w = m3.log_so3(m3.mul_t(R_now, self._reference_R))
-        return p, m3.mul(m3.exp_so3([s * w[0], s * w[1], s * w[2]]), R_now)
+        w = vec3.rotation_vector(vec3.mmt(R_now, self._reference_R))
+        return p, vec3.mm(vec3.exp3((s * w[0], s * w[1], s * w[2])), R_now)
 
     def _hold(self, fault: str) -> ArmCommand:
         self.fault_count += 1
@@ -351,9 +351,9 @@ class ArmController:
         else:
             placement = self.model.placement(q, "tcp")
             p_tcp_arr, R_tcp_arr = placement.position, placement.rotation
-        p_tcp, R_tcp = p_tcp_arr.tolist(), R_tcp_arr.tolist()
+        p_tcp, R_tcp = p_tcp_arr.tolist(), vec3.mat(R_tcp_arr)
         d = base_values[:3]
-        R_nb = m3.rpy_rows(*base_values[3:])  # current arm_base axes in the nominal arm_base
+        R_nb = vec3.rpy_rows(*base_values[3:])  # current arm_base axes in the nominal arm_base
         if self.params.embed_base_motion_in_target:
             # the target keeps its pose relative to the world-fixed reference as the base moves under it
             if self._base_prev is not None:
@@ -366,7 +366,7 @@ class ArmController:
             if self.params.embed_reference_motion_in_target:
                 # the target keeps its offset from the stabilised (led) reference as the reference moves
                 # (Fig. 4)
-                led_p, led_R = self._led_reference(ref.position.tolist(), ref.rotation.tolist(), inputs.t)
+                led_p, led_R = self._led_reference(vec3.vec(ref.position), vec3.mat(ref.rotation), inputs.t)
                 self._target_p, self._target_R = follow_reference_motion_values(
                     self._target_p, self._target_R, self._led_p, self._led_R, led_p, led_R, d, R_nb,
                 )  # fmt: skip
@@ -376,16 +376,16 @@ class ArmController:
 
         # F/T -> f_m in the task frame (§2.1; the composed map of __init__), with the world's up axis in the
         # tcp axes, u = R_tcp^T R_nb^T z_nominal
-        up = R_nb[2] if self._world_z_in_nominal is None else m3.rotate_t(R_nb, self._world_z_in_nominal)
+        up = R_nb[6:9] if self._world_z_in_nominal is None else vec3.mtv(R_nb, self._world_z_in_nominal)
         ft_in = self._ft_in
         ft_in[:6] = wrench
-        ft_in[6:9] = m3.rotate_t(R_tcp, up)
+        ft_in[6:9] = vec3.mtv(R_tcp, up)
         f_m = np.dot(self._ft_map, ft_in)  # np.dot: less fixed cost per call than the @ ufunc
 
         # the pose error to the base-stabilised reference (the FDC's e, arm_base axes), in task (tcp) axes
         p_des, R_des = stabilised_reference_values(self._reference_p, self._reference_R, d, R_nb)
-        e_lin = m3.rotate_t(R_tcp, [p_des[0] - p_tcp[0], p_des[1] - p_tcp[1], p_des[2] - p_tcp[2]])
-        e_ang = m3.rotate_t(R_tcp, m3.log_so3(m3.mul_t(R_des, R_tcp)))
+        e_lin = vec3.mtv(R_tcp, (p_des[0] - p_tcp[0], p_des[1] - p_tcp[1], p_des[2] - p_tcp[2]))
+        e_ang = vec3.mtv(R_tcp, vec3.rotation_vector(vec3.mmt(R_des, R_tcp)))
         error = e_lin + e_ang
 
         # eq. (4) on the force axes, eq. (2)-(3) on the velocity axes: the task twist (Python floats)
@@ -405,7 +405,7 @@ class ArmController:
 
         # integrate the target tcp pose with the twist in arm_base axes, R_tcp (v; w) dt
         dt = self.dt
-        v, w = m3.rotate(R_tcp, twist[0:3]), m3.rotate(R_tcp, twist[3:6])
+        v, w = vec3.mv(R_tcp, twist[0:3]), vec3.mv(R_tcp, twist[3:6])
         p_t = self._target_p
         moved = [p_t[0] + dt * v[0], p_t[1] + dt * v[1], p_t[2] + dt * v[2]]
         # target anti-windup: an arm that is blocked or speed-limited must not leave the target running away
@@ -415,8 +415,8 @@ class ArmController:
             scale = self.params.max_target_lead / lead_norm
             moved = [p_tcp[0] + scale * lead[0], p_tcp[1] + scale * lead[1], p_tcp[2] + scale * lead[2]]
         self._target_p = moved
-        self._target_R = m3.mul(m3.exp_so3([dt * w[0], dt * w[1], dt * w[2]]), self._target_R)
-        self.target = target = Pose(np.array(moved), np.array(self._target_R))
+        self._target_R = vec3.mm(vec3.exp3((dt * w[0], dt * w[1], dt * w[2])), self._target_R)
+        self.target = target = vec3.pose(moved, self._target_R)
 
         q_cmd, qd_cmd = self.fdc.step_unchecked(q, target.position, target.rotation, dt)
         if not math.isfinite(math.fsum(q_cmd.tolist() + qd_cmd.tolist())):

@@ -35,13 +35,14 @@ time k_p / k_i.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from hil.control import _lists3 as m3
 from hil.control._validate import per_axis, positive_scalar
 from hil.frames import Pose
+from rig import vec3
 
 Vec = NDArray[np.float64]
 
@@ -205,7 +206,7 @@ class ResetPI:
 def rpy_matrix(rpy: Vec | list[float]) -> Vec:
     """R = Rz(yaw) Ry(pitch) Rx(roll) (fixed axes, as Pose.from_rpy), without scipy's per-call overhead."""
     roll, pitch, yaw = rpy.tolist() if isinstance(rpy, np.ndarray) else rpy
-    return np.array(m3.rpy_rows(roll, pitch, yaw))
+    return np.array(vec3.rpy_rows(roll, pitch, yaw)).reshape(3, 3)
 
 
 def base_stabilised_reference(reference: Pose, base_motion: Pose) -> Pose:
@@ -217,22 +218,23 @@ def base_stabilised_reference(reference: Pose, base_motion: Pose) -> Pose:
     Pose(d, rpy_matrix(rpy))). A point fixed in the world is fixed in N, so in B it must be at
     T_BN T_NC = T_NB^-1 T_NC; for small rotations its position is p_ref - d, i.e. the error fed to the
     reset PI is e = p_ref - p_v - p_meas: the base moving up by p_v must make the arm move down by p_v in
-    its own frame. (`stabilised_reference_values` is the same on lists, for the tick.)
+    its own frame. (`stabilised_reference_values` is the same on floats, for the tick.)
     """
     p, R = stabilised_reference_values(
-        reference.position.tolist(),
-        reference.rotation.tolist(),
-        base_motion.position.tolist(),
-        base_motion.rotation.tolist(),
+        vec3.vec(reference.position),
+        vec3.mat(reference.rotation),
+        vec3.vec(base_motion.position),
+        vec3.mat(base_motion.rotation),
     )
-    return Pose(np.array(p), np.array(R))
+    return vec3.pose(p, R)
 
 
 def stabilised_reference_values(
-    p_ref: m3.Vec3, R_ref: m3.Mat3, d: m3.Vec3, R_nb: m3.Mat3
-) -> tuple[m3.Vec3, m3.Mat3]:
-    """`base_stabilised_reference` on lists: T_NB^-1 T_NC = (R_nb^T (p_ref - d), R_nb^T R_ref)."""
-    return m3.rotate_t(R_nb, [p_ref[0] - d[0], p_ref[1] - d[1], p_ref[2] - d[2]]), m3.tmul(R_nb, R_ref)
+    p_ref: Sequence[float], R_ref: Sequence[float], d: Sequence[float], R_nb: Sequence[float]
+) -> tuple[vec3.V3, vec3.M3]:
+    """`base_stabilised_reference` on floats (rig.vec3's layout: rotations row-major 9-tuples):
+    T_NB^-1 T_NC = (R_nb^T (p_ref - d), R_nb^T R_ref)."""
+    return vec3.mtv(R_nb, (p_ref[0] - d[0], p_ref[1] - d[1], p_ref[2] - d[2])), vec3.mtm(R_nb, R_ref)
 
 
 def follow_base_motion(pose: Pose, base_before: Pose, base_now: Pose) -> Pose:
@@ -241,17 +243,17 @@ def follow_base_motion(pose: Pose, base_before: Pose, base_now: Pose) -> Pose:
     in N: T_B'N T_NB pose. Applied to the target the FDC tracks, this embeds p_v in the tracked trajectory
     itself (the position-level chicken-head stabilisation, docs/control.md): the same change of frame as
     `base_stabilised_reference`, applied to the target's increment instead of the error.
-    (`follow_base_motion_values` is the same on lists, for the tick.)
+    (`follow_base_motion_values` is the same on floats, for the tick.)
     """
     p, R = follow_base_motion_values(
-        pose.position.tolist(),
-        pose.rotation.tolist(),
-        base_before.position.tolist(),
-        base_before.rotation.tolist(),
-        base_now.position.tolist(),
-        base_now.rotation.tolist(),
+        vec3.vec(pose.position),
+        vec3.mat(pose.rotation),
+        vec3.vec(base_before.position),
+        vec3.mat(base_before.rotation),
+        vec3.vec(base_now.position),
+        vec3.mat(base_now.rotation),
     )
-    return Pose(np.array(p), np.array(R))
+    return vec3.pose(p, R)
 
 
 def follow_reference_motion(
@@ -263,47 +265,52 @@ def follow_reference_motion(
     Applied to the target the FDC tracks, this embeds the reference *trajectory* of Fig. 4 (the valve's
     turn, the pendulum's push) in the tracked trajectory itself, as `follow_base_motion` embeds p_v: the
     PI and the admittance then correct what remains instead of producing the reference's motion from an
-    error (docs/control.md). (`follow_reference_motion_values` is the same on lists, for the tick.)
+    error (docs/control.md). (`follow_reference_motion_values` is the same on floats, for the tick.)
     """
     p, R = follow_reference_motion_values(
-        pose.position.tolist(),
-        pose.rotation.tolist(),
-        reference_before.position.tolist(),
-        reference_before.rotation.tolist(),
-        reference_now.position.tolist(),
-        reference_now.rotation.tolist(),
-        base_motion.position.tolist(),
-        base_motion.rotation.tolist(),
+        vec3.vec(pose.position),
+        vec3.mat(pose.rotation),
+        vec3.vec(reference_before.position),
+        vec3.mat(reference_before.rotation),
+        vec3.vec(reference_now.position),
+        vec3.mat(reference_now.rotation),
+        vec3.vec(base_motion.position),
+        vec3.mat(base_motion.rotation),
     )
-    return Pose(np.array(p), np.array(R))
+    return vec3.pose(p, R)
 
 
 def follow_reference_motion_values(
-    p: m3.Vec3,
-    R: m3.Mat3,
-    p_before: m3.Vec3,
-    R_before: m3.Mat3,
-    p_now: m3.Vec3,
-    R_now: m3.Mat3,
-    d: m3.Vec3,
-    R_nb: m3.Mat3,
-) -> tuple[m3.Vec3, m3.Mat3]:
-    """`follow_reference_motion` on lists: with S = stabilised_reference_values(reference, d, R_nb) before
+    p: Sequence[float],
+    R: Sequence[float],
+    p_before: Sequence[float],
+    R_before: Sequence[float],
+    p_now: Sequence[float],
+    R_now: Sequence[float],
+    d: Sequence[float],
+    R_nb: Sequence[float],
+) -> tuple[vec3.V3, vec3.M3]:
+    """`follow_reference_motion` on floats: with S = stabilised_reference_values(reference, d, R_nb) before
     and now, dR = R_S' R_S^T, (dR (p - p_S) + p_S', dR R)."""
     p_s0, R_s0 = stabilised_reference_values(p_before, R_before, d, R_nb)
     p_s1, R_s1 = stabilised_reference_values(p_now, R_now, d, R_nb)
-    dR = m3.mul_t(R_s1, R_s0)
-    moved = m3.rotate(dR, [p[0] - p_s0[0], p[1] - p_s0[1], p[2] - p_s0[2]])
-    return [moved[0] + p_s1[0], moved[1] + p_s1[1], moved[2] + p_s1[2]], m3.mul(dR, R)
+    dR = vec3.mmt(R_s1, R_s0)
+    moved = vec3.mv(dR, (p[0] - p_s0[0], p[1] - p_s0[1], p[2] - p_s0[2]))
+    return (moved[0] + p_s1[0], moved[1] + p_s1[1], moved[2] + p_s1[2]), vec3.mm(dR, R)
 
 
 def follow_base_motion_values(
-    p: m3.Vec3, R: m3.Mat3, d_before: m3.Vec3, R_before: m3.Mat3, d_now: m3.Vec3, R_now: m3.Mat3
-) -> tuple[m3.Vec3, m3.Mat3]:
-    """`follow_base_motion` on lists: dR = R_now^T R_before, (dR p + R_now^T (d_before - d_now), dR R)."""
-    shift = m3.rotate_t(R_now, [d_before[0] - d_now[0], d_before[1] - d_now[1], d_before[2] - d_now[2]])
-    if R_now == R_before:  # the base only translated (equal lists: exact, no rounding)
-        return [p[0] + shift[0], p[1] + shift[1], p[2] + shift[2]], R
-    dR = m3.tmul(R_now, R_before)
-    moved = m3.rotate(dR, p)
-    return [moved[0] + shift[0], moved[1] + shift[1], moved[2] + shift[2]], m3.mul(dR, R)
+    p: Sequence[float],
+    R: Sequence[float],
+    d_before: Sequence[float],
+    R_before: Sequence[float],
+    d_now: Sequence[float],
+    R_now: Sequence[float],
+) -> tuple[vec3.V3, vec3.M3]:
+    """`follow_base_motion` on floats: dR = R_now^T R_before, (dR p + R_now^T (d_before - d_now), dR R)."""
+    shift = vec3.mtv(R_now, (d_before[0] - d_now[0], d_before[1] - d_now[1], d_before[2] - d_now[2]))
+    if R_now == R_before:  # the base only translated (equal tuples: exact, no rounding)
+        return (p[0] + shift[0], p[1] + shift[1], p[2] + shift[2]), R
+    dR = vec3.mtm(R_now, R_before)
+    moved = vec3.mv(dR, p)
+    return (moved[0] + shift[0], moved[1] + shift[1], moved[2] + shift[2]), vec3.mm(dR, R)

@@ -8,7 +8,6 @@ from scipy.integrate import solve_ivp
 from scipy.signal import tf2ss
 from scipy.spatial.transform import Rotation
 
-from hil.control import _lists3 as m3
 from hil.control.reset import (
     ResetPI,
     base_stabilised_reference,
@@ -265,29 +264,3 @@ def test_follow_base_motion_keeps_the_pose_fixed_in_the_nominal_frame():
     lifted = follow_base_motion(pose, Pose(), Pose(np.array([0.0, 0.0, 0.05])))
     np.testing.assert_allclose(lifted.position, pose.position - [0.0, 0.0, 0.05], atol=1e-15)
     np.testing.assert_array_equal(lifted.rotation, pose.rotation)
-
-
-def test_list_algebra_equals_numpy():
-    rng = np.random.default_rng(3)
-    A, B = Rotation.random(2, random_state=4).as_matrix()
-    x = rng.normal(size=3)
-    L, M = A.tolist(), B.tolist()
-    np.testing.assert_allclose(m3.mul(L, M), A @ B, atol=1e-15)
-    np.testing.assert_allclose(m3.tmul(L, M), A.T @ B, atol=1e-15)
-    np.testing.assert_allclose(m3.mul_t(L, M), A @ B.T, atol=1e-15)
-    np.testing.assert_allclose(m3.rotate(L, x.tolist()), A @ x, atol=1e-15)
-    np.testing.assert_allclose(m3.rotate_t(L, x.tolist()), A.T @ x, atol=1e-15)
-    for w in (x, 1e-9 * x, np.zeros(3)):  # Rodrigues against scipy, including the small-angle branch
-        np.testing.assert_allclose(m3.exp_so3(w.tolist()), Rotation.from_rotvec(w).as_matrix(), atol=1e-15)
-
-
-def test_list_log_map_equals_scipy_rotvec():
-    # log_so3 against scipy's as_rotvec (an independent implementation), on both sides of its small-angle
-    # series (1e-4) and of its hand-over to pin.log3 at pi/2, and near pi
-    rng = np.random.default_rng(5)
-    angles = (0.0, 1e-9, 5e-5, 1e-4, 2e-4, 0.3, 1.5, np.pi / 2 - 1e-9, np.pi / 2 + 1e-9, 2.5, np.pi - 1e-6)
-    for angle in angles:
-        axis = rng.normal(size=3)
-        w = angle * axis / np.linalg.norm(axis)
-        R = Rotation.from_rotvec(w).as_matrix()
-        np.testing.assert_allclose(m3.log_so3(R.tolist()), Rotation.from_matrix(R).as_rotvec(), atol=1e-14)

@@ -13,6 +13,7 @@ import pytest
 from hil.control.arm_controller import ArmController, ArmControlParams, ArmInputs
 from hil.control.reset import follow_reference_motion, stabilised_reference_values
 from hil.frames import Pose, tool_weight_wrench
+from rig import vec3
 from rig.arm.model import ArmModel
 from rig.objects import GraspCoupling
 
@@ -61,7 +62,7 @@ def _settle(
         cmd = ctrl.step(ArmInputs(k * DT, q.copy(), np.zeros(6), wrench, np.concatenate([d, np.zeros(3)])))
         assert cmd.fault is None
         p_des, _ = stabilised_reference_values(
-            reference.position.tolist(), reference.rotation.tolist(), d.tolist(), np.eye(3).tolist()
+            vec3.vec(reference.position), vec3.mat(reference.rotation), vec3.vec(d), vec3.mat(np.eye(3))
         )
         offsets.append(float((ctrl.target.position - np.array(p_des)) @ z))
         q = cmd.q.copy()
