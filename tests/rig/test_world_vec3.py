@@ -4,6 +4,7 @@ their Pose-based forms."""
 import numpy as np
 import pinocchio as pin
 import pytest
+from scipy.spatial.transform import Rotation
 
 from hil.frames import Pose, rotation_vector
 from rig import vec3
@@ -18,7 +19,7 @@ def _rotation(w: np.ndarray) -> np.ndarray:
 
 
 def test_products_match_numpy() -> None:
-    """mv, mtv, mm, mmt, cross, dot: the same products as numpy's @, .T and np.cross."""
+    """mv, mtv, mm, mtm, mmt, cross, dot: the same products as numpy's @, .T and np.cross."""
     for _ in range(20):
         A, B = RNG.normal(size=(3, 3)), RNG.normal(size=(3, 3))
         a, b = RNG.normal(size=3), RNG.normal(size=3)
@@ -26,6 +27,7 @@ def test_products_match_numpy() -> None:
         np.testing.assert_allclose(vec3.mv(At, at), A @ a, rtol=1e-14, atol=1e-14)
         np.testing.assert_allclose(vec3.mtv(At, at), A.T @ a, rtol=1e-14, atol=1e-14)
         np.testing.assert_allclose(np.reshape(vec3.mm(At, Bt), (3, 3)), A @ B, rtol=1e-14, atol=1e-14)
+        np.testing.assert_allclose(np.reshape(vec3.mtm(At, Bt), (3, 3)), A.T @ B, rtol=1e-14, atol=1e-14)
         np.testing.assert_allclose(np.reshape(vec3.mmt(At, Bt), (3, 3)), A @ B.T, rtol=1e-14, atol=1e-14)
         np.testing.assert_allclose(vec3.cross(at, bt), np.cross(a, b), rtol=1e-14, atol=1e-14)
         assert vec3.dot(at, bt) == pytest.approx(float(a @ b), rel=1e-14, abs=1e-14)
@@ -42,6 +44,50 @@ def test_exp3_log3_match_pinocchio(angle: float) -> None:
     np.testing.assert_allclose(vec3.log3(vec3.mat(R)), rotation_vector(R), atol=1e-15)
     if angle < 3.0:  # near a half turn the rotation vector is +-pi axis: only rotation_vector's is checked
         np.testing.assert_allclose(vec3.log3(vec3.mat(R)), w, atol=1e-12)
+
+
+# every branch of vec3.rotation_vector: the series below 1e-4, the antisymmetric part up to a quarter turn,
+# the symmetric part beyond it (by its largest diagonal element k = 0, 1, 2), down to 1e-12 of a half turn
+ANGLES = [0.0, 1e-12, 1e-9, 5e-5, 1e-4, 2e-4, 0.3, 1.5, np.pi / 2 - 1e-9, np.pi / 2 + 1e-9, 2.5, 3.0]
+ANGLES += [np.pi - 1e-3, np.pi - 1e-6, np.pi - 1e-9, np.pi - 1e-12]
+AXES = [np.array([1.0, 0.2, -0.3]), np.array([0.1, -1.0, 0.2]), np.array([-0.2, 0.3, 1.0])]
+
+
+@pytest.mark.parametrize("angle", ANGLES)
+def test_rotation_vector_equals_scipy_rotvec(angle: float) -> None:
+    """rotation_vector against scipy's as_rotvec of the same matrix (an independent route: Shepperd's
+    quaternion of the matrix, then 2 atan2(|v|, w)), to a few ulps of pi at every angle (the acos form,
+    log3, is off by ~1e-14 at 3 rad and up to ~1e-4 within 1e-6 of a half turn). Axes dominated by x, y
+    and z (each diagonal branch of the half turn) and random ones."""
+    rng = np.random.default_rng(11)
+    for axis in [*AXES, *(-a for a in AXES), *rng.normal(size=(20, 3))]:
+        R = Rotation.from_rotvec(angle * axis / np.linalg.norm(axis)).as_matrix()
+        expected = Rotation.from_matrix(R).as_rotvec()
+        np.testing.assert_allclose(vec3.rotation_vector(vec3.mat(R)), expected, rtol=0, atol=4e-15)
+
+
+@pytest.mark.parametrize("angle", [1e-9, 0.3, 1.5, 2.5])
+def test_rotation_vector_inverts_exp3_and_equals_pinocchio_log3(angle: float) -> None:
+    """rotation_vector(exp3(w)) = w, and equals pin.log3 where Pinocchio's acos form is accurate (up to
+    2.5 rad: ~1e-15 there)."""
+    for axis in AXES:
+        w = angle * axis / np.linalg.norm(axis)
+        R = vec3.exp3(vec3.vec(w))
+        got = vec3.rotation_vector(R)
+        np.testing.assert_allclose(got, w, rtol=1e-14, atol=1e-15)
+        np.testing.assert_allclose(got, pin.log3(np.reshape(R, (3, 3))), rtol=0, atol=2e-15)
+
+
+def test_rotation_vector_at_an_exact_half_turn() -> None:
+    """At a half turn the antisymmetric part is zero and the rotation vector is +-pi n: hand-made
+    R = 2 n n^T - I about x and about (1, 1, 0) / sqrt 2; the result has length pi, lies along n, and
+    Pinocchio's exp3 of it gives R back."""
+    for n in (np.array([1.0, 0.0, 0.0]), np.array([1.0, 1.0, 0.0]) / np.sqrt(2.0)):
+        R = 2.0 * np.outer(n, n) - np.eye(3)
+        got = np.array(vec3.rotation_vector(vec3.mat(R)))
+        assert np.linalg.norm(got) == pytest.approx(np.pi, rel=1e-15)
+        np.testing.assert_allclose(np.abs(got @ n), np.pi, rtol=1e-15)
+        np.testing.assert_allclose(pin.exp3(got), R, atol=1e-15)
 
 
 def test_grasp_wrench_floats_equal_pose_form() -> None:
