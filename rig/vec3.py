@@ -5,7 +5,8 @@ same arithmetic on Python floats ~0.05-0.5 us; the world's sub-step does some hu
 arm controller's tick some tens. The one module of this algebra, for rig (the world, the Stewart platform,
 the camera) and hil (hil.control's tick, hil.system's components). Vectors are 3-tuples, matrices 9-tuples
 in row-major order (R[3 i + j] = R_ij); any sequence of floats in that layout is accepted. numpy arrays are
-made at the boundary (`mat`, `vec`, `pose`: Pinocchio's calls, the public Pose-based API), never inside.
+made at the boundary (`mat`, `vec`, `pose`, `pose_floats`: Pinocchio's calls, the public Pose-based API),
+never inside.
 
 Two SO(3) log maps: `rotation_vector` is the accurate one (atan2 of the antisymmetric and the trace
 parts; beyond a quarter turn the axis from the symmetric part), for new code; `log3` is the acos form the
@@ -39,6 +40,11 @@ def vec(v: np.ndarray) -> V3:
 def pose(p: Sequence[float], R: Sequence[float]) -> Pose:
     """A Pose from a 3-tuple and a row-major 9-tuple."""
     return Pose(np.array(p), np.array(R).reshape(3, 3))
+
+
+def pose_floats(pose: Pose) -> tuple[V3, M3]:
+    """A Pose's position and rotation as a 3-tuple and a row-major 9-tuple (the inverse of `pose`)."""
+    return vec(pose.position), mat(pose.rotation)
 
 
 def mv(R: Sequence[float], v: Sequence[float]) -> V3:

@@ -220,13 +220,8 @@ def base_stabilised_reference(reference: Pose, base_motion: Pose) -> Pose:
     reset PI is e = p_ref - p_v - p_meas: the base moving up by p_v must make the arm move down by p_v in
     its own frame. (`stabilised_reference_values` is the same on floats, for the tick.)
     """
-    p, R = stabilised_reference_values(
-        vec3.vec(reference.position),
-        vec3.mat(reference.rotation),
-        vec3.vec(base_motion.position),
-        vec3.mat(base_motion.rotation),
-    )
-    return vec3.pose(p, R)
+    floats = (*vec3.pose_floats(reference), *vec3.pose_floats(base_motion))
+    return vec3.pose(*stabilised_reference_values(*floats))
 
 
 def stabilised_reference_values(
@@ -245,15 +240,8 @@ def follow_base_motion(pose: Pose, base_before: Pose, base_now: Pose) -> Pose:
     `base_stabilised_reference`, applied to the target's increment instead of the error.
     (`follow_base_motion_values` is the same on floats, for the tick.)
     """
-    p, R = follow_base_motion_values(
-        vec3.vec(pose.position),
-        vec3.mat(pose.rotation),
-        vec3.vec(base_before.position),
-        vec3.mat(base_before.rotation),
-        vec3.vec(base_now.position),
-        vec3.mat(base_now.rotation),
-    )
-    return vec3.pose(p, R)
+    floats = (*vec3.pose_floats(pose), *vec3.pose_floats(base_before), *vec3.pose_floats(base_now))
+    return vec3.pose(*follow_base_motion_values(*floats))
 
 
 def follow_reference_motion(
@@ -267,17 +255,8 @@ def follow_reference_motion(
     PI and the admittance then correct what remains instead of producing the reference's motion from an
     error (docs/control.md). (`follow_reference_motion_values` is the same on floats, for the tick.)
     """
-    p, R = follow_reference_motion_values(
-        vec3.vec(pose.position),
-        vec3.mat(pose.rotation),
-        vec3.vec(reference_before.position),
-        vec3.mat(reference_before.rotation),
-        vec3.vec(reference_now.position),
-        vec3.mat(reference_now.rotation),
-        vec3.vec(base_motion.position),
-        vec3.mat(base_motion.rotation),
-    )
-    return vec3.pose(p, R)
+    floats = (*vec3.pose_floats(pose), *vec3.pose_floats(reference_before), *vec3.pose_floats(reference_now))
+    return vec3.pose(*follow_reference_motion_values(*floats, *vec3.pose_floats(base_motion)))
 
 
 def follow_reference_motion_values(

@@ -46,6 +46,16 @@ def test_exp3_log3_match_pinocchio(angle: float) -> None:
         np.testing.assert_allclose(vec3.log3(vec3.mat(R)), w, atol=1e-12)
 
 
+def test_pose_floats_and_pose_are_inverse_boundaries() -> None:
+    """pose_floats gives the position and the row-major rotation (numpy's ravel order); pose rebuilds it."""
+    P = Pose(RNG.normal(size=3), _rotation(RNG.normal(size=3)))
+    p, R = vec3.pose_floats(P)
+    assert p == tuple(P.position) and R == tuple(P.rotation[i, j] for i in range(3) for j in range(3))
+    back = vec3.pose(p, R)
+    np.testing.assert_array_equal(back.position, P.position)
+    np.testing.assert_array_equal(back.rotation, P.rotation)
+
+
 # every branch of vec3.rotation_vector: the series below 1e-4, the antisymmetric part up to a quarter turn,
 # the symmetric part beyond it (by its largest diagonal element k = 0, 1, 2), down to 1e-12 of a half turn
 ANGLES = [0.0, 1e-12, 1e-9, 5e-5, 1e-4, 2e-4, 0.3, 1.5, np.pi / 2 - 1e-9, np.pi / 2 + 1e-9, 2.5, 3.0]
