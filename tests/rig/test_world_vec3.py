@@ -35,15 +35,19 @@ def test_products_match_numpy() -> None:
 
 @pytest.mark.parametrize("angle", [0.0, 1e-9, 1e-4, 0.3, 2.0, np.pi - 1e-3, np.pi - 1e-8])
 def test_exp3_log3_match_pinocchio(angle: float) -> None:
-    """exp3 equals Pinocchio's exp3; log3 equals hil.frames.rotation_vector (and inverts exp3), also at
-    the small-angle and the half-turn branches."""
+    """exp3 equals Pinocchio's exp3; the acos form log3 inverts it (its small-angle, generic and half-turn
+    branches) to its own accuracy: 1e-12 below 3 rad; near a half turn exp3 of it gives R back to ~1e-8,
+    though it may return -angle axis there (the sign is not taken from R - R^T): rotation_vector is exact."""
     axis = RNG.normal(size=3)
     w = angle * axis / np.linalg.norm(axis)
     R = np.reshape(vec3.exp3(vec3.vec(w)), (3, 3))
     np.testing.assert_allclose(R, pin.exp3(w), atol=1e-15)
-    np.testing.assert_allclose(vec3.log3(vec3.mat(R)), rotation_vector(R), atol=1e-15)
-    if angle < 3.0:  # near a half turn the rotation vector is +-pi axis: only rotation_vector's is checked
-        np.testing.assert_allclose(vec3.log3(vec3.mat(R)), w, atol=1e-12)
+    got = vec3.log3(vec3.mat(R))
+    if angle < 3.0:
+        np.testing.assert_allclose(got, w, atol=1e-12)
+    else:
+        np.testing.assert_allclose(pin.exp3(np.array(got)), R, atol=1e-7)
+        assert np.linalg.norm(got) == pytest.approx(angle, abs=1e-7)
 
 
 def test_pose_floats_and_pose_are_inverse_boundaries() -> None:
