@@ -8,12 +8,13 @@ Frame names: world, vehicle, platform, arm_base, tool0, ft_sensor, tcp, contact,
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
+
+from rig import vec3
 
 Vec = NDArray[np.float64]
 
@@ -27,18 +28,10 @@ def skew(v: Vec) -> Vec:
 def rotation_vector(R: Vec) -> Vec:
     """The rotation vector (axis times angle, angle in [0, pi]) of a rotation matrix: the SO(3) log map.
 
-    Closed form (scipy's Rotation costs ~100x more per call, and this runs at 33 Hz twice per step).
+    `rig.vec3.rotation_vector` on the matrix's floats (the project's one log map: the atan2 form, accurate
+    to a half turn; scipy's Rotation costs ~100x more per call, and this runs at 33 Hz twice per step).
     """
-    cos_angle = min(1.0, max(-1.0, (R[0, 0] + R[1, 1] + R[2, 2] - 1.0) / 2.0))
-    angle = math.acos(cos_angle)
-    axis_sin = 0.5 * np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])  # axis * sin(angle)
-    if angle < 1e-6:
-        return axis_sin  # sin(angle) = angle to first order
-    if angle > math.pi - 1e-6:  # near a half turn the antisymmetric part vanishes: axis from R + I
-        B = (R + np.eye(3)) / 2.0
-        k = int(np.argmax(np.diag(B)))
-        return B[:, k] / math.sqrt(B[k, k]) * angle
-    return axis_sin * (angle / math.sin(angle))
+    return np.array(vec3.rotation_vector(np.asarray(R, dtype=float).ravel().tolist()))
 
 
 @dataclass(frozen=True)

@@ -21,7 +21,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from hil.frames import Pose
+from hil import frames  # the module, not Pose: hil.frames imports this module too
 
 V3 = tuple[float, float, float]
 M3 = tuple[float, float, float, float, float, float, float, float, float]
@@ -37,12 +37,12 @@ def vec(v: np.ndarray) -> V3:
     return tuple(v.tolist())  # type: ignore[return-value]
 
 
-def pose(p: Sequence[float], R: Sequence[float]) -> Pose:
+def pose(p: Sequence[float], R: Sequence[float]) -> frames.Pose:
     """A Pose from a 3-tuple and a row-major 9-tuple."""
-    return Pose(np.array(p), np.array(R).reshape(3, 3))
+    return frames.Pose(np.array(p), np.array(R).reshape(3, 3))
 
 
-def pose_floats(pose: Pose) -> tuple[V3, M3]:
+def pose_floats(pose: frames.Pose) -> tuple[V3, M3]:
     """A Pose's position and rotation as a 3-tuple and a row-major 9-tuple (the inverse of `pose`)."""
     return vec(pose.position), mat(pose.rotation)
 
