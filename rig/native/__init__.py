@@ -1,4 +1,5 @@
-"""The compiled core of the simulated world's 1 kHz step (arm_core.c, world_core.c), and its ctypes binding.
+"""The compiled core: the simulated world's 1 kHz step (arm_core.c, world_core.c) and the forward dynamics
+controller's cycle (fdc_core.c), and its ctypes binding.
 
 `Chain` is a serial chain of revolute joints read from a Pinocchio model (its joint placements, axes and
 inertias; the C code knows no robot), with Featherstone's RNEA, CRBA and forward dynamics (CRBA, RNEA's bias
@@ -6,7 +7,9 @@ forces and a Cholesky solve, with a joint armature and external forces) and a fr
 `servoj_update` is servoJ's reference (rig.arm.sim.ServoJTracker) and `ArmCore` one step of the simulated
 arm (rig.arm.sim.SimulatedArm.step) on state arrays its owner holds. `PlatformFilter` is the followed
 platform's filter (rig.world.FollowedPlatform) and `WorldCore` the world's sub-steps (rig.world.World) for
-a fixed or followed platform and a hinged object, grasped or not, or none.
+a fixed or followed platform and a hinged object, grasped or not, or none. `FdcCore` is the forward
+dynamics controller's cycle (hil.control.fdc, paper eq. (5)-(6); fdc_core.c) on a `Chain` of the FDC's
+nominal arm.
 
 The library is compiled at first use with the system C compiler (``$CC``, default ``gcc``; -O2, no fused
 multiply-adds) into the user cache directory (``platformdirs.user_cache_dir("vms-hil")/native``, or
@@ -32,7 +35,7 @@ from hil.errors import BadInputError
 
 NATIVE_DIR_ENV = "VMS_HIL_NATIVE_DIR"
 _HERE = Path(__file__).parent
-SOURCES = (_HERE / "arm_core.c", _HERE / "world_core.c")
+SOURCES = (_HERE / "arm_core.c", _HERE / "world_core.c", _HERE / "fdc_core.c")
 HEADERS = (_HERE / "core.h",)
 MAX_DOF = 12  # arm_core.c's MAX_DOF
 TRACKER_MISC = 3  # servoj_update's state after q_r, qd_r, start, goal: elapsed, stopping, deceleration
@@ -44,6 +47,8 @@ LOOP_ENABLED, LOOP_INTEGRAL, LOOP_FEEDFORWARD = 1, 2, 4
 PLATFORM_STATE, PLATFORM_T, PLATFORM_TARGET, PLATFORM_T_NS, PLATFORM_RAMP_ACTIVE = 68, 24, 25, 37, 67
 BASE_STATE = 19
 HINGE_DESCRIPTION, GRASP_DESCRIPTION, HISTORY_ROW = 27, 16, 13
+# fdc_core.c's layouts: its parameters (FdcCore's argument order) and its status (b, saturated, sigma_min)
+FDC_PARAMS, FDC_STATUS = 13, 3
 
 Vec = NDArray[np.float64]
 _P = ctypes.c_void_p
@@ -78,6 +83,16 @@ _SIGNATURES: dict[str, tuple[type | None, list[type]]] = {
     "world_ft_wrench": (None, [_P, _I, _P, _I, _P, _D, _P, _I, _P]),
     "world_base_motion": (None, [_P]),
     "world_advance": (_I, [_P, ctypes.c_int64, ctypes.c_int64, _I]),
+    "fdc_new": (_P, [_P, _I, _P, _P, _P]),
+    "fdc_free": (None, [_P]),
+    "fdc_bind": (None, [_P, _P, _P, _P, _P, _P, _P, _P]),
+    "fdc_frame_pose": (None, [_P]),
+    "fdc_step": (_I, [_P, _D]),
+    "fdc_terms": (_I, [_P, _P, _P, _D, _P, _P, _P]),
+    "fdc_jlog3": (None, [_P, _P]),
+    "fdc_sigma_min": (_D, [_I, _I, _P]),
+    "fdc_singularity_damping": (_D, [_D, _D, _D]),
+    "fdc_pose_error": (None, [_P, _P, _P, _P, _D, _D, _P]),
 }
 _library: ctypes.CDLL | None = None
 
@@ -557,3 +572,97 @@ class FtWrench:
         """[f; tau] (6), with the arm's contact wrench (``contact``) or none."""
         self._call(*self._args, contact, self._out_address)
         return self._out.copy()
+
+
+class FdcCore(_CState):
+    """The forward dynamics controller's cycle (fdc_core.c's fdc_step, paper eq. (5)-(6)) on a `Chain` of the
+    FDC's nominal arm, controlling a frame fixed to joint ``frame_joint`` (0-based) at ``frame``.
+
+    ``params``: FDC_PARAMS floats in fdc_core.c's order (kp, ko, dp, do, b_max, a, iterations, internal_dt,
+    velocity_damping, max_position_error, max_orientation_error, the negligible damping, 1 if the speed bound
+    is from the previous set point); ``limits``: (q_min, q_max, qd_limit). The arrays the cycle reads and
+    writes are allocated here, owned by this object and never replaced (the core holds their addresses):
+    `q` (n), `target` (p (3) then R (9)), `qd_sim`, `q_cmd`, `qd_cmd` (n each), `status` (b of eq. (6),
+    saturated 0/1, sigma_min or NaN when not needed) and `pose` (the frame's p (3) then R (9))."""
+
+    def __init__(
+        self, chain: Chain, frame_joint: int, frame: pin.SE3, params: Vec, limits: tuple[Vec, Vec, Vec]
+    ) -> None:
+        n = chain.n
+        if not 0 <= frame_joint < n:
+            raise ValueError(f"frame_joint must be in [0, {n}), got {frame_joint}")
+        self._lib = chain._lib
+        self._chain = chain  # the core points at it
+        self.n = n
+        frame_floats = _doubles(np.concatenate([np.asarray(frame.rotation).ravel(), frame.translation]))
+        handle = self._lib.fdc_new(
+            chain.handle, frame_joint, _pointer(frame_floats), _pointer(_doubles(params, (FDC_PARAMS,))),
+            _pointer(_doubles(np.concatenate([_doubles(x, (n,)) for x in limits]))),
+        )  # fmt: skip
+        if not handle:
+            raise MemoryError("fdc_new")
+        self.handle = handle
+        self.q, self.target = np.zeros(n), np.zeros(12)
+        self.qd_sim, self.q_cmd, self.qd_cmd = np.zeros(n), np.zeros(n), np.zeros(n)
+        self.status, self.pose = np.zeros(FDC_STATUS), np.zeros(12)
+        arrays = (self.q, self.target, self.qd_sim, self.q_cmd, self.qd_cmd, self.status, self.pose)
+        self._lib.fdc_bind(handle, *(_pointer(a) for a in arrays))
+        self._step, self._frame_pose = self._lib.fdc_step, self._lib.fdc_frame_pose
+
+    def __del__(self) -> None:
+        handle = getattr(self, "handle", None)
+        if handle:
+            self._lib.fdc_free(handle)
+            self.handle = None
+
+    def frame_pose(self) -> None:
+        """The frame's pose at `q` into `pose` (the kinematics are kept for a `step` at the same q)."""
+        self._frame_pose(self.handle)
+
+    def step(self, dt: float) -> bool:
+        """One control cycle of dt seconds from `q`, `target` and `qd_sim`; False if the nominal inertia was
+        not positive definite (a non-finite q: q_cmd and qd_cmd NaN, qd_sim unchanged)."""
+        return self._step(self.handle, dt) == 0
+
+    def terms(self, q: Vec, qd: Vec, b: float) -> tuple[Vec, Vec, Vec]:
+        """The model terms the cycle uses at (q, qd) with damping b: the frame's LOCAL_WORLD_ALIGNED Jacobian
+        (6 x n), (H(q) + internal_dt b I)^-1 and the Coriolis matrix C(q, qd) (n x n each)."""
+        n = self.n
+        J, H_inv, C = np.empty((6, n)), np.empty((n, n)), np.empty((n, n))
+        q, qd = _doubles(q, (n,)), _doubles(qd, (n,))
+        status = self._lib.fdc_terms(
+            self.handle, _pointer(q), _pointer(qd), b, _pointer(J), _pointer(H_inv), _pointer(C)
+        )
+        if status != 0:
+            raise FloatingPointError("the nominal inertia is not positive definite")
+        return J, H_inv, C
+
+
+def so3_log_jacobian(R: Vec) -> Vec:
+    """The Jacobian of the SO(3) log map at R (3x3; Pinocchio's Jlog3), from fdc_core.c."""
+    out = np.empty((3, 3))
+    library().fdc_jlog3(_pointer(_doubles(R, (3, 3))), _pointer(out))
+    return out
+
+
+def smallest_singular_value(A: Vec) -> float:
+    """sigma_min of a matrix of at most MAX_DOF rows and columns (fdc_core.c's one-sided Jacobi)."""
+    a = _doubles(A)
+    if a.ndim != 2 or not (1 <= a.shape[0] <= MAX_DOF and 1 <= a.shape[1] <= MAX_DOF):
+        raise ValueError(f"A must be a matrix of 1..{MAX_DOF} rows and columns, got shape {a.shape}")
+    return float(library().fdc_sigma_min(a.shape[0], a.shape[1], _pointer(a)))
+
+
+def singularity_damping(sigma_min: float, b_max: float, a: float) -> float:
+    """Paper eq. (6), b = b_max exp(-sigma_min^2 / a^2) (fdc_core.c's fdc_singularity_damping)."""
+    return float(library().fdc_singularity_damping(sigma_min, b_max, a))
+
+
+def fdc_pose_error(
+    p: Vec, R: Vec, p_target: Vec, R_target: Vec, max_position: float, max_angle: float
+) -> Vec:
+    """The FDC's pose error [p_t - p; log(R_t R^T)], each part clamped in norm (fdc_core.c)."""
+    e = np.empty(6)
+    arrays = (_doubles(p, (3,)), _doubles(R, (3, 3)), _doubles(p_target, (3,)), _doubles(R_target, (3, 3)))
+    library().fdc_pose_error(*map(_pointer, arrays), max_position, max_angle, _pointer(e))
+    return e

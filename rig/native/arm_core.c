@@ -17,20 +17,6 @@
 
 #include "core.h"
 
-typedef struct {
-    double R[9];
-    double p[3];
-} placement_t;
-
-typedef struct {
-    int n;
-    int parent[MAX_DOF];         /* index of the parent joint, -1: the base */
-    placement_t joint[MAX_DOF];  /* parent joint frame -> joint frame at q = 0 */
-    double axis[MAX_DOF][3];     /* the revolute axis, unit, joint frame */
-    double mass[MAX_DOF];
-    double h[MAX_DOF][3];        /* first moment of mass, mass * com, joint frame */
-    double inertia[MAX_DOF][9];  /* rotational inertia about the joint origin, joint frame */
-} chain_t;
 
 /* --- spatial algebra (6-vectors [linear; angular]) ------------------------------------------------------ */
 
@@ -75,19 +61,6 @@ static void force_to_parent(const placement_t *X, const double f[6], double out[
     out[5] = np[2] + t[2];
 }
 
-/* The spatial inertia (mass m, first moment h, rotational inertia I about the origin) times a motion:
- * f = m v - h x w, n = I w + h x v. */
-static void inertia_times(double m, const double h[3], const double I[9], const double v[6], double out[6]) {
-    double hw[3], hv[3], Iw[3];
-    cross(h, v + 3, hw);
-    cross(h, v, hv);
-    mv(I, v + 3, Iw);
-    for (int k = 0; k < 3; ++k) {
-        out[k] = m * v[k] - hw[k];
-        out[3 + k] = Iw[k] + hv[k];
-    }
-}
-
 /* --- the chain ------------------------------------------------------------------------------------------ */
 
 /* A chain of n revolute joints. parent: n ints (-1 the base, else < i); joint_R (n x 9, row-major), joint_p
@@ -126,13 +99,8 @@ void chain_free(chain_t *c) { free(c); }
 
 int chain_dof(const chain_t *c) { return c->n; }
 
-/* The kinematics of one configuration: each joint's placement in its parent and in the base. */
-typedef struct {
-    placement_t local[MAX_DOF];
-    placement_t base[MAX_DOF];
-} kinematics_t;
 
-static void kinematics(const chain_t *c, const double *q, kinematics_t *k) {
+void chain_kinematics(const chain_t *c, const double *q, kinematics_t *k) {
     for (int i = 0; i < c->n; ++i) {
         joint_placement(c, i, q[i], &k->local[i]);
         int p = c->parent[i];
@@ -227,7 +195,7 @@ static void gravity_local(const chain_t *c, const placement_t *local, const doub
 
 /* CRBA on given local placements: the joint-space inertia M(q), n x n row-major, full. Featherstone (2008),
  * table 6.2, with the composite inertias as (m, h, I about the origin). */
-static void crba_local(const chain_t *c, const placement_t *local, double *M) {
+void crba_local(const chain_t *c, const placement_t *local, double *M) {
     int n = c->n;
     double m[MAX_DOF], h[MAX_DOF][3], I[MAX_DOF][9];
     memcpy(m, c->mass, sizeof m);
@@ -270,8 +238,9 @@ static void crba_local(const chain_t *c, const placement_t *local, double *M) {
     }
 }
 
-/* Solve (M + diag(armature)) x = b in place (Cholesky, M symmetric positive definite); -1 if it is not. */
-static int cholesky_solve(int n, double *M, const double *armature, double *b) {
+/* Factor M + diag(armature) = L L^T in place (M symmetric positive definite, n x n row-major; L in its lower
+ * triangle, the strict upper triangle untouched); -1 if it is not positive definite. */
+int cholesky_factor(int n, double *M, const double *armature) {
     for (int i = 0; i < n; ++i) M[i * n + i] += armature ? armature[i] : 0.0;
     for (int j = 0; j < n; ++j) {
         double d = M[j * n + j];
@@ -285,16 +254,30 @@ static int cholesky_solve(int n, double *M, const double *armature, double *b) {
             M[i * n + j] = s / d;
         }
     }
+    return 0;
+}
+
+/* Solve L L^T x = b in place with a factor of cholesky_factor; b has m columns (n x m row-major), each solved
+ * with the same operations in the same order as a single one. */
+void cholesky_substitute(int n, const double *L, double *b, int m) {
     for (int i = 0; i < n; ++i) { /* L y = b */
-        double s = b[i];
-        for (int k = 0; k < i; ++k) s -= M[i * n + k] * b[k];
-        b[i] = s / M[i * n + i];
+        double *bi = b + i * m;
+        for (int k = 0; k < i; ++k)
+            for (int c = 0; c < m; ++c) bi[c] -= L[i * n + k] * b[k * m + c];
+        for (int c = 0; c < m; ++c) bi[c] = bi[c] / L[i * n + i];
     }
     for (int i = n - 1; i >= 0; --i) { /* L^T x = y */
-        double s = b[i];
-        for (int k = i + 1; k < n; ++k) s -= M[k * n + i] * b[k];
-        b[i] = s / M[i * n + i];
+        double *bi = b + i * m;
+        for (int k = i + 1; k < n; ++k)
+            for (int c = 0; c < m; ++c) bi[c] -= L[k * n + i] * b[k * m + c];
+        for (int c = 0; c < m; ++c) bi[c] = bi[c] / L[i * n + i];
     }
+}
+
+/* Solve (M + diag(armature)) x = b in place (Cholesky, M symmetric positive definite); -1 if it is not. */
+static int cholesky_solve(int n, double *M, const double *armature, double *b) {
+    if (cholesky_factor(n, M, armature) != 0) return -1;
+    cholesky_substitute(n, M, b, 1);
     return 0;
 }
 
@@ -315,20 +298,20 @@ static int forward_dynamics_local(const chain_t *c, const placement_t *local, co
 void chain_rnea(const chain_t *c, const double *q, const double *qd, const double *qdd, const double *gravity,
                 const double *fext, double *tau) {
     kinematics_t k;
-    kinematics(c, q, &k);
+    chain_kinematics(c, q, &k);
     rnea_local(c, k.local, qd, qdd, gravity, fext, tau);
 }
 
 void chain_crba(const chain_t *c, const double *q, double *M) {
     kinematics_t k;
-    kinematics(c, q, &k);
+    chain_kinematics(c, q, &k);
     crba_local(c, k.local, M);
 }
 
 int chain_forward_dynamics(const chain_t *c, const double *q, const double *qd, const double *tau,
                            const double *gravity, const double *fext, const double *armature, double *qdd) {
     kinematics_t k;
-    kinematics(c, q, &k);
+    chain_kinematics(c, q, &k);
     return forward_dynamics_local(c, k.local, qd, tau, gravity, fext, armature, qdd);
 }
 
@@ -364,7 +347,7 @@ void chain_frame_motion(const chain_t *c, const double *q, const double *qd, int
     memcpy(F.R, frame_R, sizeof F.R);
     memcpy(F.p, frame_p, sizeof F.p);
     kinematics_t k;
-    kinematics(c, q, &k);
+    chain_kinematics(c, q, &k);
     frame_motion(c, &k, qd, joint, &F, out);
 }
 
@@ -454,7 +437,7 @@ struct arm {
 static const kinematics_t *arm_kinematics(arm_t *a) {
     size_t size = (size_t)a->n * sizeof(double);
     if (!a->kinematics_valid || memcmp(a->kinematics_q, a->q, size) != 0) {
-        kinematics(a->plant, a->q, &a->kinematics);
+        chain_kinematics(a->plant, a->q, &a->kinematics);
         memcpy(a->kinematics_q, a->q, size);
         a->kinematics_valid = 1;
     }
@@ -532,7 +515,7 @@ void arm_step(arm_t *a, double h, const double *wrench) {
                 gravity_local(a->controller, k->local, a->controller_gravity, g);
             } else {
                 kinematics_t kc;
-                kinematics(a->controller, q, &kc);
+                chain_kinematics(a->controller, q, &kc);
                 gravity_local(a->controller, kc.local, a->controller_gravity, g);
             }
         }

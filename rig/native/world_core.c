@@ -22,14 +22,6 @@
 
 /* --- SO(3) ---------------------------------------------------------------------------------------------- */
 
-static void mmt(const double A[9], const double B[9], double out[9]) { /* A B^T */
-    double C[9];
-    for (int i = 0; i < 3; ++i)
-        for (int j = 0; j < 3; ++j)
-            C[3 * i + j] = A[3 * i] * B[3 * j] + A[3 * i + 1] * B[3 * j + 1] + A[3 * i + 2] * B[3 * j + 2];
-    memcpy(out, C, sizeof C);
-}
-
 /* The rotation vector of R (rig.vec3.log3, with hil.frames.rotation_vector's branch near a half turn). */
 void so3_log(const double R[9], double out[3]) {
     double cos_angle = (R[0] + R[4] + R[8] - 1.0) / 2.0;

@@ -8,7 +8,7 @@ import pinocchio as pin
 import pytest
 from scipy.spatial.transform import Rotation, Slerp
 
-from hil.control.fdc import FdcParams, ForwardDynamicsController, apply_power, pose_error, singularity_damping
+from hil.control.fdc import FdcParams, ForwardDynamicsController, pose_error, singularity_damping
 from hil.frames import Pose
 from rig.arm.model import ArmModel
 
@@ -195,7 +195,7 @@ def test_one_cycle_matches_step_by_step_nonlinear_integration(arm):
     q = Q0.copy()
     for _ in range(3):  # build up a simulated velocity
         q, _ = fdc.step(q, target, DT)
-    qd = fdc._qd_sim.copy()
+    qd = fdc.simulated_velocity
     q_cmd, _ = fdc.step(q, target, DT)
     model, data = fdc.nominal, fdc.nominal.createData()
     fid = model.getFrameId("tcp")
@@ -299,17 +299,6 @@ def test_unknown_frame_raises(arm):
         ForwardDynamicsController(arm, FdcParams(frame="elbow"))
 
 
-def test_apply_power_equals_repeated_products():
-    rng = np.random.default_rng(11)
-    A = np.eye(13) + 0.1 * rng.normal(size=(13, 13))
-    x = rng.normal(size=13)
-    for k in (1, 2, 3, 5, 10, 16):
-        expected = x
-        for _ in range(k):
-            expected = A @ expected
-        np.testing.assert_allclose(apply_power(A, k, x), expected, rtol=1e-12, atol=1e-12)
-
-
 def test_converges_with_a_lagging_servo(arm):
     # The arm covers only 20 % of each commanded step (a slow servoJ): the measured q copied in every cycle
     # keeps the simulation with the arm, so it still converges, monotonically enough to never overshoot
@@ -325,19 +314,6 @@ def test_converges_with_a_lagging_servo(arm):
         errors.append(tcp_error(arm, q, target)[0])
     assert errors[-1] < 1e-5
     assert min(errors) >= errors[-1] - 1e-12
-
-
-def test_pinocchio_minverse_with_armature_is_the_full_damped_inverse(arm):
-    # The controller relies on computeMinverse returning the full symmetric (H + diag(armature))^-1.
-    fdc = ForwardDynamicsController(arm)
-    model, data = fdc.nominal, fdc.nominal.createData()
-    q = np.array([0.3, -1.2, 0.05, -0.5, 0.02, 0.7])  # near the elbow and wrist singularities
-    model.armature = np.zeros(6)
-    H = pin.crba(model, data, q).copy()
-    H = np.triu(H) + np.triu(H, 1).T
-    model.armature = np.full(6, 0.022)
-    expected = np.linalg.inv(H + 0.022 * np.eye(6))
-    np.testing.assert_allclose(pin.computeMinverse(model, data, q), expected, rtol=1e-9, atol=1e-9)
 
 
 @pytest.mark.parametrize("bound_from", ["set_point", "measured"])
