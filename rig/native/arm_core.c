@@ -201,6 +201,7 @@ void crba_local(const chain_t *c, const placement_t *local, double *M) {
     memcpy(m, c->mass, sizeof m);
     memcpy(h, c->h, sizeof h);
     memcpy(I, c->inertia, sizeof I);
+    memset(M, 0, (size_t)n * (size_t)n * sizeof *M); /* joints on different branches: 0 (a tree) */
     for (int i = n - 1; i >= 0; --i) {
         /* F = I_c S: the composite inertia's force for a unit rate of joint i */
         double S[6] = {0, 0, 0, c->axis[i][0], c->axis[i][1], c->axis[i][2]}, F[6];

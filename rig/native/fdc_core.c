@@ -47,14 +47,16 @@ typedef struct fdc {
 /* --- SO(3) and linear algebra ---------------------------------------------------------------------------- */
 
 /* The Jacobian of the SO(3) log map at log = theta u (Pinocchio's Jlog3, with its Taylor branch below
- * eps^(1/4)): d log(R exp(dw)) / d dw = alpha log log^T + diag I + [log]x / 2. */
+ * eps^(1/4)): d log(R exp(dw)) / d dw = alpha log log^T + diag I + [log]x / 2, with
+ * sin / (1 - cos) = cot(theta / 2) from the half angle (Pinocchio's sin(theta) / (1 - cos(theta)) carries a
+ * round-off of eps / (1 - cos theta), 1e-8 just above the branch). */
 static void jlog3(double theta, const double w[3], double out[9]) {
-    double st = sin(theta), ct = cos(theta), alpha, diag;
+    double alpha, diag;
     if (theta < 1.220703125e-4) { /* TaylorSeriesExpansion<double>::precision<3>() = eps^(1/4) */
         alpha = 1.0 / 12.0 + theta * theta / 720.0;
         diag = 0.5 * (2.0 - theta * theta / 6.0);
     } else {
-        double st_1mct = st / (1.0 - ct);
+        double st_1mct = cos(0.5 * theta) / sin(0.5 * theta);
         alpha = 1.0 / (theta * theta) - st_1mct / (2.0 * theta);
         diag = 0.5 * (theta * st_1mct);
     }
