@@ -89,8 +89,8 @@ def test_the_model_terms_equal_pinocchio_s(arm, name):
     frame = model.frames[fid]
     n = model.nv
     limits = (np.full(n, -10.0), np.full(n, 10.0), np.full(n, 3.0))
-    core = native.FdcCore(native.Chain(model), frame.parentJoint - 1, frame.placement, core_params(FdcParams()),
-                          limits)  # fmt: skip
+    params = core_params(FdcParams())
+    core = native.FdcCore(native.Chain(model), frame.parentJoint - 1, frame.placement, params, limits)
     rng = np.random.default_rng(17)
     for _ in range(20):
         q, qd, b = rng.uniform(-np.pi, np.pi, n), rng.uniform(-3.0, 3.0, n), rng.uniform(0.0, 1.25)
