@@ -236,7 +236,7 @@ class ForwardDynamicsController:
         q = np.asarray(q, dtype=float)
         if q.shape != (self.nq,):
             raise ValueError(f"{name} must have shape ({self.nq},), got {q.shape}")
-        if not math.isfinite(q.sum()):  # a NaN or inf anywhere makes the sum non-finite: one numpy call
+        if not math.isfinite(sum(q.tolist())):  # a NaN or inf anywhere: a non-finite sum
             raise ValueError(f"{name} must be finite, got {q}")
         return q
 
@@ -251,7 +251,7 @@ class ForwardDynamicsController:
         if (
             getattr(p_t, "shape", None) != (3,)
             or getattr(R_t, "shape", None) != (3, 3)
-            or not math.isfinite(p_t.sum() + R_t.sum())
+            or not math.isfinite(sum(p_t.tolist()) + sum(R_t.ravel().tolist()))
         ):
             raise ValueError("target must be a Pose with a finite position (3,) and rotation (3, 3)")
         if not (math.isfinite(dt) and dt > 0.0):
