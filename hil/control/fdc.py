@@ -75,8 +75,8 @@ from rig.native import singularity_damping
 Vec = NDArray[np.float64]
 
 __all__ = [
-    "NEGLIGIBLE_DAMPING", "FdcParams", "ForwardDynamicsController", "nominal_model", "pose_error",
-    "singularity_damping",
+    "NEGLIGIBLE_DAMPING", "FdcParams", "ForwardDynamicsController", "core_parameters", "nominal_model",
+    "pose_error", "singularity_damping",
 ]  # fmt: skip
 
 SPEED_BOUND_FROM = ("measured", "set_point")
@@ -153,6 +153,16 @@ def pose_error(p: Vec, R: Vec, p_target: Vec, R_target: Vec, max_position: float
     return native.fdc_pose_error(p, R, p_target, R_target, max_position, max_angle)
 
 
+def core_parameters(params: FdcParams) -> Vec:
+    """The parameters as rig.native.FdcCore takes them (fdc_core.c's layout)."""
+    p = params
+    return np.array(
+        [p.kp, p.ko, p.dp, p.do, p.b_max, p.a, p.iterations, p.internal_dt, p.velocity_damping,
+         p.max_position_error, p.max_orientation_error, NEGLIGIBLE_DAMPING,
+         float(p.speed_bound_from == "set_point")]
+    )  # fmt: skip
+
+
 def nominal_model(arm: ArmModel, params: FdcParams) -> pin.Model:
     """The FDC's nominal model P_m: the arm's kinematics with FZI's virtual inertias (see the module doc)."""
     model = pin.Model(arm.pin_model)
@@ -186,14 +196,9 @@ class ForwardDynamicsController:
         frame = self.nominal.frames[self.nominal.getFrameId(p.frame)]
         if frame.parentJoint < 1:
             raise ValueError(f"frame {p.frame!r} is fixed to the base: the FDC controls a moving frame")
-        core_params = [
-            p.kp, p.ko, p.dp, p.do, p.b_max, p.a, p.iterations, p.internal_dt, p.velocity_damping,
-            p.max_position_error, p.max_orientation_error, NEGLIGIBLE_DAMPING,
-            float(p.speed_bound_from == "set_point"),
-        ]  # fmt: skip
         limits = (model.q_min, model.q_max, p.speed_scale * model.qd_max)
         self._core = core = native.FdcCore(
-            native.Chain(self.nominal), frame.parentJoint - 1, frame.placement, np.array(core_params), limits
+            native.Chain(self.nominal), frame.parentJoint - 1, frame.placement, core_parameters(p), limits
         )
         self._step = core.step
         self._q, self._status = core.q, core.status

@@ -17,7 +17,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from hil.bench.fdc import PinocchioFdc, apply_power
-from hil.control.fdc import NEGLIGIBLE_DAMPING, FdcParams, ForwardDynamicsController, nominal_model
+from hil.control.fdc import FdcParams, ForwardDynamicsController, core_parameters, nominal_model
 from hil.frames import Pose
 from rig import native
 from rig.arm.model import ArmModel
@@ -50,16 +50,6 @@ def branched_tree(seed: int) -> pin.Model:
     return model
 
 
-def core_params(params: FdcParams) -> np.ndarray:
-    """fdc_core.c's parameter layout (hil.control.fdc builds the same)."""
-    p = params
-    return np.array(
-        [p.kp, p.ko, p.dp, p.do, p.b_max, p.a, p.iterations, p.internal_dt, p.velocity_damping,
-         p.max_position_error, p.max_orientation_error, NEGLIGIBLE_DAMPING,
-         float(p.speed_bound_from == "set_point")]
-    )  # fmt: skip
-
-
 def with_frame(model: pin.Model, joint: int, seed: int) -> tuple[pin.Model, int]:
     """The model with a frame "ctrl" fixed to ``joint`` (Pinocchio id) at a random placement."""
     rng = np.random.default_rng(seed)
@@ -89,7 +79,7 @@ def test_the_model_terms_equal_pinocchio_s(arm, name):
     frame = model.frames[fid]
     n = model.nv
     limits = (np.full(n, -10.0), np.full(n, 10.0), np.full(n, 3.0))
-    params = core_params(FdcParams())
+    params = core_parameters(FdcParams())
     core = native.FdcCore(native.Chain(model), frame.parentJoint - 1, frame.placement, params, limits)
     rng = np.random.default_rng(17)
     for _ in range(20):
