@@ -380,7 +380,7 @@ class GraspCoupling:
             k * (p_tcp[1] - p_a[1]) + d * (v_tcp[1] - v_a[1]),
             k * (p_tcp[2] - p_a[2]) + d * (v_tcp[2] - v_a[2]),
         )
-        e = vec3.log3(vec3.mmt(R_tcp, R_a))
+        e = vec3.rotation_vector(vec3.mmt(R_tcp, R_a))
         k, d = self.k_rot, self.d_rot
         tau = (
             k * e[0] + d * (w_tcp[0] - w_grasp[0]),

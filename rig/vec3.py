@@ -8,10 +8,10 @@ in row-major order (R[3 i + j] = R_ij); any sequence of floats in that layout is
 made at the boundary (`mat`, `vec`, `pose`, `pose_floats`: Pinocchio's calls, the public Pose-based API),
 never inside.
 
-Two SO(3) log maps: `rotation_vector` is the accurate one (atan2 of the antisymmetric and the trace
-parts; beyond a quarter turn the axis from the symmetric part), for new code; `log3` is the acos form the
-compiled core mirrors operation for operation (rig/native/world_core.c `so3_log`), kept for the paths whose
-Python and C forms are compared to the bit (the grasp spring of rig.objects, the platform's set-point ramp).
+One SO(3) log map, `rotation_vector` (atan2 of the antisymmetric and the trace parts; beyond a quarter
+turn the axis from the symmetric part), which the compiled core mirrors operation for operation
+(rig/native/world_core.c `so3_log`), so that the Python and C paths agree to the bit (the grasp spring of
+rig.objects, the platform's set-point ramp).
 """
 
 from __future__ import annotations
@@ -185,28 +185,6 @@ def rotation_vector(R: Sequence[float]) -> V3:
     w = [s * (R[3 * k + j] + R[3 * j + k]) for j in range(3)]
     w[k] = t * n_k
     return (w[0], w[1], w[2])
-
-
-def log3(R: Sequence[float]) -> V3:
-    """The rotation vector of R by acos of the trace: the form rig/native/world_core.c's `so3_log` mirrors
-    operation for operation, for the paths whose Python and compiled forms agree to the bit (rig.objects'
-    grasp spring, the platform's set-point ramp). Its angle loses digits near 0 and near a half turn
-    (~eps / sin(angle)); elsewhere use `rotation_vector`."""
-    cos_angle = min(1.0, max(-1.0, (R[0] + R[4] + R[8] - 1.0) / 2.0))
-    angle = math.acos(cos_angle)
-    axis_sin = (0.5 * (R[7] - R[5]), 0.5 * (R[2] - R[6]), 0.5 * (R[3] - R[1]))  # axis * sin(angle)
-    if angle < 1e-6:
-        return axis_sin  # sin(angle) = angle to first order
-    if angle > math.pi - 1e-6:  # near a half turn the antisymmetric part vanishes: the axis from (R + I) / 2
-        B = [(R[j] + (1.0 if j % 4 == 0 else 0.0)) / 2.0 for j in range(9)]  # as the core: (R + I) / 2
-        k = 0
-        for j in (1, 2):  # the first largest diagonal element
-            if B[4 * j] > B[4 * k]:
-                k = j
-        root = math.sqrt(B[4 * k])
-        return (B[k] / root * angle, B[3 + k] / root * angle, B[6 + k] / root * angle)
-    s = angle / math.sin(angle)
-    return (axis_sin[0] * s, axis_sin[1] * s, axis_sin[2] * s)
 
 
 def exp3(w: Sequence[float]) -> M3:

@@ -404,7 +404,7 @@ class FramePose:
 
 
 def so3_log(R: Vec) -> Vec:
-    """The core's SO(3) log map (rig.vec3.log3) of a 3x3 rotation: the rotation vector."""
+    """The core's SO(3) log map (rig.vec3.rotation_vector) of a 3x3 rotation: the rotation vector."""
     out = np.empty(3)
     library().so3_log(_pointer(_doubles(R, (3, 3))), _pointer(out))
     return out

@@ -22,28 +22,24 @@
 
 /* --- SO(3) ---------------------------------------------------------------------------------------------- */
 
-/* The rotation vector of R (rig.vec3.log3, with hil.frames.rotation_vector's branch near a half turn). */
+/* The rotation vector of R (rig.vec3.rotation_vector, operation for operation: the angle by atan2, accurate
+   to rounding at every angle; beyond a quarter turn the axis from the symmetric part of R). */
 void so3_log(const double R[9], double out[3]) {
-    double cos_angle = (R[0] + R[4] + R[8] - 1.0) / 2.0;
-    cos_angle = cos_angle > 1.0 ? 1.0 : (cos_angle < -1.0 ? -1.0 : cos_angle);
-    double angle = acos(cos_angle);
-    double x = 0.5 * (R[7] - R[5]), y = 0.5 * (R[2] - R[6]), z = 0.5 * (R[3] - R[1]); /* axis sin(angle) */
-    if (angle < 1e-6) {
-        out[0] = x, out[1] = y, out[2] = z;
+    double v[3] = {R[7] - R[5], R[2] - R[6], R[3] - R[1]}; /* 2 sin(t) times the axis */
+    double cos_t = 0.5 * (R[0] + R[4] + R[8] - 1.0);
+    double two_sin_t = sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]);
+    double t = atan2(0.5 * two_sin_t, cos_t);
+    if (cos_t >= 0.0) {
+        double k = t < 1e-4 ? 0.5 + t * t / 12.0 : t / two_sin_t; /* t / (2 sin t) and its series */
+        out[0] = k * v[0], out[1] = k * v[1], out[2] = k * v[2];
         return;
     }
-    if (angle > M_PI - 1e-6) { /* the antisymmetric part vanishes: the axis from B = (R + I) / 2 */
-        double B[9];
-        for (int i = 0; i < 9; ++i) B[i] = (R[i] + (i % 4 == 0 ? 1.0 : 0.0)) / 2.0;
-        int k = 0;
-        for (int i = 1; i < 3; ++i)
-            if (B[4 * i] > B[4 * k]) k = i;
-        double root = sqrt(B[4 * k]);
-        for (int i = 0; i < 3; ++i) out[i] = B[3 * i + k] / root * angle;
-        return;
-    }
-    double s = angle / sin(angle);
-    out[0] = x * s, out[1] = y * s, out[2] = z * s;
+    double one_minus_cos = 1.0 - cos_t;
+    int k = (R[0] >= R[4] && R[0] >= R[8]) ? 0 : (R[4] >= R[8] ? 1 : 2); /* the largest n_k^2 >= 1/3 */
+    double n_k = copysign(sqrt((R[4 * k] - cos_t) / one_minus_cos), v[k]);
+    double s = t / (2.0 * one_minus_cos * n_k);
+    for (int j = 0; j < 3; ++j) out[j] = s * (R[3 * k + j] + R[3 * j + k]);
+    out[k] = t * n_k;
 }
 
 /* exp([w]x) (rig.vec3.exp3: Rodrigues, its Taylor series near 0). */

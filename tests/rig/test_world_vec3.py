@@ -34,20 +34,14 @@ def test_products_match_numpy() -> None:
 
 
 @pytest.mark.parametrize("angle", [0.0, 1e-9, 1e-4, 0.3, 2.0, np.pi - 1e-3, np.pi - 1e-8])
-def test_exp3_log3_match_pinocchio(angle: float) -> None:
-    """exp3 equals Pinocchio's exp3; the acos form log3 inverts it (its small-angle, generic and half-turn
-    branches) to its own accuracy: 1e-12 below 3 rad; near a half turn exp3 of it gives R back to ~1e-8,
-    though it may return -angle axis there (the sign is not taken from R - R^T): rotation_vector is exact."""
+def test_exp3_matches_pinocchio_and_rotation_vector_inverts_it(angle: float) -> None:
+    """exp3 equals Pinocchio's exp3 (Rodrigues and its series), and rotation_vector gives w back at every
+    branch (the series, the generic formula, the symmetric-part axis beyond a quarter turn)."""
     axis = RNG.normal(size=3)
     w = angle * axis / np.linalg.norm(axis)
     R = np.reshape(vec3.exp3(vec3.vec(w)), (3, 3))
     np.testing.assert_allclose(R, pin.exp3(w), atol=1e-15)
-    got = vec3.log3(vec3.mat(R))
-    if angle < 3.0:
-        np.testing.assert_allclose(got, w, atol=1e-12)
-    else:
-        np.testing.assert_allclose(pin.exp3(np.array(got)), R, atol=1e-7)
-        assert np.linalg.norm(got) == pytest.approx(angle, abs=1e-7)
+    np.testing.assert_allclose(vec3.rotation_vector(vec3.mat(R)), w, atol=1e-12)
 
 
 def test_pose_floats_and_pose_are_inverse_boundaries() -> None:
@@ -70,8 +64,8 @@ AXES = [np.array([1.0, 0.2, -0.3]), np.array([0.1, -1.0, 0.2]), np.array([-0.2, 
 @pytest.mark.parametrize("angle", ANGLES)
 def test_rotation_vector_equals_scipy_rotvec(angle: float) -> None:
     """rotation_vector against scipy's as_rotvec of the same matrix (an independent route: Shepperd's
-    quaternion of the matrix, then 2 atan2(|v|, w)), to a few ulps of pi at every angle (the acos form,
-    log3, is off by ~1e-14 at 3 rad and up to ~1e-4 within 1e-6 of a half turn). Axes dominated by x, y
+    quaternion of the matrix, then 2 atan2(|v|, w)), to a few ulps of pi at every angle (an acos form
+    is off by ~1e-14 at 3 rad and up to ~1e-4 within 1e-6 of a half turn). Axes dominated by x, y
     and z (each diagonal branch of the half turn) and random ones."""
     rng = np.random.default_rng(11)
     for axis in [*AXES, *(-a for a in AXES), *rng.normal(size=(20, 3))]:

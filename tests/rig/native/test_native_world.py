@@ -165,7 +165,9 @@ def test_the_core_so3_maps_equal_rig_vec3(angle):
         w = angle * axis / np.linalg.norm(axis)
         R = np.array(vec3.exp3(tuple(w)))
         np.testing.assert_array_equal(native.so3_exp(w).ravel(), R)
-        np.testing.assert_allclose(native.so3_log(R.reshape(3, 3)), vec3.log3(tuple(R)), rtol=0, atol=1e-15)
+        np.testing.assert_allclose(
+            native.so3_log(R.reshape(3, 3)), vec3.rotation_vector(tuple(R)), rtol=0, atol=1e-15
+        )
 
 
 class ReferenceHold:
@@ -183,7 +185,7 @@ class ReferenceHold:
     def push(self, t_ns: int, p: vec3.V3, R: vec3.M3) -> None:
         self.a = self.at(t_ns) if self.b is not None else (p, R)
         self.b, self.t0 = (p, R), t_ns
-        self.w = vec3.log3(vec3.mmt(R, self.a[1]))
+        self.w = vec3.rotation_vector(vec3.mmt(R, self.a[1]))
 
     def at(self, t_ns: int) -> tuple[vec3.V3, vec3.M3]:
         assert self.a is not None and self.b is not None
