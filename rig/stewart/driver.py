@@ -24,6 +24,8 @@ from numpy.typing import NDArray
 from hil.frames import Pose
 from rig import vec3
 from rig._periodic import BackgroundLoop
+from rig.stewart.bus import INTERFACE as INPROCESS
+from rig.stewart.bus import InProcessBus
 from rig.stewart.geometry import DEFAULT_GEOMETRY, StewartGeometry, workspace_violations_floats
 from rig.stewart.interface import PlatformFault, PlatformState, PlatformStatus
 from rig.stewart.protocol import (
@@ -43,10 +45,14 @@ MAX_FRAMES_PER_POLL = 256
 
 
 def open_bus(interface: str = "virtual", channel: str = DEFAULT_CHANNEL, **kwargs: Any) -> can.BusABC:
-    """A python-can bus: the in-process ``virtual`` bus by default, any python-can interface by name
-    (``socketcan`` with channel "can0", ``pcan`` with "PCAN_USBBUS1", ``kvaser`` with 0, ...)."""
+    """A python-can bus: python-can's in-process ``virtual`` bus by default, ``inprocess`` for
+    :class:`rig.stewart.bus.InProcessBus` (the same contract, a cheap frame copy: the simulated rig's), any
+    python-can interface by name (``socketcan`` with channel "can0", ``pcan`` with "PCAN_USBBUS1", ``kvaser``
+    with 0, ...)."""
     if interface == "udp_multicast":
         raise ValueError("interface: udp_multicast sends through the default route; use 'virtual' in-process")
+    if interface == INPROCESS:  # (python-can's too once the package's can.interface entry point names it)
+        return InProcessBus(channel, **kwargs)
     return can.Bus(interface=interface, channel=channel, **kwargs)
 
 

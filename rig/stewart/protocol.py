@@ -12,7 +12,7 @@ import math
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import can
 import cantools
@@ -44,8 +44,7 @@ def checksum(frame_id: int, payload: bytes) -> int:
     return ((sum(payload[:7]) + (frame_id & 0xFF) + ((frame_id >> 8) & 0xFF)) & 0xFF) ^ 0xFF
 
 
-@dataclass(frozen=True)
-class DecodedFrame:
+class DecodedFrame(NamedTuple):
     """A valid frame of the platform protocol: message name, physical signal values, rolling counter."""
 
     name: str
@@ -56,13 +55,15 @@ class DecodedFrame:
 @dataclass(frozen=True)
 class _SignalLayout:
     """One signal of a little-endian (Intel) message: where its raw bits sit in the payload read as a
-    little-endian integer, and cantools' own conversion (scale, offset) and range for it."""
+    little-endian integer, cantools' scaling of it (identity, or raw * scale + offset) and its range."""
 
     name: str
     shift: int
     length: int
     signed: bool
-    conversion: Any  # the signal's cantools conversion object: the same scaling as cantools' encode/decode
+    identity: bool  # cantools' IdentityConversion: raw = round(value), value = raw; else LinearConversion:
+    scale: float  # raw = round((value - offset) / scale), value = raw * scale + offset
+    offset: float
     choices: frozenset[int]
     minimum: float | None
     maximum: float | None
@@ -72,12 +73,31 @@ class _SignalLayout:
     decode_high: float
 
 
+def _numeric_conversion(conversion: Any) -> Any:
+    """The numeric conversion cantools applies to a signal's numbers: a NamedSignalConversion (value table)
+    converts numbers as the plain conversion of its scale and offset, which cantools' factory makes."""
+    return cantools.database.conversion.BaseConversion.factory(
+        scale=conversion.scale, offset=conversion.offset, choices=None, is_float=conversion.is_float
+    )
+
+
+#: Where the protocol puts its framing in every message (module docstring): the Counter's low nibble of
+#: byte 6, the Checksum byte 7, in 8-byte messages.
+_COUNTER_LAYOUT = (48, 4)
+_CHECKSUM_LAYOUT = (56, 8)
+_MESSAGE_LENGTH = 8
+
+
 class MessageLayout:
-    """The bit layout of one DBC message, read from cantools' Message once, to pack and unpack payloads
-    without cantools' per-call bookkeeping (its encode validates and rebuilds dictionaries on every call:
-    ~20 us a frame here, against ~3 us for the shifts). Bit-exact with ``message.encode(values, strict=True)``
-    and ``message.decode(data, decode_choices=False)`` (tests/rig/stewart); only plain little-endian integer
-    signals qualify (:meth:`of` returns None otherwise, and the codec uses cantools itself)."""
+    """The bit layout of one DBC message of this protocol, read from cantools' Message once, to write and read
+    payloads without cantools' per-call bookkeeping (its encode validates and rebuilds dictionaries on every
+    call: ~20 us a frame here, against ~2 us for the shifts).
+
+    Bit-exact with ``message.encode(values, strict=True)`` and ``message.decode(data, decode_choices=False)``
+    (tests/rig/stewart): the same arithmetic as cantools' IdentityConversion and LinearConversion, inlined,
+    and the same strict range check. Only 8-byte messages of little-endian integer signals with those two
+    scalings and the protocol's Counter and Checksum qualify (:meth:`of` returns None otherwise, and the codec
+    uses cantools itself)."""
 
     def __init__(self, message: Any, signals: tuple[_SignalLayout, ...]) -> None:
         self.message = message
@@ -85,12 +105,18 @@ class MessageLayout:
         self.frame_id: int = message.frame_id
         self.length: int = message.length
         self.signals = signals
-        self.names = frozenset(s.name for s in signals)
-        # per signal, the plain values the loops below use (no attribute look-ups per frame)
-        self._pack_plan = [
+        values = tuple(s for s in signals if s.name not in _FRAMING_SIGNALS)
+        #: the signals a caller gives (:meth:`write`) and gets (:meth:`read`): all but Counter and Checksum
+        self.value_names = frozenset(s.name for s in values)
+        # the checksum's frame-id term (:func:`checksum`)
+        self._id_sum = (self.frame_id & 0xFF) + ((self.frame_id >> 8) & 0xFF)
+        # per value signal, the plain values the loops below use (no attribute look-ups per frame)
+        self._write_plan = [
             (
                 s.name,
-                s.conversion.numeric_scaled_to_raw,
+                s.identity,
+                s.scale,
+                s.offset,
                 s.choices,
                 s.encode_low,
                 s.encode_high,
@@ -99,20 +125,22 @@ class MessageLayout:
                 (1 << s.length) - 1,
                 s.shift,
             )
-            for s in signals
+            for s in values
         ]
-        # (name, decode range, whether it is the framing: Counter, Checksum) for the decoder's check
-        self.check_plan = [(s.name, s.decode_low, s.decode_high, s.name in _FRAMING_SIGNALS) for s in signals]
-        self._unpack_plan = [
+        self._read_plan = [
             (
                 s.name,
-                s.conversion.raw_to_scaled,
+                s.identity,
+                s.scale,
+                s.offset,
                 s.shift,
                 (1 << s.length) - 1,
                 1 << (s.length - 1) if s.signed else 1 << s.length,
                 1 << s.length,
+                s.decode_low,
+                s.decode_high,
             )
-            for s in signals
+            for s in values
         ]
 
     def signal(self, name: str) -> _SignalLayout:
@@ -120,11 +148,24 @@ class MessageLayout:
 
     @classmethod
     def of(cls, message: Any) -> MessageLayout | None:
-        if message.is_container or message.is_multiplexed():
+        if message.is_container or message.is_multiplexed() or message.length != _MESSAGE_LENGTH:
+            return None
+        framing = {
+            s.name: (s.start, s.length)
+            for s in message.signals
+            if s.name in _FRAMING_SIGNALS
+            and not s.is_signed
+            and s.conversion.scale == 1
+            and s.conversion.offset == 0
+        }
+        if framing != {"Counter": _COUNTER_LAYOUT, "Checksum": _CHECKSUM_LAYOUT}:
             return None
         signals = []
         for s in message.signals:
-            if s.byte_order != "little_endian" or s.conversion.is_float:
+            numeric = _numeric_conversion(s.conversion)
+            identity = isinstance(numeric, cantools.database.conversion.IdentityConversion)
+            linear = isinstance(numeric, cantools.database.conversion.LinearConversion)
+            if s.byte_order != "little_endian" or numeric.is_float or not (identity or linear):
                 return None
             minimum = -math.inf if s.minimum is None else s.minimum
             maximum = math.inf if s.maximum is None else s.maximum
@@ -135,7 +176,9 @@ class MessageLayout:
                     s.start,
                     s.length,
                     s.is_signed,
-                    s.conversion,
+                    identity,
+                    numeric.scale,
+                    numeric.offset,
                     frozenset(s.conversion.choices or ()),
                     s.minimum,
                     s.maximum,
@@ -147,37 +190,48 @@ class MessageLayout:
             )
         return cls(message, tuple(signals))
 
-    def pack(self, values: dict[str, float]) -> int:
-        """The payload (as a little-endian integer) of physical values; EncodeError as cantools' strict
-        encode raises it (a missing, unknown or out-of-range signal)."""
-        if values.keys() != self.names:
-            unknown = set(values) - self.names
+    def write(self, values: dict[str, float], counter: int) -> bytearray:
+        """The payload of physical ``values`` (every signal but Counter and Checksum) with the rolling
+        ``counter`` (0-15) and the checksum; EncodeError as cantools' strict encode raises it (an unknown or
+        out-of-range signal), KeyError naming a missing one."""
+        if values.keys() != self.value_names:
+            unknown = set(values) - self.value_names
             if unknown:
                 raise cantools.database.EncodeError(f"signals not in {self.name}: {unknown}")
-            raise KeyError(", ".join(sorted(self.names - set(values))))
-        data = 0
-        for name, to_raw, choices, low, high, raw_min, raw_max, mask, shift in self._pack_plan:
+            raise KeyError(", ".join(sorted(self.value_names - set(values))))
+        if not 0 <= counter < COUNTER_MODULO:
+            raise cantools.database.EncodeError(f"{self.name}.Counter: {counter} not in [0, 15]")
+        data = counter << _COUNTER_LAYOUT[0]
+        for name, identity, scale, offset, choices, low, high, least, most, mask, shift in self._write_plan:
             value = values[name]
-            raw = to_raw(value)
+            raw = round(value) if identity else round((value - offset) / scale)
             if not low <= value <= high and raw not in choices:
                 raise cantools.database.EncodeError(
                     f"signal {name} value {value} outside its DBC range in message {self.name}"
                 )
-            if not raw_min <= raw <= raw_max:
+            if not least <= raw <= most:
                 raise cantools.database.EncodeError(f"{self.name}.{name}: raw {raw} does not fit")
             data |= (raw & mask) << shift
-        return data
+        payload = bytearray(data.to_bytes(_MESSAGE_LENGTH, "little"))
+        payload[7] = ((sum(payload[:7]) + self._id_sum) & 0xFF) ^ 0xFF  # checksum(), its id term precomputed
+        return payload
 
-    def unpack(self, data: bytes) -> dict[str, Any]:
-        """The physical values of a payload of the right length (cantools' decode, choices not decoded)."""
+    def read(self, data: bytes | bytearray) -> tuple[dict[str, float], int]:
+        """The physical values (floats; cantools' decode, choices not decoded) of the signals but Counter and
+        Checksum of an 8-byte payload, and its Counter. MalformedFrame if a value is outside the DBC's
+        [min|max] (+-1e-9): the range is part of the contract. (The checksum is the caller's to verify.)"""
         bits = int.from_bytes(data, "little")
-        out = {}
-        for name, to_scaled, shift, mask, sign, full in self._unpack_plan:
+        signals = {}
+        for name, identity, scale, offset, shift, mask, sign, full, low, high in self._read_plan:
             raw = (bits >> shift) & mask
             if raw >= sign:  # two's complement (never for an unsigned signal: sign = 2^length)
                 raw -= full
-            out[name] = to_scaled(raw, False)
-        return out
+            value = float(raw if identity else raw * scale + offset)
+            if not low <= value <= high:
+                s = self.signal(name)
+                raise MalformedFrame(f"{self.name}.{name} = {value} outside [{s.minimum}, {s.maximum}]")
+            signals[name] = value
+        return signals, (bits >> _COUNTER_LAYOUT[0]) & (COUNTER_MODULO - 1)
 
 
 def load_dbc(path: Path) -> Any:
@@ -195,8 +249,8 @@ class StewartCanCodec:
     """Encodes and decodes the DBC's messages, with counter and checksum.
 
     The DBC is read once (cantools); each message's bit layout is taken from it then (:class:`MessageLayout`)
-    and frames are packed and unpacked with it, so the 33 Hz cycle's eight frames do not go through
-    cantools' per-call validation."""
+    and frames are packed and read with it, so the 33 Hz cycle's eight frames do not go through cantools'
+    per-call validation."""
 
     def __init__(self, dbc_path: Path = DBC_PATH) -> None:
         self.db = load_dbc(Path(dbc_path))
@@ -224,18 +278,18 @@ class StewartCanCodec:
     def encode(self, name: str, signals: dict[str, float], counter: int) -> can.Message:
         """A frame of message ``name`` from physical signal values (m, rad); ValueError if out of range."""
         layout = self._layouts.get(name)
-        values = dict(signals, Counter=counter % COUNTER_MODULO, Checksum=0)
         try:
             if layout is not None:
                 frame_id = layout.frame_id
-                payload = bytearray(layout.pack(values).to_bytes(layout.length, "little"))
+                payload = layout.write(signals, counter % COUNTER_MODULO)
             else:
                 message = self.db.get_message_by_name(name)
                 frame_id = message.frame_id
+                values = dict(signals, Counter=counter % COUNTER_MODULO, Checksum=0)
                 payload = bytearray(message.encode(values, strict=True))
+                payload[7] = checksum(frame_id, payload)
         except (cantools.database.EncodeError, KeyError) as exc:
             raise ValueError(f"cannot encode {name} {signals}: {exc}") from exc
-        payload[7] = checksum(frame_id, payload)
         return can.Message(arbitration_id=frame_id, data=payload, is_extended_id=False)
 
     def encode_pair(self, pair: str, signals: dict[str, float], counter: int) -> list[can.Message]:
@@ -266,16 +320,8 @@ class StewartCanCodec:
             raise MalformedFrame(f"{layout.name}: {len(data)} bytes, expected {layout.length}")
         if data[7] != checksum(layout.frame_id, data):
             raise MalformedFrame(f"{layout.name}: bad checksum")
-        values = layout.unpack(data)
-        signals = {}
-        for name, low, high, framing in layout.check_plan:  # the DBC's [min|max] is part of the contract
-            value = float(values[name])
-            if not low <= value <= high:
-                s = layout.signal(name)
-                raise MalformedFrame(f"{layout.name}.{name} = {value} outside [{s.minimum}, {s.maximum}]")
-            if not framing:
-                signals[name] = value
-        return DecodedFrame(layout.name, signals, int(values["Counter"]))
+        signals, counter = layout.read(data)
+        return DecodedFrame(layout.name, signals, counter)
 
     def _decode_with_cantools(self, message: Any, data: bytes) -> DecodedFrame:
         if len(data) != message.length:

@@ -7,6 +7,7 @@ import pytest
 
 from rig.stewart.protocol import COUNTER_MODULO, MalformedFrame, MessageLayout, StewartCanCodec, checksum
 
+Message = cantools.database.can.Message
 CODEC = StewartCanCodec()
 MESSAGES = CODEC.db.messages
 
@@ -32,18 +33,31 @@ def test_every_message_of_the_dbc_has_a_layout():
     assert all(MessageLayout.of(m) is not None for m in MESSAGES)
 
 
+def _cantools_payload(message: Message, values: dict[str, float], counter: int) -> bytes:
+    """cantools' strict encode of the values with the Counter, byte 7 = the protocol's checksum."""
+    payload = bytearray(message.encode(dict(values, Counter=counter, Checksum=0), strict=True))
+    payload[7] = checksum(message.frame_id, payload)
+    return bytes(payload)
+
+
+def _values(message: cantools.database.can.Message, rng: random.Random) -> dict[str, float]:
+    return {k: v for k, v in _random_values(message, rng).items() if k not in ("Counter", "Checksum")}
+
+
 @pytest.mark.parametrize("message", MESSAGES, ids=lambda m: m.name)
-def test_layout_packs_and_unpacks_bit_exactly_as_cantools(message):
+def test_layout_writes_and_reads_bit_exactly_as_cantools(message):
     # the expected bytes and values are cantools' own encode (strict) and decode of the same values
     layout = MessageLayout.of(message)
     assert layout is not None
     rng = random.Random(message.frame_id)
-    for _ in range(300):
-        values = _random_values(message, rng)
-        expected = message.encode(values, strict=True)
-        packed = layout.pack(values).to_bytes(message.length, "little")
-        assert packed == expected
-        assert layout.unpack(expected) == message.decode(expected, decode_choices=False, scaling=True)
+    for i in range(300):
+        values, counter = _values(message, rng), i % COUNTER_MODULO
+        expected = _cantools_payload(message, values, counter)
+        assert bytes(layout.write(values, counter)) == expected
+        reference = message.decode(expected, decode_choices=False, scaling=True)
+        signals, read_counter = layout.read(expected)
+        assert read_counter == reference["Counter"] == counter
+        assert signals == {k: float(v) for k, v in reference.items() if k not in ("Counter", "Checksum")}
 
 
 @pytest.mark.parametrize("message", MESSAGES, ids=lambda m: m.name)
@@ -52,21 +66,37 @@ def test_layout_rejects_what_cantools_rejects(message):
     # strict encode raises, and so does the layout
     layout = MessageLayout.of(message)
     assert layout is not None
-    base = {s.name: s.minimum for s in message.signals}
+    base = {s.name: s.minimum for s in message.signals if s.name not in ("Counter", "Checksum")}
     for s in message.signals:
+        if s.name in ("Counter", "Checksum"):
+            continue
         margin = 1e-3 * (s.maximum - s.minimum) + abs(s.conversion.scale)
         for value in (s.minimum - margin, s.maximum + margin):
             values = dict(base, **{s.name: value})
             with pytest.raises(cantools.database.EncodeError):
-                message.encode(values, strict=True)
+                message.encode(dict(values, Counter=0, Checksum=0), strict=True)
             with pytest.raises(cantools.database.EncodeError):
-                layout.pack(values)
+                layout.write(values, 0)
     with pytest.raises(cantools.database.EncodeError):
-        layout.pack(dict(base, NotASignal=0.0))
+        layout.write(dict(base, NotASignal=0.0), 0)
+    with pytest.raises(cantools.database.EncodeError):
+        layout.write(base, COUNTER_MODULO)  # the Counter is 4 bits
     missing = dict(base)
-    missing.pop(message.signals[0].name)
+    missing.pop(next(iter(base)))
     with pytest.raises(KeyError):
-        layout.pack(missing)
+        layout.write(missing, 0)
+
+
+def test_a_message_without_the_protocol_framing_has_no_layout():
+    # a DBC message whose Counter is not the low nibble of byte 6 (here: bits 40-43) goes through cantools
+    db = cantools.database.load_string(
+        'VERSION ""\nBU_: A B\nBO_ 1 M: 8 A\n'
+        ' SG_ V : 0|16@1+ (1,0) [0|65535] "" B\n'
+        ' SG_ Counter : 40|4@1+ (1,0) [0|15] "" B\n'
+        ' SG_ Checksum : 56|8@1+ (1,0) [0|255] "" B\n',
+        database_format="dbc",
+    )
+    assert MessageLayout.of(db.get_message_by_name("M")) is None
 
 
 def test_codec_frames_equal_cantools_frames_with_counter_and_checksum():
