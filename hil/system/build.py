@@ -386,7 +386,7 @@ def _build_simulated(
     offset = disturbance_offset(scenario)
     cueing = MotionCueing(HIL_PLATFORM_GEOMETRY, origin=NOMINAL_PLATFORM_POSE)
     bus_name = f"hil-system-{next(_BUS_IDS)}"
-    driver_bus, controller_bus = open_bus("virtual", bus_name), open_bus("virtual", bus_name)
+    driver_bus, controller_bus = open_bus("inprocess", bus_name), open_bus("inprocess", bus_name)
     platform_clock = [0.0]  # the platform component's sim time, the driver's clock
     faults = FaultSchedule(scenario.faults, scenario.seed)  # fault injection (hil.safety), none by default
     can_faults = any(f.kind in ("can_loss", "can_delay") for f in faults.faults)  # else no wrapper to pass

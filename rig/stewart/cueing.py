@@ -10,7 +10,6 @@ log it; nothing is clipped silently.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -23,9 +22,8 @@ from rig.stewart.geometry import (
     WORKSPACE_TOLERANCE,
     StewartGeometry,
     leg_lengths_floats,
-    pose_from_displacement,
+    pose_floats_from_displacement,
     rows_to_rpy,
-    rpy_to_rows,
 )
 
 Vec = NDArray[np.float64]
@@ -74,6 +72,8 @@ class MotionCueing:
         if scale.shape != (6,) or not np.all(np.isfinite(scale)) or np.any(scale < 0.0):
             raise ValueError("scale must be 6 finite non-negative factors [x, y, z, roll, pitch, yaw]")
         self.scale = scale
+        # the origin and scale as floats, made again when either attribute is given a new object
+        self._floats: tuple[Pose, Vec, vec3.V3, vec3.M3, list[float]] | None = None
 
     def displacement(self, vehicle: Pose) -> Vec:
         """The scaled, unclipped displacement of ``vehicle`` from the emulation origin."""
@@ -81,10 +81,14 @@ class MotionCueing:
 
     def _displacement(self, p: vec3.V3, R: vec3.M3) -> list[float]:
         # origin^-1 * vehicle on floats (this runs every 33 Hz cycle: rig.vec3's reason)
-        p0, R0 = vec3.vec(self.origin.position), vec3.mat(self.origin.rotation)
-        R0t = (R0[0], R0[3], R0[6], R0[1], R0[4], R0[7], R0[2], R0[5], R0[8])
+        origin, scale = self.origin, self.scale
+        if self._floats is None or self._floats[0] is not origin or self._floats[1] is not scale:
+            R0 = vec3.mat(origin.rotation)
+            R0t = (R0[0], R0[3], R0[6], R0[1], R0[4], R0[7], R0[2], R0[5], R0[8])
+            self._floats = (origin, scale, vec3.vec(origin.position), R0t, scale.tolist())
+        _, _, p0, R0t, factors = self._floats
         relative = (*vec3.mv(R0t, vec3.sub(p, p0)), *rows_to_rpy(vec3.mm(R0t, R)))
-        return [s * d for s, d in zip(self.scale.tolist(), relative, strict=True)]
+        return [s * d for s, d in zip(factors, relative, strict=True)]
 
     def cue(self, vehicle: Pose, t: float = 0.0) -> CueResult:
         """The platform pose for ``vehicle`` at time ``t`` (s), clipped into the workspace."""
@@ -101,20 +105,21 @@ class MotionCueing:
             if r < lo - WORKSPACE_TOLERANCE or r > hi + WORKSPACE_TOLERANCE:
                 clipped[i] = min(max(r, lo), hi)
                 clips.append(ClipRecord(t, axis, float(r), float(clipped[i])))
-        if not self._legs_fit(clipped):
+        pose = pose_floats_from_displacement(g, clipped)
+        if not self._legs_fit(pose):
             lo, hi = 0.0, 1.0  # shrink factor: lo always fits (home), hi does not
             for _ in range(self.bisection_steps):
                 mid = 0.5 * (lo + hi)
-                lo, hi = (mid, hi) if self._legs_fit([mid * d for d in clipped]) else (lo, mid)
+                shrunk = pose_floats_from_displacement(g, [mid * d for d in clipped])
+                lo, hi = (mid, hi) if self._legs_fit(shrunk) else (lo, mid)
             clipped = [lo * d for d in clipped]
             clips.append(ClipRecord(t, "legs", 1.0, lo))
+            pose = pose_floats_from_displacement(g, clipped)
         self.clips.extend(clips)
-        displacement = np.array(clipped)
-        return CueResult(pose_from_displacement(g, displacement), displacement, tuple(clips))
+        # (pose_from_displacement(g, clipped): the floats the leg check had)
+        return CueResult(vec3.pose(*pose), np.array(clipped), tuple(clips))
 
-    def _legs_fit(self, displacement: Sequence[float]) -> bool:
+    def _legs_fit(self, pose: tuple[vec3.V3, vec3.M3]) -> bool:
         g = self.geometry
-        x, y, z, roll, pitch, yaw = displacement
-        legs = leg_lengths_floats(g, (x, y, g.home_height + z), rpy_to_rows(roll, pitch, yaw))
         low, high = g.leg_min - WORKSPACE_TOLERANCE, g.leg_max + WORKSPACE_TOLERANCE
-        return all(low <= length <= high for length in legs)
+        return all(low <= length <= high for length in leg_lengths_floats(g, *pose))

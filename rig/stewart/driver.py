@@ -42,6 +42,9 @@ from rig.stewart.protocol import (
 
 DEFAULT_CHANNEL = "vms-hil-stewart"
 MAX_FRAMES_PER_POLL = 256
+# Status codes -> the enums (an unknown state is None, an unknown fault stays its code)
+_STATES: dict[int, PlatformState] = {int(v): v for v in PlatformState}
+_FAULTS: dict[int, PlatformFault] = {int(v): v for v in PlatformFault}
 
 
 def open_bus(interface: str = "virtual", channel: str = DEFAULT_CHANNEL, **kwargs: Any) -> can.BusABC:
@@ -191,10 +194,9 @@ class CanStewartPlatform:
                     self.counter_gaps += (decoded.counter - self._status_counter - 1) % COUNTER_MODULO
                 self._status_counter = decoded.counter
                 self._status_time = self.clock()
-                state = int(s["State"])
-                self._state = PlatformState(state) if state in PlatformState._value2member_map_ else None
                 fault = int(s["Fault"])
-                self._fault = PlatformFault(fault) if fault in PlatformFault._value2member_map_ else fault
+                self._state = _STATES.get(int(s["State"]))
+                self._fault = _FAULTS.get(fault, fault)
                 self._clamped = bool(s["SetpointClamped"])
             elif decoded.name == "LegFeedback":
                 self._legs = legs_from_signals(s)

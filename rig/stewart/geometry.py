@@ -118,6 +118,7 @@ class StewartGeometry:
             for P, B in zip(self.platform_anchors, self.base_anchors, strict=True)
         )
         object.__setattr__(self, "_anchor_rows", rows)
+        object.__setattr__(self, "_legs_cache", {})  # (p, R) as 12 floats -> _legs (LEGS_CACHE_SIZE entries)
         object.__setattr__(
             self, "_pose_limits", (tuple(self.pose_min.tolist()), tuple(self.pose_max.tolist()))
         )
@@ -203,25 +204,49 @@ def leg_lengths_floats(geometry: StewartGeometry, p: Sequence[float], R: Sequenc
     return [length for _, _, length in _legs(geometry, p, R)]
 
 
-def _legs(
-    geometry: StewartGeometry, p: Sequence[float], R: Sequence[float]
-) -> list[tuple[vec3.V3, vec3.V3, float]]:
-    """Per leg: the platform anchor's arm R P_i, the leg vector p + R P_i - B_i and its length."""
+#: Poses whose legs a geometry keeps (:func:`_legs`): one 33 Hz cycle evaluates the cued pose three times
+#: (the cueing's leg check, the driver's workspace check, the commanded legs) and each forward kinematics
+#: starts from the pose the previous one ended on, whose legs its convergence test computed.
+LEGS_CACHE_SIZE = 8
+
+_Legs = tuple[tuple[vec3.V3, vec3.V3, float], ...]
+
+
+def _legs(geometry: StewartGeometry, p: Sequence[float], R: Sequence[float]) -> _Legs:
+    """Per leg: the platform anchor's arm R P_i, the leg vector p + R P_i - B_i and its length; the same
+    floats for an equal pose as computed, so a pose seen in the last few calls is looked up, not recomputed
+    (the key compares floats by value: 0.0 and -0.0 are one key, which can only flip the sign of a zero)."""
+    key = (*p, *R)
+    cache = geometry._legs_cache  # type: ignore[attr-defined]
+    legs = cache.get(key)
+    if legs is None:
+        legs = _compute_legs(geometry._anchor_rows, p, R)  # type: ignore[attr-defined]
+        if len(cache) >= LEGS_CACHE_SIZE:
+            try:
+                del cache[next(iter(cache))]  # the oldest (dicts keep insertion order)
+            except (KeyError, RuntimeError, StopIteration):
+                pass  # another thread evicted it first
+        cache[key] = legs
+    return legs
+
+
+def _compute_legs(anchor_rows: tuple, p: Sequence[float], R: Sequence[float]) -> _Legs:
     px, py, pz = p
     r0, r1, r2, r3, r4, r5, r6, r7, r8 = R
     out = []
-    for (ax, ay, az), (bx, by, bz) in geometry._anchor_rows:  # type: ignore[attr-defined]
-        arm = (r0 * ax + r1 * ay + r2 * az, r3 * ax + r4 * ay + r5 * az, r6 * ax + r7 * ay + r8 * az)
-        leg = (px + arm[0] - bx, py + arm[1] - by, pz + arm[2] - bz)
-        out.append((arm, leg, math.sqrt(leg[0] * leg[0] + leg[1] * leg[1] + leg[2] * leg[2])))
-    return out
+    for (ax, ay, az), (bx, by, bz) in anchor_rows:
+        u, v, w = r0 * ax + r1 * ay + r2 * az, r3 * ax + r4 * ay + r5 * az, r6 * ax + r7 * ay + r8 * az
+        lx, ly, lz = px + u - bx, py + v - by, pz + w - bz
+        out.append(((u, v, w), (lx, ly, lz), math.sqrt(lx * lx + ly * ly + lz * lz)))
+    return tuple(out)
 
 
-def _jacobian_rows(legs: list[tuple[vec3.V3, vec3.V3, float]]) -> list[list[float]]:
+def _jacobian_rows(legs: _Legs) -> list[list[float]]:
+    """Rows [n_i^T, ((R P_i) x n_i)^T] (the cross product written out: vec3.cross's arithmetic)."""
     rows = []
-    for arm, leg, length in legs:
-        n = (leg[0] / length, leg[1] / length, leg[2] / length)
-        rows.append([n[0], n[1], n[2], *vec3.cross(arm, n)])
+    for (a0, a1, a2), (l0, l1, l2), length in legs:
+        n0, n1, n2 = l0 / length, l1 / length, l2 / length
+        rows.append([n0, n1, n2, a1 * n2 - a2 * n1, a2 * n0 - a0 * n2, a0 * n1 - a1 * n0])
     return rows
 
 
@@ -279,7 +304,7 @@ def forward_kinematics_floats(
     for _ in range(max_iterations):
         legs = _legs(geometry, p, R)
         residual = [target - length for target, (_, _, length) in zip(lengths, legs, strict=True)]
-        if max(abs(r) for r in residual) < tol:
+        if max(map(abs, residual)) < tol:
             return p, R
         # LAPACK's gesv (np.linalg.solve's routine, called directly: a fifth of its per-call cost here)
         J = np.array(_jacobian_rows(legs))
@@ -309,8 +334,15 @@ def pose_displacement(geometry: StewartGeometry, pose: Pose) -> Vec:
 
 def pose_from_displacement(geometry: StewartGeometry, displacement: Vec) -> Pose:
     """Inverse of :func:`pose_displacement`."""
-    x, y, z, roll, pitch, yaw = (float(v) for v in displacement)
-    return vec3.pose((x, y, geometry.home_height + z), rpy_to_rows(roll, pitch, yaw))
+    return vec3.pose(*pose_floats_from_displacement(geometry, [float(v) for v in displacement]))
+
+
+def pose_floats_from_displacement(
+    geometry: StewartGeometry, displacement: Sequence[float]
+) -> tuple[vec3.V3, vec3.M3]:
+    """:func:`pose_from_displacement` on floats: (position 3-tuple, row-major rotation 9-tuple)."""
+    x, y, z, roll, pitch, yaw = displacement
+    return (x, y, geometry.home_height + z), rpy_to_rows(roll, pitch, yaw)
 
 
 @dataclass(frozen=True)

@@ -194,16 +194,17 @@ class MessageLayout:
         """The payload of physical ``values`` (every signal but Counter and Checksum) with the rolling
         ``counter`` (0-15) and the checksum; EncodeError as cantools' strict encode raises it (an unknown or
         out-of-range signal), KeyError naming a missing one."""
-        if values.keys() != self.value_names:
-            unknown = set(values) - self.value_names
-            if unknown:
-                raise cantools.database.EncodeError(f"signals not in {self.name}: {unknown}")
-            raise KeyError(", ".join(sorted(self.value_names - set(values))))
+        if len(values) != len(self._write_plan):  # (then a missing name is a KeyError in the loop)
+            self._check_names(values)
         if not 0 <= counter < COUNTER_MODULO:
             raise cantools.database.EncodeError(f"{self.name}.Counter: {counter} not in [0, 15]")
         data = counter << _COUNTER_LAYOUT[0]
         for name, identity, scale, offset, choices, low, high, least, most, mask, shift in self._write_plan:
-            value = values[name]
+            try:
+                value = values[name]
+            except KeyError:
+                self._check_names(values)
+                raise
             raw = round(value) if identity else round((value - offset) / scale)
             if not low <= value <= high and raw not in choices:
                 raise cantools.database.EncodeError(
@@ -215,6 +216,14 @@ class MessageLayout:
         payload = bytearray(data.to_bytes(_MESSAGE_LENGTH, "little"))
         payload[7] = ((sum(payload[:7]) + self._id_sum) & 0xFF) ^ 0xFF  # checksum(), its id term precomputed
         return payload
+
+    def _check_names(self, values: dict[str, float]) -> None:
+        unknown = set(values) - self.value_names
+        if unknown:
+            raise cantools.database.EncodeError(f"signals not in {self.name}: {unknown}")
+        missing = self.value_names - set(values)
+        if missing:
+            raise KeyError(", ".join(sorted(missing)))
 
     def read(self, data: bytes | bytearray) -> tuple[dict[str, float], int]:
         """The physical values (floats; cantools' decode, choices not decoded) of the signals but Counter and
@@ -297,10 +306,12 @@ class StewartCanCodec:
         ``signals``; ValueError if a signal is missing or out of range."""
         frames = []
         for name, wanted in self._pair_signals[pair]:
-            missing = [n for n in wanted if n not in signals]
-            if missing:
-                raise ValueError(f"cannot encode {pair}: no signal {', '.join(missing)}")
-            frames.append(self.encode(name, {n: signals[n] for n in wanted}, counter))
+            try:
+                values = {n: signals[n] for n in wanted}
+            except KeyError:
+                missing = [n for n in wanted if n not in signals]
+                raise ValueError(f"cannot encode {pair}: no signal {', '.join(missing)}") from None
+            frames.append(self.encode(name, values, counter))
         return frames
 
     def decode(self, frame: can.Message) -> DecodedFrame | None:
@@ -389,14 +400,22 @@ def pose_floats_from_signals(signals: dict[str, float]) -> tuple[vec3.V3, vec3.M
     return p, rpy_to_rows(signals["Roll"], signals["Pitch"], signals["Yaw"])
 
 
-def leg_signals(lengths: NDArray[np.float64]) -> dict[str, float]:
+LEG_SIGNALS = ("Leg1", "Leg2", "Leg3", "Leg4", "Leg5", "Leg6")
+
+
+def leg_signals(lengths: Sequence[float] | NDArray[np.float64]) -> dict[str, float]:
     """The signals of six leg lengths (LegSetpoint, LegFeedback): Leg1 ... Leg6 (m)."""
-    return {f"Leg{i + 1}": float(v) for i, v in enumerate(lengths)}
+    return dict(zip(LEG_SIGNALS, map(float, lengths), strict=True))
 
 
 def legs_from_signals(signals: dict[str, float]) -> NDArray[np.float64]:
     """The six leg lengths of a LegSetpoint or LegFeedback value (inverse of :func:`leg_signals`)."""
-    return np.array([signals[f"Leg{i + 1}"] for i in range(6)])
+    return np.array(leg_floats_from_signals(signals))
+
+
+def leg_floats_from_signals(signals: dict[str, float]) -> list[float]:
+    """:func:`legs_from_signals` as floats."""
+    return [signals[name] for name in LEG_SIGNALS]
 
 
 def pending_frames(bus: can.BusABC, max_frames: int) -> Iterator[can.Message]:

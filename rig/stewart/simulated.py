@@ -36,8 +36,8 @@ from rig.stewart.protocol import (
     FrameReader,
     StewartCanCodec,
     check_geometry_fits,
+    leg_floats_from_signals,
     leg_signals,
-    legs_from_signals,
     pending_frames,
     pose_floats_from_signals,
     pose_signals_floats,
@@ -142,7 +142,7 @@ class SimulatedStewartController:
             if decoded.name == "PoseSetpoint":
                 self._set_target(leg_lengths_floats(self.geometry, *pose_floats_from_signals(s)))
             elif decoded.name == "LegSetpoint":
-                self._set_target(legs_from_signals(s).tolist())
+                self._set_target(leg_floats_from_signals(s))
 
     def _set_target(self, legs: list[float]) -> None:
         g = self.geometry
