@@ -241,13 +241,14 @@ def _compute_legs(anchor_rows: tuple, p: Sequence[float], R: Sequence[float]) ->
     return tuple(out)
 
 
-def _jacobian_rows(legs: _Legs) -> list[list[float]]:
-    """Rows [n_i^T, ((R P_i) x n_i)^T] (the cross product written out: vec3.cross's arithmetic)."""
-    rows = []
+def _jacobian(legs: _Legs) -> Vec:
+    """The 6x6 leg-rate Jacobian of :func:`_legs`: rows [n_i^T, ((R P_i) x n_i)^T] (the cross product
+    written out with vec3.cross's arithmetic), made from one flat list (numpy's cheapest construction)."""
+    flat: list[float] = []
     for (a0, a1, a2), (l0, l1, l2), length in legs:
         n0, n1, n2 = l0 / length, l1 / length, l2 / length
-        rows.append([n0, n1, n2, a1 * n2 - a2 * n1, a2 * n0 - a0 * n2, a0 * n1 - a1 * n0])
-    return rows
+        flat += (n0, n1, n2, a1 * n2 - a2 * n1, a2 * n0 - a0 * n2, a0 * n1 - a1 * n0)
+    return np.array(flat).reshape(6, 6)
 
 
 def leg_jacobian(geometry: StewartGeometry, pose: Pose) -> Vec:
@@ -256,7 +257,7 @@ def leg_jacobian(geometry: StewartGeometry, pose: Pose) -> Vec:
     v is the velocity of the platform origin and w the platform's angular velocity, both in base axes;
     n_i is the unit vector of leg i from base to platform anchor. (d/dt l_i = n_i . (v + w x R P_i).)
     """
-    return np.array(_jacobian_rows(_legs(geometry, vec3.vec(pose.position), vec3.mat(pose.rotation))))
+    return _jacobian(_legs(geometry, vec3.vec(pose.position), vec3.mat(pose.rotation)))
 
 
 def displace(pose: Pose, twist_step: Vec) -> Pose:
@@ -307,14 +308,14 @@ def forward_kinematics_floats(
         if max(map(abs, residual)) < tol:
             return p, R
         # LAPACK's gesv (np.linalg.solve's routine, called directly: a fifth of its per-call cost here)
-        J = np.array(_jacobian_rows(legs))
+        J = _jacobian(legs)
         _, _, x, info = dgesv(J, residual)
         if info == 0:
-            step = x.tolist()
+            dx, dy, dz, wx, wy, wz = x.tolist()
         else:  # singular on the way: take the least-squares step
-            step = np.linalg.lstsq(J, np.array(residual), rcond=None)[0].tolist()
-        p = (p[0] + step[0], p[1] + step[1], p[2] + step[2])
-        R = vec3.mm(vec3.exp3((step[3], step[4], step[5])), R)
+            dx, dy, dz, wx, wy, wz = np.linalg.lstsq(J, np.array(residual), rcond=None)[0].tolist()
+        p = (p[0] + dx, p[1] + dy, p[2] + dz)
+        R = vec3.mm(vec3.exp3((wx, wy, wz)), R)
     residual = [
         target - length for target, length in zip(lengths, leg_lengths_floats(geometry, p, R), strict=True)
     ]

@@ -108,8 +108,6 @@ class MessageLayout:
         values = tuple(s for s in signals if s.name not in _FRAMING_SIGNALS)
         #: the signals a caller gives (:meth:`write`) and gets (:meth:`read`): all but Counter and Checksum
         self.value_names = frozenset(s.name for s in values)
-        # the checksum's frame-id term (:func:`checksum`)
-        self._id_sum = (self.frame_id & 0xFF) + ((self.frame_id >> 8) & 0xFF)
         # per value signal, the plain values the loops below use (no attribute look-ups per frame)
         self._write_plan = [
             (
@@ -214,7 +212,7 @@ class MessageLayout:
                 raise cantools.database.EncodeError(f"{self.name}.{name}: raw {raw} does not fit")
             data |= (raw & mask) << shift
         payload = bytearray(data.to_bytes(_MESSAGE_LENGTH, "little"))
-        payload[7] = ((sum(payload[:7]) + self._id_sum) & 0xFF) ^ 0xFF  # checksum(), its id term precomputed
+        payload[7] = checksum(self.frame_id, payload)
         return payload
 
     def _check_names(self, values: dict[str, float]) -> None:
@@ -227,8 +225,12 @@ class MessageLayout:
 
     def read(self, data: bytes | bytearray) -> tuple[dict[str, float], int]:
         """The physical values (floats; cantools' decode, choices not decoded) of the signals but Counter and
-        Checksum of an 8-byte payload, and its Counter. MalformedFrame if a value is outside the DBC's
-        [min|max] (+-1e-9): the range is part of the contract. (The checksum is the caller's to verify.)"""
+        Checksum of a payload, and its Counter. MalformedFrame if the payload is not 8 bytes, its checksum is
+        wrong, or a value is outside the DBC's [min|max] (+-1e-9): the range is part of the contract."""
+        if len(data) != _MESSAGE_LENGTH:
+            raise MalformedFrame(f"{self.name}: {len(data)} bytes, expected {_MESSAGE_LENGTH}")
+        if data[7] != checksum(self.frame_id, data):
+            raise MalformedFrame(f"{self.name}: bad checksum")
         bits = int.from_bytes(data, "little")
         signals = {}
         for name, identity, scale, offset, shift, mask, sign, full, low, high in self._read_plan:
@@ -320,18 +322,13 @@ class StewartCanCodec:
         Raises MalformedFrame if it has one of our ids but the wrong length, a bad checksum, content that
         does not decode, or a signal outside its DBC range.
         """
+        layout = self._layouts_by_id.get(frame.arbitration_id)
         if frame.is_error_frame or frame.is_remote_frame or frame.is_extended_id:
             return None
-        layout = self._layouts_by_id.get(frame.arbitration_id)
         if layout is None:
             message = self._by_id.get(frame.arbitration_id)
             return None if message is None else self._decode_with_cantools(message, bytes(frame.data))
-        data = bytes(frame.data)
-        if len(data) != layout.length:
-            raise MalformedFrame(f"{layout.name}: {len(data)} bytes, expected {layout.length}")
-        if data[7] != checksum(layout.frame_id, data):
-            raise MalformedFrame(f"{layout.name}: bad checksum")
-        signals, counter = layout.read(data)
+        signals, counter = layout.read(frame.data)
         return DecodedFrame(layout.name, signals, counter)
 
     def _decode_with_cantools(self, message: Any, data: bytes) -> DecodedFrame:
