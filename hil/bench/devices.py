@@ -3,14 +3,20 @@
 Figures (median and p99 of per-call perf_counter_ns timings):
 - stewart_ik_us, stewart_jacobian_us, stewart_fk_us (Newton warm-started from the previous pose, as the
   controller does each cycle), stewart_cueing_us (vehicle pose -> clipped platform pose);
-- stewart_can_cycle_us: one 33 Hz cycle over the virtual CAN bus: driver tick (Command + setpoint pair) and
-  simulated controller step (decode, IK, actuators, FK, five feedback frames);
+- stewart_can_cycle_us: one 33 Hz cycle as the platform component runs it, over the in-process CAN bus
+  (rig.stewart.bus.InProcessBus, the simulated rig's): set_pose, driver Command + setpoint pair, simulated
+  controller step (decode, IK, actuators, FK, five feedback frames), driver poll and status;
+  stewart_can_cycle_virtual_bus_us the same cycle over python-can's ``virtual`` bus (the baseline, timed in
+  alternating blocks in the same process), stewart_can_cycle_speedup the ratio of the medians, and the
+  process time of each (``*_cpu_s``);
 - netft_record_us: one RDT record over UDP on 127.0.0.1 (simulated sensor step + driver poll);
 - gripper_status_ms: one Modbus status read (FC03, RTU over TCP on 127.0.0.1) round trip.
 """
 
 from __future__ import annotations
 
+import functools
+import time
 import uuid
 from collections.abc import Callable
 from typing import Any
@@ -55,22 +61,57 @@ def _stewart(n: int) -> dict[str, Any]:
         "stewart_fk_us": _timed(lambda i: forward_kinematics(g, legs[i + 1], initial=poses[i]), n, 1e3),
         "stewart_cueing_us": _timed(lambda i: cueing.cue(vehicles[i]), n, 1e3),
     }
-    channel = f"bench-{uuid.uuid4().hex}"
-    driver = CanStewartPlatform(open_bus("virtual", channel))
-    controller = SimulatedStewartController(open_bus("virtual", channel))
-    driver.enable()
-
-    def cycle(i: int) -> None:
-        driver.set_pose(poses[i])
-        driver.tick()
-        controller.step(1.0 / 33.0)
-
-    try:
-        out["stewart_can_cycle_us"] = _timed(cycle, n, 1e3)
-    finally:
-        driver.close()
-        controller.close()
+    out.update(_can_cycle(poses, n))
     return out
+
+
+def _cycle(
+    driver: CanStewartPlatform, controller: SimulatedStewartController, poses: list[Pose], i: int
+) -> None:
+    driver.set_pose(poses[i])
+    driver.send_cycle()
+    controller.step(1.0 / 33.0)
+    driver.poll()
+    driver.read_status()
+
+
+def _can_cycle(poses: list[Pose], n: int) -> dict[str, Any]:
+    """One 33 Hz cycle as the platform component runs it, on the in-process bus (rig.stewart.bus, the
+    simulated rig's) and on python-can's ``virtual`` bus (the baseline it replaced, in the same process):
+    set_pose, the driver's Command + setpoint pair, the controller's step (decode, IK, actuators, FK, five
+    feedback frames), the driver's poll and status. Timed in alternating blocks, so a load change on the
+    machine falls on both; ``*_cpu_s`` is the process time of all the cycles on each."""
+    rigs = {}
+    for interface in ("inprocess", "virtual"):
+        channel = f"bench-{uuid.uuid4().hex}"
+        driver = CanStewartPlatform(open_bus(interface, channel), clock=lambda: 0.0)
+        controller = SimulatedStewartController(open_bus(interface, channel))
+        driver.enable()
+        rigs[interface] = (driver, controller)
+    samples: dict[str, list[np.ndarray]] = {k: [] for k in rigs}
+    cpu = dict.fromkeys(rigs, 0.0)
+    block = 50
+    try:
+        for start in range(0, n, block):
+            count = min(block, n - start)
+            chunk = poses[start : start + count]
+            for interface, (driver, controller) in rigs.items():
+                cpu_start = time.process_time()
+                cycle = functools.partial(_cycle, driver, controller, chunk)
+                samples[interface].append(time_calls(cycle, count))
+                cpu[interface] += time.process_time() - cpu_start
+    finally:
+        for driver, controller in rigs.values():
+            driver.close()
+            controller.close()
+    fast, baseline = (median_p99(np.concatenate(samples[k]), 1e3) for k in ("inprocess", "virtual"))
+    return {
+        "stewart_can_cycle_us": fast,
+        "stewart_can_cycle_virtual_bus_us": baseline,
+        "stewart_can_cycle_speedup": round(baseline["median"] / fast["median"], 2),
+        "stewart_can_cycle_cpu_s": round(cpu["inprocess"], 4),
+        "stewart_can_cycle_virtual_bus_cpu_s": round(cpu["virtual"], 4),
+    }
 
 
 def _netft(n: int) -> dict[str, Any]:
