@@ -436,8 +436,13 @@ class FrameReader:
     def __init__(self, codec: StewartCanCodec) -> None:
         self.codec = codec
         self.malformed_frames = 0
-        self._half = {name: (pair, i) for pair, names in PAIRS.items() for i, name in enumerate(names)}
-        self._halves: dict[str, list[DecodedFrame | None]] = {}
+        # per message of a pair: the pair, its slot (0, 1) and the pair's two slots (the halves kept so far)
+        self._halves: dict[str, list[DecodedFrame | None]] = {pair: [None, None] for pair in PAIRS}
+        self._half = {
+            name: (pair, i, self._halves[pair])
+            for pair, names in PAIRS.items()
+            for i, name in enumerate(names)
+        }
 
     def read(self, frame: can.Message) -> DecodedFrame | None:
         """What ``frame`` completes; None for foreign traffic, a first half, or a malformed frame (counted in
@@ -447,13 +452,13 @@ class FrameReader:
         except MalformedFrame:
             self.malformed_frames += 1
             return None
-        if decoded is None or decoded.name not in self._half:
+        half = None if decoded is None else self._half.get(decoded.name)
+        if half is None:
             return decoded
-        pair, index = self._half[decoded.name]
-        halves = self._halves.setdefault(pair, [None, None])
+        pair, index, halves = half
         halves[index] = decoded
         first, second = halves
         if first is None or second is None or first.counter != second.counter:
             return None
-        del self._halves[pair]
+        halves[0] = halves[1] = None
         return DecodedFrame(pair, {**first.signals, **second.signals}, decoded.counter)
