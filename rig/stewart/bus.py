@@ -41,19 +41,21 @@ _channels_lock = threading.Lock()
 def received_copy(msg: can.Message, timestamp: float, channel: Any, is_rx: bool) -> can.Message:
     """The frame as a receiver gets it: every field of ``msg`` with its own payload buffer, stamped with
     ``timestamp``, ``channel`` and ``is_rx`` (what VirtualBus's deepcopy-and-stamp gives)."""
+    # positional, in can.Message's parameter order (half the cost of keywords; the field-by-field test
+    # against VirtualBus in tests/rig/stewart catches a change of that order)
     return can.Message(
-        timestamp=timestamp,
-        arbitration_id=msg.arbitration_id,
-        is_extended_id=msg.is_extended_id,
-        is_remote_frame=msg.is_remote_frame,
-        is_error_frame=msg.is_error_frame,
-        channel=channel,
-        dlc=msg.dlc,
-        data=bytearray(msg.data),
-        is_fd=msg.is_fd,
-        is_rx=is_rx,
-        bitrate_switch=msg.bitrate_switch,
-        error_state_indicator=msg.error_state_indicator,
+        timestamp,
+        msg.arbitration_id,
+        msg.is_extended_id,
+        msg.is_remote_frame,
+        msg.is_error_frame,
+        channel,
+        msg.dlc,
+        bytearray(msg.data),
+        msg.is_fd,
+        is_rx,
+        msg.bitrate_switch,
+        msg.error_state_indicator,
     )
 
 
