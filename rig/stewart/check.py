@@ -77,10 +77,10 @@ def check(driver: CanStewartPlatform, window_s: float = 0.3, timeout_s: float = 
 
 
 def check_simulated(geometry: StewartGeometry = DEFAULT_GEOMETRY) -> list[CheckRow]:
-    """The check against a SimulatedStewartController on a private virtual CAN bus (both threaded)."""
+    """The check against a SimulatedStewartController on a private in-process CAN bus (both threaded)."""
     channel = f"vms-hil-check-{uuid.uuid4().hex}"
-    controller = SimulatedStewartController(open_bus("virtual", channel), geometry)
-    driver = CanStewartPlatform(open_bus("virtual", channel), geometry)
+    controller = SimulatedStewartController(open_bus("inprocess", channel), geometry)
+    driver = CanStewartPlatform(open_bus("inprocess", channel), geometry)
     controller.start()
     try:
         return check(driver)

@@ -162,10 +162,11 @@ class SimulatedStewartController:
         g = self.geometry
         gain = 1.0 - math.exp(-dt / self.time_constant_s)
         max_step = g.leg_rate_max * dt
+        shortest, longest, stuck = g.leg_min, g.leg_max, self.stuck_legs
         legs = []
         for i, (length, target) in enumerate(zip(self._legs, self._target, strict=True)):
-            step = 0.0 if i in self.stuck_legs else min(max(gain * (target - length), -max_step), max_step)
-            legs.append(min(max(length + step, g.leg_min), g.leg_max))
+            step = 0.0 if i in stuck else min(max(gain * (target - length), -max_step), max_step)
+            legs.append(min(max(length + step, shortest), longest))
         self._legs = legs
         p, R = self._pose_floats
         try:
