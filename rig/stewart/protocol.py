@@ -148,13 +148,15 @@ class MessageLayout:
     def of(cls, message: Any) -> MessageLayout | None:
         if message.is_container or message.is_multiplexed() or message.length != _MESSAGE_LENGTH:
             return None
-        framing = {
+        framing = {  # plain unsigned integers whose DBC range admits every raw value (none is checked)
             s.name: (s.start, s.length)
             for s in message.signals
             if s.name in _FRAMING_SIGNALS
             and not s.is_signed
             and s.conversion.scale == 1
             and s.conversion.offset == 0
+            and (s.minimum is None or s.minimum <= 0)
+            and (s.maximum is None or s.maximum >= (1 << s.length) - 1)
         }
         if framing != {"Counter": _COUNTER_LAYOUT, "Checksum": _CHECKSUM_LAYOUT}:
             return None
@@ -260,7 +262,7 @@ class StewartCanCodec:
     """Encodes and decodes the DBC's messages, with counter and checksum.
 
     The DBC is read once (cantools); each message's bit layout is taken from it then (:class:`MessageLayout`)
-    and frames are packed and read with it, so the 33 Hz cycle's eight frames do not go through cantools'
+    and frames are written and read with it, so the 33 Hz cycle's eight frames do not go through cantools'
     per-call validation."""
 
     def __init__(self, dbc_path: Path = DBC_PATH) -> None:
