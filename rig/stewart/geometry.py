@@ -11,6 +11,7 @@ l_i = || p + R P_i - B_i ||. Row i of the anchor arrays is leg i: the pairing is
 from __future__ import annotations
 
 import math
+import struct
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -118,7 +119,7 @@ class StewartGeometry:
             for P, B in zip(self.platform_anchors, self.base_anchors, strict=True)
         )
         object.__setattr__(self, "_anchor_rows", rows)
-        object.__setattr__(self, "_legs_cache", {})  # (p, R) as 12 floats -> _legs (LEGS_CACHE_SIZE entries)
+        object.__setattr__(self, "_legs_cache", {})  # _POSE_KEY of (p, R) -> _legs (LEGS_CACHE_SIZE entries)
         object.__setattr__(
             self, "_pose_limits", (tuple(self.pose_min.tolist()), tuple(self.pose_max.tolist()))
         )
@@ -212,11 +213,13 @@ LEGS_CACHE_SIZE = 8
 _Legs = tuple[tuple[vec3.V3, vec3.V3, float], ...]
 
 
+_POSE_KEY = struct.Struct("12d")  # a pose's 12 floats as bytes: the cache key, equal only for the same bits
+
+
 def _legs(geometry: StewartGeometry, p: Sequence[float], R: Sequence[float]) -> _Legs:
-    """Per leg: the platform anchor's arm R P_i, the leg vector p + R P_i - B_i and its length; the same
-    floats for an equal pose as computed, so a pose seen in the last few calls is looked up, not recomputed
-    (the key compares floats by value: 0.0 and -0.0 are one key, which can only flip the sign of a zero)."""
-    key = (*p, *R)
+    """Per leg: the platform anchor's arm R P_i, the leg vector p + R P_i - B_i and its length. A pose seen in
+    the last few calls (bit for bit: 0.0 and -0.0 differ) is looked up, not recomputed: the same floats."""
+    key = _POSE_KEY.pack(*p, *R)
     cache = geometry._legs_cache  # type: ignore[attr-defined]
     legs = cache.get(key)
     if legs is None:

@@ -138,3 +138,29 @@ def test_fast_rotation_helpers_match_hil_frames_and_scipy():
         np.testing.assert_allclose(
             rotation_from_rotvec(theta), Rotation.from_rotvec(theta).as_matrix(), atol=1e-12
         )
+
+
+def test_leg_lengths_from_the_pose_cache_equal_a_fresh_computation():
+    # A fresh geometry (its own cache): the legs of 20 poses, computed, then asked again (cache hits for the
+    # last LEGS_CACHE_SIZE), are the same floats; both agree with numpy's || p + R P_i - B_i || to 1e-15 m.
+    from rig import vec3
+    from rig.stewart.geometry import LEGS_CACHE_SIZE, leg_lengths_floats
+
+    g = StewartGeometry.symmetric()
+    poses = [(vec3.vec(p.position), vec3.mat(p.rotation)) for p in random_poses(20, seed=5)]
+    first = [leg_lengths_floats(g, p, R) for p, R in poses]
+    again = [leg_lengths_floats(g, p, R) for p, R in poses[-LEGS_CACHE_SIZE:]]
+    assert again == first[-LEGS_CACHE_SIZE:]
+    assert len(g._legs_cache) <= LEGS_CACHE_SIZE
+    for (p, R), legs in zip(poses, first, strict=True):
+        Rm = np.array(R).reshape(3, 3)
+        expected = np.linalg.norm(np.array(p) + g.platform_anchors @ Rm.T - g.base_anchors, axis=1)
+        np.testing.assert_allclose(legs, expected, rtol=0, atol=1e-15)
+    # a pose differing only in the sign of a zero is its own key (the cache compares bits)
+    before = len(g._legs_cache)
+    eye = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
+    leg_lengths_floats(g, (0.0, 0.0, 0.3), eye)
+    leg_lengths_floats(g, (-0.0, 0.0, 0.3), eye)
+    assert len(g._legs_cache) == min(before + 2, LEGS_CACHE_SIZE)
+    newest = list(g._legs_cache)[-2:]  # the two poses just asked, both kept
+    assert len(newest) == 2 and newest[0] != newest[1]
