@@ -102,8 +102,8 @@ class InProcessBus(can.BusABC):
 
     def recv(self, timeout: float | None = None) -> can.Message | None:
         """The next frame that passes the filters: one already queued at once (BusABC.recv's loop without
-        its clock reads and debug log: a poll of an empty bus is ~0.3 us instead of ~3), else as BusABC.recv
-        waits for one (``timeout`` s, None: indefinitely)."""
+        its clock reads and debug log: polling an empty bus costs ~0.2 us, VirtualBus ~3.4), else as
+        BusABC.recv waits for one (``timeout`` s, None: indefinitely)."""
         self._check_open()
         frames = self._queue
         while not frames.empty():
