@@ -24,6 +24,8 @@ from numpy.typing import NDArray
 from hil.frames import Pose
 from rig import vec3
 from rig._periodic import BackgroundLoop
+from rig.stewart.bus import INTERFACE as INPROCESS
+from rig.stewart.bus import InProcessBus
 from rig.stewart.geometry import DEFAULT_GEOMETRY, StewartGeometry, workspace_violations_floats
 from rig.stewart.interface import PlatformFault, PlatformState, PlatformStatus
 from rig.stewart.protocol import (
@@ -40,13 +42,20 @@ from rig.stewart.protocol import (
 
 DEFAULT_CHANNEL = "vms-hil-stewart"
 MAX_FRAMES_PER_POLL = 256
+# Status codes -> the enums (an unknown state is None, an unknown fault stays its code)
+_STATES: dict[int, PlatformState] = {int(v): v for v in PlatformState}
+_FAULTS: dict[int, PlatformFault] = {int(v): v for v in PlatformFault}
 
 
 def open_bus(interface: str = "virtual", channel: str = DEFAULT_CHANNEL, **kwargs: Any) -> can.BusABC:
-    """A python-can bus: the in-process ``virtual`` bus by default, any python-can interface by name
-    (``socketcan`` with channel "can0", ``pcan`` with "PCAN_USBBUS1", ``kvaser`` with 0, ...)."""
+    """A python-can bus: python-can's in-process ``virtual`` bus by default, ``inprocess`` for
+    :class:`rig.stewart.bus.InProcessBus` (the same contract, a cheap frame copy: the simulated rig's), any
+    python-can interface by name (``socketcan`` with channel "can0", ``pcan`` with "PCAN_USBBUS1", ``kvaser``
+    with 0, ...)."""
     if interface == "udp_multicast":
         raise ValueError("interface: udp_multicast sends through the default route; use 'virtual' in-process")
+    if interface == INPROCESS:  # (python-can's too once the package's can.interface entry point names it)
+        return InProcessBus(channel, **kwargs)
     return can.Bus(interface=interface, channel=channel, **kwargs)
 
 
@@ -185,10 +194,9 @@ class CanStewartPlatform:
                     self.counter_gaps += (decoded.counter - self._status_counter - 1) % COUNTER_MODULO
                 self._status_counter = decoded.counter
                 self._status_time = self.clock()
-                state = int(s["State"])
-                self._state = PlatformState(state) if state in PlatformState._value2member_map_ else None
                 fault = int(s["Fault"])
-                self._fault = PlatformFault(fault) if fault in PlatformFault._value2member_map_ else fault
+                self._state = _STATES.get(int(s["State"]))
+                self._fault = _FAULTS.get(fault, fault)
                 self._clamped = bool(s["SetpointClamped"])
             elif decoded.name == "LegFeedback":
                 self._legs = legs_from_signals(s)

@@ -11,6 +11,7 @@ l_i = || p + R P_i - B_i ||. Row i of the anchor arrays is leg i: the pairing is
 from __future__ import annotations
 
 import math
+import struct
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -118,6 +119,7 @@ class StewartGeometry:
             for P, B in zip(self.platform_anchors, self.base_anchors, strict=True)
         )
         object.__setattr__(self, "_anchor_rows", rows)
+        object.__setattr__(self, "_legs_cache", {})  # _POSE_KEY of (p, R) -> _legs (LEGS_CACHE_SIZE entries)
         object.__setattr__(
             self, "_pose_limits", (tuple(self.pose_min.tolist()), tuple(self.pose_max.tolist()))
         )
@@ -203,26 +205,53 @@ def leg_lengths_floats(geometry: StewartGeometry, p: Sequence[float], R: Sequenc
     return [length for _, _, length in _legs(geometry, p, R)]
 
 
-def _legs(
-    geometry: StewartGeometry, p: Sequence[float], R: Sequence[float]
-) -> list[tuple[vec3.V3, vec3.V3, float]]:
-    """Per leg: the platform anchor's arm R P_i, the leg vector p + R P_i - B_i and its length."""
+#: Poses whose legs a geometry keeps (:func:`_legs`): one 33 Hz cycle evaluates the cued pose three times
+#: (the cueing's leg check, the driver's workspace check, the commanded legs) and each forward kinematics
+#: starts from the pose the previous one ended on, whose legs its convergence test computed.
+LEGS_CACHE_SIZE = 8
+
+_Legs = tuple[tuple[vec3.V3, vec3.V3, float], ...]
+
+
+_POSE_KEY = struct.Struct("12d")  # a pose's 12 floats as bytes: the cache key, equal only for the same bits
+
+
+def _legs(geometry: StewartGeometry, p: Sequence[float], R: Sequence[float]) -> _Legs:
+    """Per leg: the platform anchor's arm R P_i, the leg vector p + R P_i - B_i and its length. A pose seen in
+    the last few calls (bit for bit: 0.0 and -0.0 differ) is looked up, not recomputed: the same floats."""
+    key = _POSE_KEY.pack(*p, *R)
+    cache = geometry._legs_cache  # type: ignore[attr-defined]
+    legs = cache.get(key)
+    if legs is None:
+        legs = _compute_legs(geometry._anchor_rows, p, R)  # type: ignore[attr-defined]
+        if len(cache) >= LEGS_CACHE_SIZE:
+            try:
+                del cache[next(iter(cache))]  # the oldest (dicts keep insertion order)
+            except (KeyError, RuntimeError, StopIteration):
+                pass  # another thread evicted it first
+        cache[key] = legs
+    return legs
+
+
+def _compute_legs(anchor_rows: tuple, p: Sequence[float], R: Sequence[float]) -> _Legs:
     px, py, pz = p
     r0, r1, r2, r3, r4, r5, r6, r7, r8 = R
     out = []
-    for (ax, ay, az), (bx, by, bz) in geometry._anchor_rows:  # type: ignore[attr-defined]
-        arm = (r0 * ax + r1 * ay + r2 * az, r3 * ax + r4 * ay + r5 * az, r6 * ax + r7 * ay + r8 * az)
-        leg = (px + arm[0] - bx, py + arm[1] - by, pz + arm[2] - bz)
-        out.append((arm, leg, math.sqrt(leg[0] * leg[0] + leg[1] * leg[1] + leg[2] * leg[2])))
-    return out
+    for (ax, ay, az), (bx, by, bz) in anchor_rows:
+        u, v, w = r0 * ax + r1 * ay + r2 * az, r3 * ax + r4 * ay + r5 * az, r6 * ax + r7 * ay + r8 * az
+        lx, ly, lz = px + u - bx, py + v - by, pz + w - bz
+        out.append(((u, v, w), (lx, ly, lz), math.sqrt(lx * lx + ly * ly + lz * lz)))
+    return tuple(out)
 
 
-def _jacobian_rows(legs: list[tuple[vec3.V3, vec3.V3, float]]) -> list[list[float]]:
-    rows = []
-    for arm, leg, length in legs:
-        n = (leg[0] / length, leg[1] / length, leg[2] / length)
-        rows.append([n[0], n[1], n[2], *vec3.cross(arm, n)])
-    return rows
+def _jacobian(legs: _Legs) -> Vec:
+    """The 6x6 leg-rate Jacobian of :func:`_legs`: rows [n_i^T, ((R P_i) x n_i)^T] (the cross product
+    written out with vec3.cross's arithmetic), made from one flat list (numpy's cheapest construction)."""
+    flat: list[float] = []
+    for (a0, a1, a2), (l0, l1, l2), length in legs:
+        n0, n1, n2 = l0 / length, l1 / length, l2 / length
+        flat += (n0, n1, n2, a1 * n2 - a2 * n1, a2 * n0 - a0 * n2, a0 * n1 - a1 * n0)
+    return np.array(flat).reshape(6, 6)
 
 
 def leg_jacobian(geometry: StewartGeometry, pose: Pose) -> Vec:
@@ -231,7 +260,7 @@ def leg_jacobian(geometry: StewartGeometry, pose: Pose) -> Vec:
     v is the velocity of the platform origin and w the platform's angular velocity, both in base axes;
     n_i is the unit vector of leg i from base to platform anchor. (d/dt l_i = n_i . (v + w x R P_i).)
     """
-    return np.array(_jacobian_rows(_legs(geometry, vec3.vec(pose.position), vec3.mat(pose.rotation))))
+    return _jacobian(_legs(geometry, vec3.vec(pose.position), vec3.mat(pose.rotation)))
 
 
 def displace(pose: Pose, twist_step: Vec) -> Pose:
@@ -279,17 +308,17 @@ def forward_kinematics_floats(
     for _ in range(max_iterations):
         legs = _legs(geometry, p, R)
         residual = [target - length for target, (_, _, length) in zip(lengths, legs, strict=True)]
-        if max(abs(r) for r in residual) < tol:
+        if max(map(abs, residual)) < tol:
             return p, R
         # LAPACK's gesv (np.linalg.solve's routine, called directly: a fifth of its per-call cost here)
-        J = np.array(_jacobian_rows(legs))
+        J = _jacobian(legs)
         _, _, x, info = dgesv(J, residual)
         if info == 0:
-            step = x.tolist()
+            dx, dy, dz, wx, wy, wz = x.tolist()
         else:  # singular on the way: take the least-squares step
-            step = np.linalg.lstsq(J, np.array(residual), rcond=None)[0].tolist()
-        p = (p[0] + step[0], p[1] + step[1], p[2] + step[2])
-        R = vec3.mm(vec3.exp3((step[3], step[4], step[5])), R)
+            dx, dy, dz, wx, wy, wz = np.linalg.lstsq(J, np.array(residual), rcond=None)[0].tolist()
+        p = (p[0] + dx, p[1] + dy, p[2] + dz)
+        R = vec3.mm(vec3.exp3((wx, wy, wz)), R)
     residual = [
         target - length for target, length in zip(lengths, leg_lengths_floats(geometry, p, R), strict=True)
     ]
@@ -309,8 +338,15 @@ def pose_displacement(geometry: StewartGeometry, pose: Pose) -> Vec:
 
 def pose_from_displacement(geometry: StewartGeometry, displacement: Vec) -> Pose:
     """Inverse of :func:`pose_displacement`."""
-    x, y, z, roll, pitch, yaw = (float(v) for v in displacement)
-    return vec3.pose((x, y, geometry.home_height + z), rpy_to_rows(roll, pitch, yaw))
+    return vec3.pose(*pose_floats_from_displacement(geometry, [float(v) for v in displacement]))
+
+
+def pose_floats_from_displacement(
+    geometry: StewartGeometry, displacement: Sequence[float]
+) -> tuple[vec3.V3, vec3.M3]:
+    """:func:`pose_from_displacement` on floats: (position 3-tuple, row-major rotation 9-tuple)."""
+    x, y, z, roll, pitch, yaw = displacement
+    return (x, y, geometry.home_height + z), rpy_to_rows(roll, pitch, yaw)
 
 
 @dataclass(frozen=True)

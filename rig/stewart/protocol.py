@@ -12,7 +12,7 @@ import math
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import can
 import cantools
@@ -44,8 +44,7 @@ def checksum(frame_id: int, payload: bytes) -> int:
     return ((sum(payload[:7]) + (frame_id & 0xFF) + ((frame_id >> 8) & 0xFF)) & 0xFF) ^ 0xFF
 
 
-@dataclass(frozen=True)
-class DecodedFrame:
+class DecodedFrame(NamedTuple):
     """A valid frame of the platform protocol: message name, physical signal values, rolling counter."""
 
     name: str
@@ -56,13 +55,15 @@ class DecodedFrame:
 @dataclass(frozen=True)
 class _SignalLayout:
     """One signal of a little-endian (Intel) message: where its raw bits sit in the payload read as a
-    little-endian integer, and cantools' own conversion (scale, offset) and range for it."""
+    little-endian integer, cantools' scaling of it (identity, or raw * scale + offset) and its range."""
 
     name: str
     shift: int
     length: int
     signed: bool
-    conversion: Any  # the signal's cantools conversion object: the same scaling as cantools' encode/decode
+    identity: bool  # cantools' IdentityConversion: raw = round(value), value = raw; else LinearConversion:
+    scale: float  # raw = round((value - offset) / scale), value = raw * scale + offset
+    offset: float
     choices: frozenset[int]
     minimum: float | None
     maximum: float | None
@@ -72,12 +73,31 @@ class _SignalLayout:
     decode_high: float
 
 
+def _numeric_conversion(conversion: Any) -> Any:
+    """The numeric conversion cantools applies to a signal's numbers: a NamedSignalConversion (value table)
+    converts numbers as the plain conversion of its scale and offset, which cantools' factory makes."""
+    return cantools.database.conversion.BaseConversion.factory(
+        scale=conversion.scale, offset=conversion.offset, choices=None, is_float=conversion.is_float
+    )
+
+
+#: Where the protocol puts its framing in every message (module docstring): the Counter's low nibble of
+#: byte 6, the Checksum byte 7, in 8-byte messages.
+_COUNTER_LAYOUT = (48, 4)
+_CHECKSUM_LAYOUT = (56, 8)
+_MESSAGE_LENGTH = 8
+
+
 class MessageLayout:
-    """The bit layout of one DBC message, read from cantools' Message once, to pack and unpack payloads
-    without cantools' per-call bookkeeping (its encode validates and rebuilds dictionaries on every call:
-    ~20 us a frame here, against ~3 us for the shifts). Bit-exact with ``message.encode(values, strict=True)``
-    and ``message.decode(data, decode_choices=False)`` (tests/rig/stewart); only plain little-endian integer
-    signals qualify (:meth:`of` returns None otherwise, and the codec uses cantools itself)."""
+    """The bit layout of one DBC message of this protocol, read from cantools' Message once, to write and read
+    payloads without cantools' per-call bookkeeping (its encode validates and rebuilds dictionaries on every
+    call: ~20 us a frame here, against ~2 us for the shifts).
+
+    Bit-exact with ``message.encode(values, strict=True)`` and ``message.decode(data, decode_choices=False)``
+    (tests/rig/stewart): the same arithmetic as cantools' IdentityConversion and LinearConversion, inlined,
+    and the same strict range check. Only 8-byte messages of little-endian integer signals with those two
+    scalings and the protocol's Counter and Checksum qualify (:meth:`of` returns None otherwise, and the codec
+    uses cantools itself)."""
 
     def __init__(self, message: Any, signals: tuple[_SignalLayout, ...]) -> None:
         self.message = message
@@ -85,12 +105,16 @@ class MessageLayout:
         self.frame_id: int = message.frame_id
         self.length: int = message.length
         self.signals = signals
-        self.names = frozenset(s.name for s in signals)
-        # per signal, the plain values the loops below use (no attribute look-ups per frame)
-        self._pack_plan = [
+        values = tuple(s for s in signals if s.name not in _FRAMING_SIGNALS)
+        #: the signals a caller gives (:meth:`write`) and gets (:meth:`read`): all but Counter and Checksum
+        self.value_names = frozenset(s.name for s in values)
+        # per value signal, the plain values the loops below use (no attribute look-ups per frame)
+        self._write_plan = [
             (
                 s.name,
-                s.conversion.numeric_scaled_to_raw,
+                s.identity,
+                s.scale,
+                s.offset,
                 s.choices,
                 s.encode_low,
                 s.encode_high,
@@ -99,20 +123,22 @@ class MessageLayout:
                 (1 << s.length) - 1,
                 s.shift,
             )
-            for s in signals
+            for s in values
         ]
-        # (name, decode range, whether it is the framing: Counter, Checksum) for the decoder's check
-        self.check_plan = [(s.name, s.decode_low, s.decode_high, s.name in _FRAMING_SIGNALS) for s in signals]
-        self._unpack_plan = [
+        self._read_plan = [
             (
                 s.name,
-                s.conversion.raw_to_scaled,
+                s.identity,
+                s.scale,
+                s.offset,
                 s.shift,
                 (1 << s.length) - 1,
                 1 << (s.length - 1) if s.signed else 1 << s.length,
                 1 << s.length,
+                s.decode_low,
+                s.decode_high,
             )
-            for s in signals
+            for s in values
         ]
 
     def signal(self, name: str) -> _SignalLayout:
@@ -120,11 +146,26 @@ class MessageLayout:
 
     @classmethod
     def of(cls, message: Any) -> MessageLayout | None:
-        if message.is_container or message.is_multiplexed():
+        if message.is_container or message.is_multiplexed() or message.length != _MESSAGE_LENGTH:
+            return None
+        framing = {  # plain unsigned integers whose DBC range admits every raw value (none is checked)
+            s.name: (s.start, s.length)
+            for s in message.signals
+            if s.name in _FRAMING_SIGNALS
+            and not s.is_signed
+            and s.conversion.scale == 1
+            and s.conversion.offset == 0
+            and (s.minimum is None or s.minimum <= 0)
+            and (s.maximum is None or s.maximum >= (1 << s.length) - 1)
+        }
+        if framing != {"Counter": _COUNTER_LAYOUT, "Checksum": _CHECKSUM_LAYOUT}:
             return None
         signals = []
         for s in message.signals:
-            if s.byte_order != "little_endian" or s.conversion.is_float:
+            numeric = _numeric_conversion(s.conversion)
+            identity = isinstance(numeric, cantools.database.conversion.IdentityConversion)
+            linear = isinstance(numeric, cantools.database.conversion.LinearConversion)
+            if s.byte_order != "little_endian" or numeric.is_float or not (identity or linear):
                 return None
             minimum = -math.inf if s.minimum is None else s.minimum
             maximum = math.inf if s.maximum is None else s.maximum
@@ -135,7 +176,9 @@ class MessageLayout:
                     s.start,
                     s.length,
                     s.is_signed,
-                    s.conversion,
+                    identity,
+                    numeric.scale,
+                    numeric.offset,
                     frozenset(s.conversion.choices or ()),
                     s.minimum,
                     s.maximum,
@@ -147,37 +190,61 @@ class MessageLayout:
             )
         return cls(message, tuple(signals))
 
-    def pack(self, values: dict[str, float]) -> int:
-        """The payload (as a little-endian integer) of physical values; EncodeError as cantools' strict
-        encode raises it (a missing, unknown or out-of-range signal)."""
-        if values.keys() != self.names:
-            unknown = set(values) - self.names
-            if unknown:
-                raise cantools.database.EncodeError(f"signals not in {self.name}: {unknown}")
-            raise KeyError(", ".join(sorted(self.names - set(values))))
-        data = 0
-        for name, to_raw, choices, low, high, raw_min, raw_max, mask, shift in self._pack_plan:
-            value = values[name]
-            raw = to_raw(value)
+    def write(self, values: dict[str, float], counter: int) -> bytearray:
+        """The payload of physical ``values`` (every signal but Counter and Checksum) with the rolling
+        ``counter`` (0-15) and the checksum; EncodeError as cantools' strict encode raises it (an unknown or
+        out-of-range signal), KeyError naming a missing one."""
+        if len(values) != len(self._write_plan):  # (then a missing name is a KeyError in the loop)
+            self._check_names(values)
+        if not 0 <= counter < COUNTER_MODULO:
+            raise cantools.database.EncodeError(f"{self.name}.Counter: {counter} not in [0, 15]")
+        data = counter << _COUNTER_LAYOUT[0]
+        for name, identity, scale, offset, choices, low, high, least, most, mask, shift in self._write_plan:
+            try:
+                value = values[name]
+            except KeyError:
+                self._check_names(values)
+                raise
+            raw = round(value) if identity else round((value - offset) / scale)
             if not low <= value <= high and raw not in choices:
                 raise cantools.database.EncodeError(
                     f"signal {name} value {value} outside its DBC range in message {self.name}"
                 )
-            if not raw_min <= raw <= raw_max:
+            if not least <= raw <= most:
                 raise cantools.database.EncodeError(f"{self.name}.{name}: raw {raw} does not fit")
             data |= (raw & mask) << shift
-        return data
+        payload = bytearray(data.to_bytes(_MESSAGE_LENGTH, "little"))
+        payload[7] = checksum(self.frame_id, payload)
+        return payload
 
-    def unpack(self, data: bytes) -> dict[str, Any]:
-        """The physical values of a payload of the right length (cantools' decode, choices not decoded)."""
+    def _check_names(self, values: dict[str, float]) -> None:
+        unknown = set(values) - self.value_names
+        if unknown:
+            raise cantools.database.EncodeError(f"signals not in {self.name}: {unknown}")
+        missing = self.value_names - set(values)
+        if missing:
+            raise KeyError(", ".join(sorted(missing)))
+
+    def read(self, data: bytes | bytearray) -> tuple[dict[str, float], int]:
+        """The physical values (floats; cantools' decode, choices not decoded) of the signals but Counter and
+        Checksum of a payload, and its Counter. MalformedFrame if the payload is not 8 bytes, its checksum is
+        wrong, or a value is outside the DBC's [min|max] (+-1e-9): the range is part of the contract."""
+        if len(data) != _MESSAGE_LENGTH:
+            raise MalformedFrame(f"{self.name}: {len(data)} bytes, expected {_MESSAGE_LENGTH}")
+        if data[7] != checksum(self.frame_id, data):
+            raise MalformedFrame(f"{self.name}: bad checksum")
         bits = int.from_bytes(data, "little")
-        out = {}
-        for name, to_scaled, shift, mask, sign, full in self._unpack_plan:
+        signals = {}
+        for name, identity, scale, offset, shift, mask, sign, full, low, high in self._read_plan:
             raw = (bits >> shift) & mask
             if raw >= sign:  # two's complement (never for an unsigned signal: sign = 2^length)
                 raw -= full
-            out[name] = to_scaled(raw, False)
-        return out
+            value = float(raw if identity else raw * scale + offset)
+            if not low <= value <= high:
+                s = self.signal(name)
+                raise MalformedFrame(f"{self.name}.{name} = {value} outside [{s.minimum}, {s.maximum}]")
+            signals[name] = value
+        return signals, (bits >> _COUNTER_LAYOUT[0]) & (COUNTER_MODULO - 1)
 
 
 def load_dbc(path: Path) -> Any:
@@ -195,8 +262,8 @@ class StewartCanCodec:
     """Encodes and decodes the DBC's messages, with counter and checksum.
 
     The DBC is read once (cantools); each message's bit layout is taken from it then (:class:`MessageLayout`)
-    and frames are packed and unpacked with it, so the 33 Hz cycle's eight frames do not go through
-    cantools' per-call validation."""
+    and frames are written and read with it, so the 33 Hz cycle's eight frames do not go through cantools'
+    per-call validation."""
 
     def __init__(self, dbc_path: Path = DBC_PATH) -> None:
         self.db = load_dbc(Path(dbc_path))
@@ -224,18 +291,18 @@ class StewartCanCodec:
     def encode(self, name: str, signals: dict[str, float], counter: int) -> can.Message:
         """A frame of message ``name`` from physical signal values (m, rad); ValueError if out of range."""
         layout = self._layouts.get(name)
-        values = dict(signals, Counter=counter % COUNTER_MODULO, Checksum=0)
         try:
             if layout is not None:
                 frame_id = layout.frame_id
-                payload = bytearray(layout.pack(values).to_bytes(layout.length, "little"))
+                payload = layout.write(signals, counter % COUNTER_MODULO)
             else:
                 message = self.db.get_message_by_name(name)
                 frame_id = message.frame_id
+                values = dict(signals, Counter=counter % COUNTER_MODULO, Checksum=0)
                 payload = bytearray(message.encode(values, strict=True))
+                payload[7] = checksum(frame_id, payload)
         except (cantools.database.EncodeError, KeyError) as exc:
             raise ValueError(f"cannot encode {name} {signals}: {exc}") from exc
-        payload[7] = checksum(frame_id, payload)
         return can.Message(arbitration_id=frame_id, data=payload, is_extended_id=False)
 
     def encode_pair(self, pair: str, signals: dict[str, float], counter: int) -> list[can.Message]:
@@ -243,10 +310,12 @@ class StewartCanCodec:
         ``signals``; ValueError if a signal is missing or out of range."""
         frames = []
         for name, wanted in self._pair_signals[pair]:
-            missing = [n for n in wanted if n not in signals]
-            if missing:
-                raise ValueError(f"cannot encode {pair}: no signal {', '.join(missing)}")
-            frames.append(self.encode(name, {n: signals[n] for n in wanted}, counter))
+            try:
+                values = {n: signals[n] for n in wanted}
+            except KeyError:
+                missing = [n for n in wanted if n not in signals]
+                raise ValueError(f"cannot encode {pair}: no signal {', '.join(missing)}") from None
+            frames.append(self.encode(name, values, counter))
         return frames
 
     def decode(self, frame: can.Message) -> DecodedFrame | None:
@@ -255,27 +324,14 @@ class StewartCanCodec:
         Raises MalformedFrame if it has one of our ids but the wrong length, a bad checksum, content that
         does not decode, or a signal outside its DBC range.
         """
+        layout = self._layouts_by_id.get(frame.arbitration_id)
         if frame.is_error_frame or frame.is_remote_frame or frame.is_extended_id:
             return None
-        layout = self._layouts_by_id.get(frame.arbitration_id)
         if layout is None:
             message = self._by_id.get(frame.arbitration_id)
             return None if message is None else self._decode_with_cantools(message, bytes(frame.data))
-        data = bytes(frame.data)
-        if len(data) != layout.length:
-            raise MalformedFrame(f"{layout.name}: {len(data)} bytes, expected {layout.length}")
-        if data[7] != checksum(layout.frame_id, data):
-            raise MalformedFrame(f"{layout.name}: bad checksum")
-        values = layout.unpack(data)
-        signals = {}
-        for name, low, high, framing in layout.check_plan:  # the DBC's [min|max] is part of the contract
-            value = float(values[name])
-            if not low <= value <= high:
-                s = layout.signal(name)
-                raise MalformedFrame(f"{layout.name}.{name} = {value} outside [{s.minimum}, {s.maximum}]")
-            if not framing:
-                signals[name] = value
-        return DecodedFrame(layout.name, signals, int(values["Counter"]))
+        signals, counter = layout.read(frame.data)
+        return DecodedFrame(layout.name, signals, counter)
 
     def _decode_with_cantools(self, message: Any, data: bytes) -> DecodedFrame:
         if len(data) != message.length:
@@ -343,14 +399,22 @@ def pose_floats_from_signals(signals: dict[str, float]) -> tuple[vec3.V3, vec3.M
     return p, rpy_to_rows(signals["Roll"], signals["Pitch"], signals["Yaw"])
 
 
-def leg_signals(lengths: NDArray[np.float64]) -> dict[str, float]:
+LEG_SIGNALS = ("Leg1", "Leg2", "Leg3", "Leg4", "Leg5", "Leg6")
+
+
+def leg_signals(lengths: Sequence[float] | NDArray[np.float64]) -> dict[str, float]:
     """The signals of six leg lengths (LegSetpoint, LegFeedback): Leg1 ... Leg6 (m)."""
-    return {f"Leg{i + 1}": float(v) for i, v in enumerate(lengths)}
+    return dict(zip(LEG_SIGNALS, map(float, lengths), strict=True))
 
 
 def legs_from_signals(signals: dict[str, float]) -> NDArray[np.float64]:
     """The six leg lengths of a LegSetpoint or LegFeedback value (inverse of :func:`leg_signals`)."""
-    return np.array([signals[f"Leg{i + 1}"] for i in range(6)])
+    return np.array(leg_floats_from_signals(signals))
+
+
+def leg_floats_from_signals(signals: dict[str, float]) -> list[float]:
+    """:func:`legs_from_signals` as floats."""
+    return [signals[name] for name in LEG_SIGNALS]
 
 
 def pending_frames(bus: can.BusABC, max_frames: int) -> Iterator[can.Message]:
@@ -374,8 +438,13 @@ class FrameReader:
     def __init__(self, codec: StewartCanCodec) -> None:
         self.codec = codec
         self.malformed_frames = 0
-        self._half = {name: (pair, i) for pair, names in PAIRS.items() for i, name in enumerate(names)}
-        self._halves: dict[str, list[DecodedFrame | None]] = {}
+        # per message of a pair: the pair, its slot (0, 1) and the pair's two slots (the halves kept so far)
+        self._halves: dict[str, list[DecodedFrame | None]] = {pair: [None, None] for pair in PAIRS}
+        self._half = {
+            name: (pair, i, self._halves[pair])
+            for pair, names in PAIRS.items()
+            for i, name in enumerate(names)
+        }
 
     def read(self, frame: can.Message) -> DecodedFrame | None:
         """What ``frame`` completes; None for foreign traffic, a first half, or a malformed frame (counted in
@@ -385,13 +454,13 @@ class FrameReader:
         except MalformedFrame:
             self.malformed_frames += 1
             return None
-        if decoded is None or decoded.name not in self._half:
+        half = None if decoded is None else self._half.get(decoded.name)
+        if half is None:
             return decoded
-        pair, index = self._half[decoded.name]
-        halves = self._halves.setdefault(pair, [None, None])
+        pair, index, halves = half
         halves[index] = decoded
         first, second = halves
         if first is None or second is None or first.counter != second.counter:
             return None
-        del self._halves[pair]
+        halves[0] = halves[1] = None
         return DecodedFrame(pair, {**first.signals, **second.signals}, decoded.counter)
