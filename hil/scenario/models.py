@@ -21,7 +21,7 @@ from pydantic_core import PydanticCustomError
 from hil.engine.clock import seconds_to_ns
 from hil.safety.faults import FaultSpec
 from hil.safety.limits import SafetyConfig
-from hil.scenario.disturbance import sinusoid_offset
+from hil.scenario.disturbance import SinusoidOffset
 
 Vec3 = Annotated[list[float], Field(min_length=3, max_length=3)]
 Positive = Annotated[float, Field(gt=0)]
@@ -160,6 +160,7 @@ class DisturbanceConfig(_Config):
     phases_rad: Vec3 = Field(default_factory=lambda: [math.pi / 2, 0.0, math.pi])
     log: str | None = Field(None, description="kind = 'replay': MCAP log with the offsets")
     topic: str = "/disturbance"
+    _sinusoid: SinusoidOffset | None = PrivateAttr(None)
 
     @field_validator("amplitude_m", mode="before")
     @classmethod
@@ -175,7 +176,9 @@ class DisturbanceConfig(_Config):
         A replayed disturbance comes from its log (hil.log.read_scalars), not from here.
         """
         if self.kind == "sinusoid":
-            return sinusoid_offset(t_s, self.amplitude_m, self.periods_s, self.phases_rad)
+            if self._sinusoid is None:  # checked and converted once (the platform calls this every cycle)
+                self._sinusoid = SinusoidOffset(self.amplitude_m, self.periods_s, self.phases_rad)
+            return self._sinusoid(t_s)
         if self.kind == "none":
             return np.zeros(np.shape(t_s) + (3,))
         raise ValueError("a replayed disturbance is read from its log: hil.log.read_scalars(log, topic, xyz)")

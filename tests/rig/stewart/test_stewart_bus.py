@@ -194,3 +194,19 @@ def test_the_fault_injector_wraps_the_in_process_bus(channel):
         controller.close()
     assert status.counter_gaps == 10 and host.lost_rx == 50
     assert status.state == PlatformState.ENABLED
+
+
+def test_python_can_finds_the_inprocess_interface_by_name(channel):
+    """The package registers the bus as python-can interface "inprocess" (pyproject's can.interface entry
+    point): can.Bus opens it by name, and two buses on one channel carry a frame from one to the other."""
+    sender = can.Bus(interface="inprocess", channel=channel)
+    receiver = can.Bus(interface="inprocess", channel=channel)
+    try:
+        assert isinstance(sender, InProcessBus) and isinstance(receiver, InProcessBus)
+        sender.send(can.Message(arbitration_id=0x123, data=[7, 8], is_extended_id=False))
+        got = receiver.recv(timeout=1.0)
+        assert got is not None and got.arbitration_id == 0x123 and bytes(got.data) == b"\x07\x08"
+        assert sender.recv(timeout=0.0) is None  # receive_own_messages is off by default, as on `virtual`
+    finally:
+        sender.shutdown()
+        receiver.shutdown()
