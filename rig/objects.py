@@ -9,7 +9,16 @@ on its pivot). The world applies a wrench at the object's grasp point; the objec
 (symplectic) Euler step: the rate first, viscous friction implicit, Coulomb friction as a velocity-level
 impulse bounded by tau_c dt (so the body sticks exactly when the applied torque cannot break it free and never
 reverses because of friction), then the angle with the new rate. The wrench the pipe or pivot reacts (the
-five constrained directions) does not move the object.
+five constrained directions) does not move the object. tau_gravity = a . (r x m g) for a point mass m at the
+grasp point (the pendulum's bob; none for the valve). The grasp frame is the hinge frame turned by theta
+about a (Rodrigues), at the turned grasp point.
+
+The arithmetic has one implementation, in the compiled core: the grasp frame and its twist are computed by
+rig/native/world_core.c `grasp_frame` / `grasp_twist`, the axial torque by `axial_torque`, the step by
+`hinge_step`, the grasp's spring-damper (`GraspCoupling`) by `grasp_wrench` — the functions the world's
+1 kHz sub-step runs — called here through their exported wrappers on a flat description of the hinge or the
+grasp (`rig.native.HingeCore`, `rig.native.GraspCore`; docs/native.md). This module describes the model,
+checks its inputs and keeps the Pose-based interfaces.
 
 Valve (paper §2.4, §3.1: a rigid wheel of 0.1 m diameter, turned 0 -> pi/2). The paper gives no inertia or
 friction; ours are stated assumptions (docs/sensing.md): a 0.2 kg hand wheel with its stem,
@@ -20,14 +29,13 @@ mass on a massless rod of l = 0.26 m, with a small pivot damping (0.05 N m s/rad
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from typing import Protocol, runtime_checkable
 
 import numpy as np
 
 from hil.frames import Pose
-from rig import vec3
+from rig import native, vec3
 
 #: The paper's contact threshold f_th (§3.2, Exp. 2): contact is established when |f| exceeds it.
 CONTACT_THRESHOLD_N = 2.0
@@ -69,92 +77,109 @@ def _check_positive(name: str, value: float, allow_zero: bool = False) -> None:
 
 
 class _HingedBody:
-    """The shared 1-DoF integrator; subclasses say where the hinge and the grasp point are."""
+    """The shared 1-DoF body (the module docstring's model); subclasses say where the hinge, its axis and the
+    grasp point are and what the point mass weighs. Its grasp frame, twist and step are computed by
+    rig/native/world_core.c (`grasp_frame`, `grasp_twist`, `hinge_step`) from its hinge description."""
 
     inertia: float
     coulomb: float
     viscous: float
     limits: tuple[float, float] | None
+    params: object
+
+    #: The hinge axis in the hinge frame (unit).
+    hinge_axis_local = np.array([0.0, 0.0, 1.0])
 
     def __init__(self, angle: float, rate: float) -> None:
         if not (np.isfinite(angle) and np.isfinite(rate)):
             raise ValueError(f"angle and rate must be finite, got {angle!r}, {rate!r}")
         self.state = HingeState(float(angle), float(rate))
-        self._hinge_cache: tuple[Pose, vec3.V3, vec3.M3, vec3.V3] | None = None
-        self._grasp_cache: tuple[float, Pose, vec3.V3, vec3.M3, vec3.V3] | None = None
+        self._core: native.HingeCore | None = None
+        self._core_key: tuple[object, object] | None = None  # (hinge pose, params) the core was made for
+        self._motion: list[float] = []
+        self._motion_key: tuple[object, object] | None = None  # (state, core) the motion is of
         self._grasp_pose: tuple[object, Pose] | None = None
 
     # geometry, per object
-    def hinge_pose(self) -> Pose:  # world -> hinge frame; the hinge axis is hinge_axis in that frame
+    def hinge_pose(self) -> Pose:
+        """world -> hinge frame; the hinge axis is `hinge_axis_local` in that frame."""
         raise NotImplementedError
 
-    hinge_axis_local = np.array([0.0, 0.0, 1.0])
-
-    def grasp_local(self, angle: float) -> tuple[vec3.V3, vec3.M3]:
-        """hinge frame -> grasp frame at this angle: (position, row-major rotation) as floats."""
+    def grasp_point_local(self) -> np.ndarray:
+        """The grasp point in the hinge frame at angle 0 (the grasp frame there is the hinge frame's axes)."""
         raise NotImplementedError
 
-    def gravity_torque(self, angle: float) -> float:
-        """Torque of gravity about the hinge axis (N m); zero unless the object's mass is off the axis."""
-        return 0.0
+    def point_weight(self) -> np.ndarray:
+        """m g of a point mass at the grasp point (world axes, N); zero unless the object has one."""
+        return np.zeros(3)
 
-    def _hinge(self) -> tuple[Pose, vec3.V3, vec3.M3, vec3.V3]:
-        """(hinge pose, its position, rotation and axis in world axes as floats), cached per hinge pose."""
+    def hinge_description(self) -> np.ndarray:
+        """The hinge for the core (rig.native.HINGE_DESCRIPTION floats: the hinge pose, its local axis, the
+        grasp point at angle 0, the point mass's weight, inertia, Coulomb and viscous friction, end stops)."""
+        return np.frombuffer(self._hinge_core().description, dtype=np.float64).copy()
+
+    def _hinge_core(self) -> native.HingeCore:
+        """The core's hinge for the current hinge pose and parameters (made again when either is replaced)."""
         hinge = self.hinge_pose()
-        cached = self._hinge_cache
-        if cached is None or cached[0] is not hinge:
-            R = vec3.mat(hinge.rotation)
-            cached = (hinge, vec3.vec(hinge.position), R, vec3.mv(R, self.hinge_axis_local.tolist()))
-            self._hinge_cache = cached
-        return cached
+        key = self._core_key
+        if self._core is None or key is None or key[0] is not hinge or key[1] is not self.params:
+            limits = self.limits
+            description = np.concatenate(
+                [
+                    hinge.position, hinge.rotation.ravel(), self.hinge_axis_local, self.grasp_point_local(),
+                    self.point_weight(),
+                    [self.inertia, self.coulomb, self.viscous, limits is not None, *(limits or (0.0, 0.0))],
+                ]
+            )  # fmt: skip
+            self._core, self._core_key = native.HingeCore(description), (hinge, self.params)
+        return self._core
+
+    def _grasp_motion(self) -> list[float]:
+        """The grasp frame's motion now (rig.native.HingeCore.motion's layout), cached per state and hinge."""
+        state, core = self.state, self._hinge_core()
+        key = self._motion_key
+        if key is None or key[0] is not state or key[1] is not core:
+            self._motion = core.motion(state.angle, state.rate)
+            self._motion_key = (state, core)
+        return self._motion
 
     def grasp_frame(self) -> tuple[vec3.V3, vec3.M3, vec3.V3, vec3.V3]:
         """(grasp position, rotation (row-major), lever r from the hinge origin, hinge axis), world axes, as
-        floats; cached while angle and hinge are unchanged (the world's 1 kHz path)."""
-        hinge, p_h, R_h, axis = self._hinge()
-        angle = self.state.angle
-        cached = self._grasp_cache
-        if cached is None or cached[0] != angle or cached[1] is not hinge:
-            p_l, R_l = self.grasp_local(angle)
-            r = vec3.mv(R_h, p_l)
-            cached = (angle, hinge, vec3.add(p_h, r), vec3.mm(R_h, R_l), r)
-            self._grasp_cache = cached
-        return cached[2], cached[3], cached[4], axis
+        floats (world_core.c `grasp_frame`)."""
+        m = self._grasp_motion()
+        return tuple(m[0:3]), tuple(m[3:12]), tuple(m[18:21]), tuple(m[21:24])  # type: ignore[return-value]
 
     # the Protocol
     def grasp_pose(self) -> Pose:
         """world -> grasp frame."""
-        p, R, _, _ = self.grasp_frame()
+        m = self._grasp_motion()
         made = self._grasp_pose
-        if made is None or made[0] is not self._grasp_cache:
-            made = (self._grasp_cache, vec3.pose(p, R))
+        if made is None or made[0] is not m:
+            made = (m, vec3.pose(m[0:3], m[3:12]))
             self._grasp_pose = made
         return made[1]
 
     def axis(self) -> np.ndarray:
         """The hinge axis in world axes."""
-        return np.array(self._hinge()[3])
+        return np.array(self._grasp_motion()[21:24])
 
     def grasp_twist_floats(self) -> tuple[vec3.V3, vec3.V3]:
-        """(v, w) of the grasp frame in world axes as floats (v = w x r)."""
-        _, _, r, axis = self.grasp_frame()
-        w = vec3.scale(self.state.rate, axis)
-        return vec3.cross(w, r), w
+        """(v, w) of the grasp frame in world axes as floats (w = rate a, v = w x r; world_core.c
+        `grasp_twist`)."""
+        m = self._grasp_motion()
+        return tuple(m[12:15]), tuple(m[15:18])  # type: ignore[return-value]
 
     def grasp_twist(self) -> np.ndarray:
         """[v; w] of the grasp frame in world axes (v = w x r)."""
-        v, w = self.grasp_twist_floats()
-        return np.array(v + w)
+        return np.array(self._grasp_motion()[12:18])
 
     def axial_torque(self, wrench: np.ndarray) -> float:
-        """The applied wrench's torque about the hinge axis: a . (tau + r x f)."""
-        w = np.asarray(wrench, dtype=float).tolist()
-        return self._axial_torque(w)
-
-    def _axial_torque(self, w: list[float] | tuple[float, ...]) -> float:
-        _, _, r, axis = self.grasp_frame()
-        rf = vec3.cross(r, w[:3])
-        return axis[0] * (w[3] + rf[0]) + axis[1] * (w[4] + rf[1]) + axis[2] * (w[5] + rf[2])
+        """The applied wrench's torque about the hinge axis: a . (tau + r x f) (world_core.c
+        `axial_torque`)."""
+        w = np.asarray(wrench, dtype=float).reshape(-1)
+        if w.shape != (6,):
+            raise ValueError(f"wrench must be 6 numbers [f; tau], got {wrench!r}")
+        return self._hinge_core().axial_torque(self.state.angle, w.tolist())
 
     def step(self, dt: float, wrench: np.ndarray) -> HingeState:
         """One semi-implicit Euler step (module docstring) under ``wrench`` at the grasp point."""
@@ -166,22 +191,10 @@ class _HingedBody:
         return self.step_floats(float(dt), w.tolist())
 
     def step_floats(self, dt: float, wrench: list[float] | tuple[float, ...]) -> HingeState:
-        """`step` for an already checked dt > 0 and 6 finite floats (the world's 1 kHz path)."""
-        theta, omega = self.state.angle, self.state.rate
-        J = self.inertia
-        torque = self._axial_torque(wrench) + self.gravity_torque(theta)
-        implicit = 1.0 + dt * self.viscous / J
-        omega_free = (omega + dt * torque / J) / implicit
-        friction_limit = dt * self.coulomb / J / implicit  # the largest rate change friction can cause
-        stuck = abs(omega_free) <= friction_limit
-        omega_new = 0.0 if stuck else omega_free - math.copysign(friction_limit, omega_free)
-        theta_new = theta + dt * omega_new
-        if self.limits is not None:  # inelastic end stops
-            lo, hi = self.limits
-            if theta_new < lo or theta_new > hi:
-                theta_new = min(max(theta_new, lo), hi)
-                omega_new = 0.0
-        self.state = HingeState(theta_new, omega_new, stuck)
+        """`step` for an already checked dt > 0 and 6 finite floats, computed by world_core.c `hinge_step`."""
+        state = self.state
+        angle, rate, stuck = self._hinge_core().step(state.angle, state.rate, dt, wrench)
+        self.state = HingeState(angle, rate, stuck != 0.0)
         return self.state
 
 
@@ -230,11 +243,9 @@ class Valve(_HingedBody):
         """world -> valve frame (fixed)."""
         return self.pose
 
-    def grasp_local(self, angle: float) -> tuple[vec3.V3, vec3.M3]:
-        """The valve frame turned by ``angle`` about z, then out by grasp_radius along its x."""
-        c, s = math.cos(angle), math.sin(angle)
-        radius = self.params.grasp_radius
-        return (radius * c, radius * s, 0.0), (c, -s, 0.0, s, c, 0.0, 0.0, 0.0, 1.0)
+    def grasp_point_local(self) -> np.ndarray:
+        """grasp_radius along the valve frame's x (turned with the wheel by the angle about z)."""
+        return np.array([self.params.grasp_radius, 0.0, 0.0])
 
 
 @dataclass(frozen=True)
@@ -277,21 +288,13 @@ class Pendulum(_HingedBody):
         """world -> pivot frame (fixed)."""
         return self.pivot
 
-    def grasp_local(self, angle: float) -> tuple[vec3.V3, vec3.M3]:
-        """The pivot frame turned by ``angle`` about y, the bob at -l along the turned z."""
-        c, s = math.cos(angle), math.sin(angle)
-        length = self.params.length
-        return (-length * s, 0.0, -length * c), (c, 0.0, s, 0.0, 1.0, 0.0, -s, 0.0, c)
+    def grasp_point_local(self) -> np.ndarray:
+        """The bob at -l along the pivot frame's z (turned with the rod by the angle about y)."""
+        return np.array([0.0, 0.0, -self.params.length])
 
-    def gravity_torque(self, angle: float) -> float:
-        """a . (r x m g): -m g l sin(angle) for an upright pivot frame (r: pivot -> bob, the grasp point)."""
-        _, _, R_h, axis = self._hinge()
-        if angle == self.state.angle:
-            r = self.grasp_frame()[2]
-        else:
-            r = vec3.mv(R_h, self.grasp_local(angle)[0])
-        weight = vec3.scale(self.params.mass, self.params.gravity.tolist())
-        return vec3.dot(axis, vec3.cross(r, weight))
+    def point_weight(self) -> np.ndarray:
+        """The bob's weight m g: its torque a . (r x m g) is -m g l sin(angle) for an upright pivot frame."""
+        return self.params.mass * self.params.gravity
 
 
 @dataclass(frozen=True)
@@ -331,12 +334,20 @@ class GraspCoupling:
     k_rot: float = 2.0
     d_rot: float = 0.02
     rest: Pose = field(default_factory=Pose)
-    _rest_floats: tuple[vec3.V3, vec3.M3] = field(init=False, repr=False, compare=False)
+    _core: native.GraspCore = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         for name in ("k_lin", "d_lin", "k_rot", "d_rot"):
             _check_positive(name, getattr(self, name), allow_zero=True)
-        object.__setattr__(self, "_rest_floats", (vec3.vec(self.rest.position), vec3.mat(self.rest.rotation)))
+        object.__setattr__(self, "_core", native.GraspCore(self.description()))
+
+    def description(self) -> np.ndarray:
+        """The coupling for the core (rig.native.GRASP_DESCRIPTION floats: k_lin, d_lin, k_rot, d_rot, the
+        rest pose's position and row-major rotation)."""
+        rest = self.rest
+        return np.concatenate(
+            [[self.k_lin, self.d_lin, self.k_rot, self.d_rot], rest.position, rest.rotation.ravel()]
+        )
 
     @staticmethod
     def attach(tcp: Pose, grasp: Pose, **gains: float) -> GraspCoupling:
@@ -346,14 +357,17 @@ class GraspCoupling:
     def wrench(
         self, tcp: Pose, tcp_twist: np.ndarray, grasp: Pose, grasp_twist: np.ndarray
     ) -> CouplingWrench:
-        """The coupling wrench for the tcp and grasp frames' poses and twists ([v; w], world axes)."""
-        tw, gw = np.asarray(tcp_twist, dtype=float).tolist(), np.asarray(grasp_twist, dtype=float).tolist()
-        f, tau, lever = self.wrench_floats(
-            vec3.vec(tcp.position), vec3.mat(tcp.rotation), tw[:3], tw[3:],
-            vec3.vec(grasp.position), vec3.mat(grasp.rotation), gw[:3], gw[3:],
-        )  # fmt: skip
-        on_object = np.array(f + vec3.add(tau, vec3.cross(lever, f)))
-        return CouplingWrench(on_object=on_object, on_tcp=-np.array(f + tau))
+        """The coupling wrench for the tcp and grasp frames' poses and twists ([v; w], world axes), computed
+        by rig/native/world_core.c `grasp_wrench` (the law above)."""
+        tw = np.asarray(tcp_twist, dtype=float).reshape(-1)
+        gw = np.asarray(grasp_twist, dtype=float).reshape(-1)
+        if tw.shape != (6,) or gw.shape != (6,):
+            raise ValueError(f"twists must be 6 numbers [v; w], got {tcp_twist!r} and {grasp_twist!r}")
+        out = self._core.wrench(
+            [*tcp.position.tolist(), *tcp.rotation.ravel().tolist(), *tw.tolist()],
+            [*grasp.position.tolist(), *grasp.rotation.ravel().tolist(), *gw.tolist()],
+        )
+        return CouplingWrench(on_object=np.array(out[0:3] + out[9:12]), on_tcp=-np.array(out[0:6]))
 
     def wrench_floats(
         self,
@@ -366,28 +380,12 @@ class GraspCoupling:
         v_grasp: vec3.V3,
         w_grasp: vec3.V3,
     ) -> tuple[vec3.V3, vec3.V3, vec3.V3]:
-        """The spring-damper law on floats: (f, tau) the grasp's wrench on the tcp's side *reversed* (the
-        wrench on the object at the attachment point a), and the lever grasp point -> a (world axes).
-        The wrench on the object at its grasp point is [f; tau + lever x f]; on the tcp, -[f; tau]."""
-        p_rest, R_rest = self._rest_floats
-        lever = vec3.mv(R_grasp, p_rest)  # a = grasp @ rest
-        p_a = vec3.add(p_grasp, lever)
-        R_a = vec3.mm(R_grasp, R_rest)
-        v_a = vec3.add(v_grasp, vec3.cross(w_grasp, lever))  # the attachment point's velocity
-        k, d = self.k_lin, self.d_lin
-        f = (
-            k * (p_tcp[0] - p_a[0]) + d * (v_tcp[0] - v_a[0]),
-            k * (p_tcp[1] - p_a[1]) + d * (v_tcp[1] - v_a[1]),
-            k * (p_tcp[2] - p_a[2]) + d * (v_tcp[2] - v_a[2]),
-        )
-        e = vec3.rotation_vector(vec3.mmt(R_tcp, R_a))
-        k, d = self.k_rot, self.d_rot
-        tau = (
-            k * e[0] + d * (w_tcp[0] - w_grasp[0]),
-            k * e[1] + d * (w_tcp[1] - w_grasp[1]),
-            k * e[2] + d * (w_tcp[2] - w_grasp[2]),
-        )
-        return f, tau, lever
+        """The spring-damper law on floats (world_core.c `grasp_wrench`): (f, tau) the grasp's wrench on the
+        tcp's side *reversed* (the wrench on the object at the attachment point a), and the lever grasp
+        point -> a (world axes). The wrench on the object at its grasp point is [f; tau + lever x f]; on the
+        tcp, -[f; tau]."""
+        out = self._core.wrench([*p_tcp, *R_tcp, *v_tcp, *w_tcp], [*p_grasp, *R_grasp, *v_grasp, *w_grasp])
+        return tuple(out[0:3]), tuple(out[3:6]), tuple(out[6:9])  # type: ignore[return-value]
 
 
 @dataclass

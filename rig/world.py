@@ -11,8 +11,10 @@ One `World.step(dt)` advances, in fixed sub-steps of at most ``max_step`` (1 ms)
    object, each with the same wrench (opposite signs): one semi-implicit step of the coupled system.
 
 The sub-steps run in the compiled core (`rig.native.WorldCore`, rig/native/world_core.c: one C call per
-`advance_to`, docs/native.md) for a fixed or followed platform and a valve, a pendulum or no object; any
-other object or platform motion goes through the objects' Python interfaces with the arm stepped alone.
+`advance_to`, docs/native.md) for a fixed or followed platform and a valve, a pendulum or no object. Any
+other object (a `WorldObject` that is not one of rig.objects' hinged bodies) or platform motion (a
+`PlatformTrajectory`) goes through the objects' interfaces (`GraspCoupling.wrench`, `obj.step`: for
+rig.objects' bodies the same C functions, called one at a time) with the arm stepped alone.
 
 `World.state()` evaluates the sensor truths only when asked: the wrench at the F/T sensor in its frame
 (contact + the weight of what hangs beyond the sensor, `FtLoad`), the tag pose in the camera on the
@@ -43,7 +45,6 @@ from rig.objects import (
     CONTACT_THRESHOLD_N,
     GraspCoupling,
     HingeState,
-    Pendulum,
     Valve,
     ValveParams,
     WorldObject,
@@ -260,43 +261,6 @@ class WorldState:
     contact: bool
 
 
-def _hinge_description(obj: WorldObject) -> Vec | None:
-    """A valve's or a pendulum's hinge for the core (rig.native.HINGE_DESCRIPTION floats: the hinge pose, its
-    local axis, the grasp point at angle 0, the weight of a point mass at the grasp point, inertia, Coulomb
-    and viscous friction, the end stops), or None for another object. The core turns the grasp frame by the
-    angle about the local axis (Rodrigues); checked against the object's own grasp_local at a test angle."""
-    if isinstance(obj, Valve):
-        weight = np.zeros(3)
-    elif isinstance(obj, Pendulum):
-        weight = obj.params.mass * obj.params.gravity
-    else:
-        return None
-    hinge = obj.hinge_pose()
-    axis = np.asarray(obj.hinge_axis_local, dtype=float)
-    p0, R0 = obj.grasp_local(0.0)
-    test = 0.7
-    p_l, R_l = obj.grasp_local(test)
-    turn = native.so3_exp(test * axis)
-    if not (np.allclose(R0, np.eye(3).ravel(), atol=1e-12) and np.allclose(turn.ravel(), R_l, atol=1e-12)
-            and np.allclose(turn @ p0, p_l, atol=1e-12)):  # fmt: skip
-        return None
-    limits = obj.limits
-    return np.concatenate(
-        [
-            hinge.position, hinge.rotation.ravel(), axis, p0, weight,
-            [obj.inertia, obj.coulomb, obj.viscous, limits is not None, *(limits or (0.0, 0.0))],
-        ]
-    )  # fmt: skip
-
-
-def _grasp_description(grasp: GraspCoupling) -> Vec:
-    """The grasp coupling for the core (rig.native.GRASP_DESCRIPTION floats: gains, the rest pose)."""
-    rest = grasp.rest
-    return np.concatenate(
-        [[grasp.k_lin, grasp.d_lin, grasp.k_rot, grasp.d_rot], rest.position, rest.rotation.ravel()]
-    )
-
-
 class World:
     """The simulated rig (see the module docstring).
 
@@ -396,18 +360,18 @@ class World:
         return Pose(m[0:3], m[3:12].reshape(3, 3)), m[12:18]
 
     def _native_ready(self) -> bool:
-        """Whether the core can run the sub-steps (a fixed or followed platform; no object, or a valve or a
-        pendulum), the object and the grasp handed to it when they changed."""
+        """Whether the core can run the sub-steps (a fixed or followed platform; no object, or a hinged body
+        of rig.objects: a valve, a pendulum), the object and the grasp handed to it when they changed."""
         obj, grasp = self.obj, self.grasp
         hinge = obj.hinge_pose() if isinstance(obj, _HingedBody) else None
         key = self._native_key
         if key is None or key[0] is not obj or key[1] is not grasp or key[2] is not hinge:
             self._native_key = (obj, grasp, hinge)
             platform_ok = isinstance(self.platform, FixedPlatform | FollowedPlatform)
-            description = None if obj is None else _hinge_description(obj)
-            self._native = platform_ok and (obj is None or description is not None)
+            self._native = platform_ok and (obj is None or hinge is not None)
             if self._native:
-                self._core.set_object(description, None if grasp is None else _grasp_description(grasp))
+                description = None if hinge is None else obj.hinge_description()
+                self._core.set_object(description, None if grasp is None else grasp.description())
         return self._native
 
     def _substep(self, h: float, end_ns: int) -> None:

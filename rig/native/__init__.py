@@ -47,6 +47,9 @@ LOOP_ENABLED, LOOP_INTEGRAL, LOOP_FEEDFORWARD = 1, 2, 4
 PLATFORM_STATE, PLATFORM_T, PLATFORM_TARGET, PLATFORM_T_NS, PLATFORM_RAMP_ACTIVE = 68, 24, 25, 37, 67
 BASE_STATE = 19
 HINGE_DESCRIPTION, GRASP_DESCRIPTION, HISTORY_ROW = 27, 16, 13
+# ... and the outputs of its exported object functions: the grasp frame's motion (p, R, v, w, the lever from
+# the hinge, the hinge axis) and the grasp's wrench (f, tau, lever, the object's torque at the grasp point)
+HINGE_MOTION, GRASP_WRENCH = 24, 12
 # fdc_core.c's layouts: its parameters (FdcCore's argument order) and its status (b, saturated, sigma_min)
 FDC_PARAMS, FDC_STATUS = 13, 3
 
@@ -83,6 +86,10 @@ _SIGNATURES: dict[str, tuple[type | None, list[type]]] = {
     "world_ft_wrench": (None, [_P, _I, _P, _I, _P, _D, _P, _I, _P]),
     "world_base_motion": (None, [_P]),
     "world_advance": (_I, [_P, ctypes.c_int64, ctypes.c_int64, _I]),
+    "hinge_grasp_motion": (None, [_P, _D, _D, _P]),
+    "hinge_axial_torque": (_D, [_P, _D, _P]),
+    "hinge_step_flat": (None, [_P, _P, _D, _P]),
+    "grasp_wrench_flat": (None, [_P, _P, _P, _P]),
     "fdc_new": (_P, [_P, _I, _P, _P, _P]),
     "fdc_free": (None, [_P]),
     "fdc_bind": (None, [_P, _P, _P, _P, _P, _P, _P, _P]),
@@ -550,6 +557,88 @@ class WorldCore(_CState):
             return self._ring[:count].copy()
         start = count % capacity
         return np.concatenate([self._ring[start:], self._ring[:start]])
+
+
+def _description(x: object, size: int) -> bytes:
+    """A flat description of ``size`` float64 as the immutable bytes the core reads."""
+    return _doubles(x, (size,)).tobytes()
+
+
+class HingeCore:
+    """world_core.c's hinged object for one hinge description (HINGE_DESCRIPTION floats, world_set_object's
+    layout): the grasp frame's motion (`hinge_grasp_motion`), the axial torque of a wrench at the grasp point
+    (`hinge_axial_torque`) and the step (`hinge_step_flat`), on buffers allocated once. rig.objects' hinged
+    bodies call it; a copy or a pickle rebuilds it from the description."""
+
+    def __init__(self, description: Vec | bytes) -> None:
+        self.description = (
+            description if isinstance(description, bytes) else _description(description, HINGE_DESCRIPTION)
+        )
+        if len(self.description) != 8 * HINGE_DESCRIPTION:
+            raise ValueError(f"a hinge description is {HINGE_DESCRIPTION} float64")
+        lib = library()
+        self._motion_call, self._torque_call = lib.hinge_grasp_motion, lib.hinge_axial_torque
+        self._step_call = lib.hinge_step_flat
+        self._motion = (ctypes.c_double * HINGE_MOTION)()
+        self._state = (ctypes.c_double * 3)()
+        self._wrench = (ctypes.c_double * 6)()
+        self._motion_address = ctypes.addressof(self._motion)
+        self._state_address = ctypes.addressof(self._state)
+        self._wrench_address = ctypes.addressof(self._wrench)
+
+    def __reduce__(self) -> tuple[type, tuple[bytes]]:
+        return HingeCore, (self.description,)
+
+    def motion(self, angle: float, rate: float) -> list[float]:
+        """The grasp frame at (angle, rate): p (3), R (9, row-major), v (3), w (3), the lever r from the hinge
+        origin (3), the hinge axis (3), world axes (HINGE_MOTION floats)."""
+        self._motion_call(self.description, angle, rate, self._motion_address)
+        return self._motion[:]
+
+    def axial_torque(self, angle: float, wrench: list[float] | tuple[float, ...]) -> float:
+        """a . (tau + r x f) of the wrench [f; tau] (6 floats) at the grasp point at ``angle``."""
+        self._wrench[:] = wrench
+        return self._torque_call(self.description, angle, self._wrench_address)
+
+    def step(
+        self, angle: float, rate: float, h: float, wrench: list[float] | tuple[float, ...]
+    ) -> list[float]:
+        """One step of h seconds from (angle, rate) under the wrench [f; tau] (6 floats) at the grasp point:
+        [angle, rate, stuck (0.0 / 1.0)] after it."""
+        state = self._state
+        state[0], state[1] = angle, rate
+        self._wrench[:] = wrench
+        self._step_call(self.description, self._state_address, h, self._wrench_address)
+        return state[:]
+
+
+class GraspCore:
+    """world_core.c's grasp spring-damper (`grasp_wrench_flat`) for one grasp description (GRASP_DESCRIPTION
+    floats: k_lin, d_lin, k_rot, d_rot, the rest pose's p and R), on buffers allocated once; a copy or a
+    pickle rebuilds it from the description."""
+
+    def __init__(self, description: Vec | bytes) -> None:
+        self.description = (
+            description if isinstance(description, bytes) else _description(description, GRASP_DESCRIPTION)
+        )
+        if len(self.description) != 8 * GRASP_DESCRIPTION:
+            raise ValueError(f"a grasp description is {GRASP_DESCRIPTION} float64")
+        self._call = library().grasp_wrench_flat
+        self._tcp, self._frame = (ctypes.c_double * 18)(), (ctypes.c_double * 18)()
+        self._out = (ctypes.c_double * GRASP_WRENCH)()
+        self._addresses = tuple(ctypes.addressof(a) for a in (self._tcp, self._frame, self._out))
+
+    def __reduce__(self) -> tuple[type, tuple[bytes]]:
+        return GraspCore, (self.description,)
+
+    def wrench(self, tcp: list[float], frame: list[float]) -> list[float]:
+        """The wrench for the tcp's and the grasp frame's motions (each p (3), R (9, row-major), v (3), w (3),
+        world axes, 18 floats): f (3), tau (3), the lever grasp point -> attachment point (3) and the torque
+        tau + lever x f on the object at its grasp point (3) (GRASP_WRENCH floats)."""
+        self._tcp[:] = tcp
+        self._frame[:] = frame
+        self._call(self.description, *self._addresses)
+        return self._out[:]
 
 
 class FtWrench:

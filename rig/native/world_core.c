@@ -2,10 +2,12 @@
  * fixed or following its set point (rig.world.FollowedPlatform), the arm (arm_core.c) and a hinged object
  * (rig.objects: the valve, the pendulum) held by the grasp coupling (rig.objects.GraspCoupling), or none.
  *
- * The followed platform's filter and the base's motion exist only here (rig.world calls them). The SO(3)
- * maps, the grasp's spring-damper and the hinge's step mirror, operation for operation, the Python functions
- * named in their comments (rig.vec3, rig.objects: the objects' own interfaces and the world's path for other
- * objects use those), so that both give the same results to round-off; tests/rig/native compares them.
+ * The followed platform's filter, the base's motion, the hinged object's grasp frame and step and the
+ * grasp's spring-damper exist only here: rig.world calls the world's functions, rig.objects the exported
+ * wrappers of the object's and the grasp's (hinge_grasp_motion, hinge_axial_torque, hinge_step_flat,
+ * grasp_wrench_flat: the same static functions on a flat description, for the objects' own interfaces and
+ * the world's path for other objects). The SO(3) maps mirror, operation for operation, rig.vec3's
+ * rotation_vector / exp3 (used by the control and platform code); tests/rig/native compares them.
  * Frames and conventions are rig.world's: poses world -> frame as (p, R row-major), twists [v; w] in world
  * axes, wrenches [f; tau].
  */
@@ -191,8 +193,27 @@ typedef struct {
     double rest_p[3], rest_R[9]; /* grasp frame -> attachment frame a (the tcp's pose at grasping) */
 } grasp_t;
 
-/* The grasp frame at an angle: (p, R) in the world and the lever r from the hinge origin
- * (rig.objects._HingedBody.grasp_frame with Valve/Pendulum.grasp_local). */
+/* A hinge description (HINGE_DESCRIPTION doubles, world_set_object's layout) into o. */
+static void hinge_read(hinge_t *o, const double *hinge) {
+    memcpy(o->p, hinge, 3 * sizeof(double));
+    memcpy(o->R, hinge + 3, 9 * sizeof(double));
+    memcpy(o->axis_local, hinge + 12, 3 * sizeof(double));
+    mv(o->R, o->axis_local, o->axis);
+    memcpy(o->grasp0, hinge + 15, 3 * sizeof(double));
+    memcpy(o->weight, hinge + 18, 3 * sizeof(double));
+    o->inertia = hinge[21], o->coulomb = hinge[22], o->viscous = hinge[23];
+    o->has_limits = hinge[24] != 0.0, o->low = hinge[25], o->high = hinge[26];
+}
+
+/* A grasp description (GRASP_DESCRIPTION doubles: k_lin, d_lin, k_rot, d_rot, rest p (3), rest R (9)). */
+static void grasp_read(grasp_t *g, const double *grasp) {
+    g->k_lin = grasp[0], g->d_lin = grasp[1], g->k_rot = grasp[2], g->d_rot = grasp[3];
+    memcpy(g->rest_p, grasp + 4, 3 * sizeof(double));
+    memcpy(g->rest_R, grasp + 7, 9 * sizeof(double));
+}
+
+/* The grasp frame at an angle: (p, R) in the world and the lever r from the hinge origin: the hinge frame
+ * turned by the angle about the axis (Rodrigues), at the turned grasp point (rig.objects._HingedBody). */
 static void grasp_frame(const hinge_t *o, double angle, double p[3], double R[9], double r[3]) {
     const double *u = o->axis_local;
     double s = sin(angle), c = cos(angle), v = 1.0 - c, p_l[3];
@@ -207,8 +228,16 @@ static void grasp_frame(const hinge_t *o, double angle, double p[3], double R[9]
     mm(o->R, R_l, R);
 }
 
-/* The spring-damper law (rig.objects.GraspCoupling.wrench_floats): (f, tau), the wrench on the object at
- * the attachment point a, and the lever grasp point -> a. */
+/* The grasp frame's twist at the hinge's rate: w = rate axis, v = w x r (world axes, v at the grasp
+ * point). */
+static void grasp_twist(const hinge_t *o, double rate, const double r[3], double v[3], double w[3]) {
+    for (int i = 0; i < 3; ++i) w[i] = rate * o->axis[i];
+    cross(w, r, v);
+}
+
+/* The spring-damper law (rig.objects.GraspCoupling): (f, tau), the wrench on the object at the attachment
+ * point a = grasp @ rest, and the lever grasp point -> a:
+ * f = k_lin (p_tcp - p_a) + d_lin (v_tcp - v_a), tau = k_rot log(R_tcp R_a^T) + d_rot (w_tcp - w_grasp). */
 static void grasp_wrench(const grasp_t *g, const double p_t[3], const double R_t[9], const double v_t[3],
                          const double w_t[3], const double p_g[3], const double R_g[9], const double v_g[3],
                          const double w_g[3], double f[3], double tau[3], double lever[3]) {
@@ -224,14 +253,27 @@ static void grasp_wrench(const grasp_t *g, const double p_t[3], const double R_t
     for (int i = 0; i < 3; ++i) tau[i] = g->k_rot * e[i] + g->d_rot * (w_t[i] - w_g[i]);
 }
 
-/* One semi-implicit Euler step of the hinge under the wrench [f; tau] at the grasp point
- * (rig.objects._HingedBody.step_floats): viscous friction implicit, Coulomb friction a velocity-level
- * impulse, inelastic end stops. state: angle, rate, stuck (0/1); r: the lever at the current angle. */
-static void hinge_step(const hinge_t *o, double *state, const double r[3], double h, const double wrench[6]) {
-    double theta = state[0], omega = state[1], J = o->inertia, rf[3], rw[3];
+/* The coupling's wrench on the object at its grasp point: [f; tau + lever x f]. */
+static void object_wrench(const double f[3], const double tau[3], const double lever[3], double out[6]) {
+    double t[3];
+    cross(lever, f, t);
+    for (int i = 0; i < 3; ++i) out[i] = f[i], out[3 + i] = tau[i] + t[i];
+}
+
+/* The torque of the wrench [f; tau] at the grasp point (lever r) about the hinge axis: a . (tau + r x f). */
+static double axial_torque(const hinge_t *o, const double r[3], const double wrench[6]) {
+    double rf[3];
     cross(r, wrench, rf);
-    double axial = o->axis[0] * (wrench[3] + rf[0]) + o->axis[1] * (wrench[4] + rf[1]) +
-                   o->axis[2] * (wrench[5] + rf[2]);
+    return o->axis[0] * (wrench[3] + rf[0]) + o->axis[1] * (wrench[4] + rf[1]) +
+           o->axis[2] * (wrench[5] + rf[2]);
+}
+
+/* One semi-implicit Euler step of the hinge under the wrench [f; tau] at the grasp point (rig.objects'
+ * module docstring): viscous friction implicit, Coulomb friction a velocity-level impulse, inelastic end
+ * stops. state: angle, rate, stuck (0/1); r: the lever at the current angle. */
+static void hinge_step(const hinge_t *o, double *state, const double r[3], double h, const double wrench[6]) {
+    double theta = state[0], omega = state[1], J = o->inertia, rw[3];
+    double axial = axial_torque(o, r, wrench);
     cross(r, o->weight, rw);
     double torque = axial + dot(o->axis, rw); /* + a . (r x m g), the point mass's gravity torque */
     double implicit = 1.0 + h * o->viscous / J;
@@ -245,6 +287,50 @@ static void hinge_step(const hinge_t *o, double *state, const double r[3], doubl
         omega_new = 0.0;
     }
     state[0] = theta_new, state[1] = omega_new, state[2] = stuck;
+}
+
+/* --- the object and the grasp for rig.objects: the functions above on flat descriptions ---------------- */
+
+/* The grasp frame of a hinge (HINGE_DESCRIPTION doubles) at (angle, rate) into out: p (3), R (9), v (3),
+ * w (3), the lever r from the hinge origin (3), the hinge axis (3), world axes (HINGE_MOTION doubles). */
+void hinge_grasp_motion(const double *hinge, double angle, double rate, double *out) {
+    hinge_t o;
+    hinge_read(&o, hinge);
+    grasp_frame(&o, angle, out, out + 3, out + 18);
+    grasp_twist(&o, rate, out + 18, out + 12, out + 15);
+    memcpy(out + 21, o.axis, 3 * sizeof(double));
+}
+
+/* The torque about a hinge's axis of the wrench [f; tau] (6) at its grasp point at an angle. */
+double hinge_axial_torque(const double *hinge, double angle, const double *wrench) {
+    hinge_t o;
+    double p[3], R[9], r[3];
+    hinge_read(&o, hinge);
+    grasp_frame(&o, angle, p, R, r);
+    return axial_torque(&o, r, wrench);
+}
+
+/* One step of h seconds of a hinge under the wrench [f; tau] (6) at its grasp point: state (angle, rate,
+ * stuck 0/1) in place. */
+void hinge_step_flat(const double *hinge, double *state, double h, const double *wrench) {
+    hinge_t o;
+    double p[3], R[9], r[3];
+    hinge_read(&o, hinge);
+    grasp_frame(&o, state[0], p, R, r);
+    hinge_step(&o, state, r, h, wrench);
+}
+
+/* The grasp's wrench (a GRASP_DESCRIPTION) for the tcp's and the grasp frame's motions (each p (3), R (9),
+ * v (3), w (3), world axes) into out: f (3), tau (3), lever (3) (grasp_wrench), and the torque part
+ * tau + lever x f of the wrench on the object at its grasp point (3) (GRASP_WRENCH doubles). */
+void grasp_wrench_flat(const double *grasp, const double *tcp, const double *frame, double *out) {
+    grasp_t g;
+    double on_object[6];
+    grasp_read(&g, grasp);
+    grasp_wrench(&g, tcp, tcp + 3, tcp + 12, tcp + 15, frame, frame + 3, frame + 12, frame + 15, out, out + 3,
+                 out + 6);
+    object_wrench(out, out + 3, out + 6, on_object);
+    memcpy(out + 9, on_object + 3, 3 * sizeof(double));
 }
 
 /* --- the world ------------------------------------------------------------------------------------------ */
@@ -292,20 +378,8 @@ void world_free(world_t *w) { free(w); }
 void world_set_object(world_t *w, int has_hinge, const double *hinge, int grasped, const double *grasp) {
     w->has_hinge = has_hinge, w->grasped = has_hinge && grasped;
     if (!has_hinge) return;
-    hinge_t *o = &w->hinge;
-    memcpy(o->p, hinge, 3 * sizeof(double));
-    memcpy(o->R, hinge + 3, 9 * sizeof(double));
-    memcpy(o->axis_local, hinge + 12, 3 * sizeof(double));
-    mv(o->R, o->axis_local, o->axis);
-    memcpy(o->grasp0, hinge + 15, 3 * sizeof(double));
-    memcpy(o->weight, hinge + 18, 3 * sizeof(double));
-    o->inertia = hinge[21], o->coulomb = hinge[22], o->viscous = hinge[23];
-    o->has_limits = hinge[24] != 0.0, o->low = hinge[25], o->high = hinge[26];
-    grasp_t *g = &w->grasp;
-    if (!w->grasped) return;
-    g->k_lin = grasp[0], g->d_lin = grasp[1], g->k_rot = grasp[2], g->d_rot = grasp[3];
-    memcpy(g->rest_p, grasp + 4, 3 * sizeof(double));
-    memcpy(g->rest_R, grasp + 7, 9 * sizeof(double));
+    hinge_read(&w->hinge, hinge);
+    if (w->grasped) grasp_read(&w->grasp, grasp);
 }
 
 /* The tcp's pose and twist in the world (rig.world.World._tcp_floats): the arm's own motion in arm_base
@@ -408,15 +482,13 @@ static void grasp_and_hinge(world_t *w, double h) {
     double p_t[3], R_t[9], v_t[3], w_t[3], p_g[3], R_g[9], r[3], v_g[3], w_g[3], f[3], tau[3], lever[3];
     tcp_in_world(w, p_t, R_t, v_t, w_t);
     grasp_frame(&w->hinge, w->hinge_state[0], p_g, R_g, r);
-    for (int i = 0; i < 3; ++i) w_g[i] = w->hinge_state[1] * w->hinge.axis[i];
-    cross(w_g, r, v_g);
+    grasp_twist(&w->hinge, w->hinge_state[1], r, v_g, w_g);
     grasp_wrench(&w->grasp, p_t, R_t, v_t, w_t, p_g, R_g, v_g, w_g, f, tau, lever);
-    double *wrench = w->arm_wrench, on_object[6], t[3];
+    double *wrench = w->arm_wrench, on_object[6];
     mtv(w->base + B_R, f, wrench);
     mtv(w->base + B_R, tau, wrench + 3);
     for (int i = 0; i < 6; ++i) wrench[i] = -wrench[i];
-    cross(lever, f, t);
-    for (int i = 0; i < 3; ++i) on_object[i] = f[i], on_object[3 + i] = tau[i] + t[i];
+    object_wrench(f, tau, lever, on_object);
     hinge_step(&w->hinge, w->hinge_state, r, h, on_object);
 }
 

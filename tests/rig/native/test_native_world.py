@@ -1,11 +1,14 @@
-"""The world's sub-steps in the compiled core (rig.native.WorldCore) against the world's Python path.
+"""The world's sub-steps in the compiled core (rig.native.WorldCore) against a reference in Python.
 
 rig.world.World runs its sub-steps in C for a fixed or followed platform and a valve or pendulum (or no
-object); any other object goes through the objects' Python interfaces (GraspCoupling.wrench, the object's
-grasp_pose / grasp_twist / step, rig.objects' float code) with the arm stepped alone. The reference here is
-that Python path, reached by handing the world the same object behind a plain `WorldObject` wrapper: both
-worlds then integrate the same model, and must agree to round-off over a second of a valve turn on a moving
-platform (1e-9; the two differ in the order of a few additions).
+object); any other object goes through the objects' interfaces (GraspCoupling.wrench, the object's
+grasp_pose / grasp_twist / step) with the arm stepped alone. The reference here is that path with an object
+and a coupling written in this file: `ReferenceHinge` and `ReferenceCoupling`, the Python float code that
+rig.objects carried before its arithmetic moved into the core (the explicit Rz / Ry grasp frames of
+Valve/Pendulum.grasp_local, _HingedBody.step_floats / _axial_torque, Pendulum.gravity_torque,
+GraspCoupling.wrench_floats; rig.objects now calls world_core.c's functions), kept as the reference formula.
+Both worlds then integrate the same model by independent code, and must agree to round-off over a second of
+a valve turn on a moving platform (1e-9; the two differ in the order of a few operations).
 """
 
 import math
@@ -16,30 +19,89 @@ import pytest
 from hil.frames import Pose
 from rig import vec3
 from rig.arm.sim import UR3_HOME
-from rig.objects import HingeState, Pendulum, PendulumParams, Valve
+from rig.objects import CouplingWrench, GraspCoupling, HingeState, Pendulum, PendulumParams, Valve
 from rig.world import NOMINAL_PLATFORM_POSE, FixedPlatform, FollowedPlatform, World, valve_at_tcp
 
 H_NS = 1_000_000
 
 
-class Wrapped:
-    """An object seen only through the WorldObject protocol (the world's Python path)."""
+class ReferenceHinge:
+    """A valve or a pendulum (its pose and parameters taken from ``obj``) as rig.objects integrated it in
+    Python (the module docstring's model): the grasp frame from the hinge frame and the explicit per-object
+    rotation, J theta'' = a . (tau + r x f) + a . (r x m g) - b theta' - tau_c sign(theta') by the
+    semi-implicit step, on Python floats. A WorldObject only (the world's path for other objects)."""
 
     def __init__(self, obj: Valve | Pendulum) -> None:
         self.obj = obj
+        self.state = obj.state
+        hinge = obj.hinge_pose()
+        self.p_h, self.R_h = vec3.vec(hinge.position), vec3.mat(hinge.rotation)
+        self.axis = vec3.mv(self.R_h, obj.hinge_axis_local.tolist())
+        p = obj.params
+        self.weight = vec3.scale(p.mass, p.gravity.tolist()) if isinstance(obj, Pendulum) else (0.0, 0.0, 0.0)
+
+    def local(self, angle: float) -> tuple[vec3.V3, vec3.M3]:
+        """hinge frame -> grasp frame: the valve frame turned about z, out by the radius along its x; the
+        pivot frame turned about y, the bob at -l along the turned z."""
+        c, s = math.cos(angle), math.sin(angle)
+        if isinstance(self.obj, Valve):
+            radius = self.obj.params.grasp_radius
+            return (radius * c, radius * s, 0.0), (c, -s, 0.0, s, c, 0.0, 0.0, 0.0, 1.0)
+        length = self.obj.params.length
+        return (-length * s, 0.0, -length * c), (c, 0.0, s, 0.0, 1.0, 0.0, -s, 0.0, c)
+
+    def frame(self) -> tuple[vec3.V3, vec3.M3, vec3.V3]:
+        p_l, R_l = self.local(self.state.angle)
+        r = vec3.mv(self.R_h, p_l)
+        return vec3.add(self.p_h, r), vec3.mm(self.R_h, R_l), r
 
     def grasp_pose(self) -> Pose:
-        return self.obj.grasp_pose()
+        p, R, _ = self.frame()
+        return vec3.pose(p, R)
 
     def grasp_twist(self) -> np.ndarray:
-        return self.obj.grasp_twist()
+        w = vec3.scale(self.state.rate, self.axis)
+        return np.array(vec3.cross(w, self.frame()[2]) + w)
 
     def step(self, dt: float, wrench: np.ndarray) -> HingeState:
-        return self.obj.step(dt, wrench)
+        o, w, a = self.obj, wrench.tolist(), self.axis
+        theta, omega, J = self.state.angle, self.state.rate, o.inertia
+        r = self.frame()[2]
+        rf = vec3.cross(r, w[:3])
+        torque = a[0] * (w[3] + rf[0]) + a[1] * (w[4] + rf[1]) + a[2] * (w[5] + rf[2])
+        torque += vec3.dot(a, vec3.cross(r, self.weight))
+        implicit = 1.0 + dt * o.viscous / J
+        omega_free = (omega + dt * torque / J) / implicit
+        friction_limit = dt * o.coulomb / J / implicit
+        stuck = abs(omega_free) <= friction_limit
+        omega_new = 0.0 if stuck else omega_free - math.copysign(friction_limit, omega_free)
+        theta_new = theta + dt * omega_new
+        if o.limits is not None and not o.limits[0] <= theta_new <= o.limits[1]:
+            theta_new, omega_new = min(max(theta_new, o.limits[0]), o.limits[1]), 0.0
+        self.state = HingeState(theta_new, omega_new, stuck)
+        return self.state
 
-    @property
-    def state(self) -> HingeState:
-        return self.obj.state
+
+class ReferenceCoupling(GraspCoupling):
+    """GraspCoupling's spring-damper law on Python floats, as rig.objects computed it before the core did:
+    a = grasp @ rest, f = k_lin (p_tcp - p_a) + d_lin (v_tcp - v_a), tau = k_rot log(R_tcp R_a^T) +
+    d_rot (w_tcp - w_grasp); on the object [f; tau + lever x f], on the tcp -[f; tau]."""
+
+    def wrench(
+        self, tcp: Pose, tcp_twist: np.ndarray, grasp: Pose, grasp_twist: np.ndarray
+    ) -> CouplingWrench:
+        tw, gw = tcp_twist.tolist(), grasp_twist.tolist()
+        p_t, R_t, p_g, R_g = *vec3.pose_floats(tcp), *vec3.pose_floats(grasp)
+        p_rest, R_rest = vec3.pose_floats(self.rest)
+        lever = vec3.mv(R_g, p_rest)
+        p_a, R_a = vec3.add(p_g, lever), vec3.mm(R_g, R_rest)
+        v_a = vec3.add(gw[:3], vec3.cross(gw[3:], lever))
+        k, d = self.k_lin, self.d_lin
+        f = tuple(k * (p_t[i] - p_a[i]) + d * (tw[i] - v_a[i]) for i in range(3))
+        e = vec3.rotation_vector(vec3.mmt(R_t, R_a))
+        tau = tuple(self.k_rot * e[i] + self.d_rot * (tw[3 + i] - gw[3 + i]) for i in range(3))
+        on_object = np.array(f + vec3.add(tau, vec3.cross(lever, f)))
+        return CouplingWrench(on_object=on_object, on_tcp=-np.array(f + tau))
 
 
 def platform_target(t: float) -> tuple[vec3.V3, vec3.M3]:
@@ -67,7 +129,12 @@ def make_world(kind: str, platform: str, python_path: bool) -> World:
             Pose(tcp.position + np.array([0.0, 0.0, 0.26]), np.eye(3)), PendulumParams(mass=2.0), 0.1
         )
     grasped = kind != "ungrasped valve"
-    return World(arm=world.arm, platform=motion, obj=Wrapped(obj) if python_path else obj, grasped=grasped)
+    if not python_path:
+        return World(arm=world.arm, platform=motion, obj=obj, grasped=grasped)
+    reference = ReferenceHinge(obj)
+    tcp, _ = world.tcp_in_world()
+    grasp = ReferenceCoupling(rest=reference.grasp_pose().inverse() @ tcp)  # GraspCoupling.attach's rest
+    return World(arm=world.arm, platform=motion, obj=reference, grasp=grasp, grasped=grasped)
 
 
 def trajectory(world: World, seconds: float, span_ns: int) -> np.ndarray:
@@ -135,7 +202,7 @@ def test_the_core_without_an_object_equals_the_python_path_with_a_free_one():
 
 def test_a_new_grasp_reaches_the_core():
     """detach / attach between spans: the core follows the world's grasp (no wrench once detached; after the
-    new grasp, the wrench of rig.objects.GraspCoupling.wrench at the step's start state, in arm_base axes)."""
+    new grasp, the reference law's wrench (ReferenceCoupling) at the step's start state, in arm_base axes)."""
     world = make_world("valve", "fixed", python_path=False)
     world.arm.servo(UR3_HOME + 0.05, np.zeros(6))
     world.step(0.05)
@@ -145,7 +212,8 @@ def test_a_new_grasp_reaches_the_core():
     np.testing.assert_array_equal(world.arm.wrench_tcp, np.zeros(6))
     world.attach()
     tcp, twist = world.tcp_in_world()
-    coupling = world.grasp.wrench(tcp, twist, world.obj.grasp_pose(), world.obj.grasp_twist())
+    reference = ReferenceCoupling(rest=world.grasp.rest)
+    coupling = reference.wrench(tcp, twist, world.obj.grasp_pose(), world.obj.grasp_twist())
     R = world.base_pose.rotation
     expected = np.concatenate([R.T @ coupling.on_tcp[:3], R.T @ coupling.on_tcp[3:]])
     world.step(0.001)
