@@ -29,6 +29,7 @@ mass on a massless rod of l = 0.26 m, with a small pivot damping (0.05 N m s/rad
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Protocol, runtime_checkable
 
@@ -97,7 +98,7 @@ class _HingedBody:
         self._core: native.HingeCore | None = None
         self._core_key: tuple[object, object] | None = None  # (hinge pose, params) the core was made for
         self._motion: list[float] = []
-        self._motion_key: tuple[object, object] | None = None  # (state, core) the motion is of
+        self._motion_key: tuple[float, float, object] | None = None  # (angle, rate, core) of the motion
         self._grasp_pose: tuple[object, Pose] | None = None
 
     # geometry, per object
@@ -135,12 +136,13 @@ class _HingedBody:
         return self._core
 
     def _grasp_motion(self) -> list[float]:
-        """The grasp frame's motion now (rig.native.HingeCore.motion's layout), cached per state and hinge."""
+        """The grasp frame's motion now (rig.native.HingeCore.motion's layout), cached while the angle, the
+        rate and the hinge are unchanged (a stuck valve's grasp pose is made once)."""
         state, core = self.state, self._hinge_core()
         key = self._motion_key
-        if key is None or key[0] is not state or key[1] is not core:
+        if key is None or key[0] != state.angle or key[1] != state.rate or key[2] is not core:
             self._motion = core.motion(state.angle, state.rate)
-            self._motion_key = (state, core)
+            self._motion_key = (state.angle, state.rate, core)
         return self._motion
 
     def grasp_frame(self) -> tuple[vec3.V3, vec3.M3, vec3.V3, vec3.V3]:
@@ -183,19 +185,22 @@ class _HingedBody:
 
     def step(self, dt: float, wrench: np.ndarray) -> HingeState:
         """One semi-implicit Euler step (module docstring) under ``wrench`` at the grasp point."""
-        if not np.isfinite(dt) or dt <= 0:
+        if not math.isfinite(dt) or dt <= 0:
             raise ValueError(f"dt must be a positive finite time step, got {dt!r}")
-        w = np.asarray(wrench, dtype=float).reshape(-1)
-        if w.shape != (6,) or not np.all(np.isfinite(w)):
+        w = np.asarray(wrench, dtype=float).reshape(-1).tolist()
+        if len(w) != 6 or not all(map(math.isfinite, w)):  # on floats: numpy's isfinite costs ~7 us here
             raise ValueError(f"wrench must be 6 finite numbers [f; tau], got {wrench!r}")
-        return self.step_floats(float(dt), w.tolist())
+        return self.step_floats(float(dt), w)
 
     def step_floats(self, dt: float, wrench: list[float] | tuple[float, ...]) -> HingeState:
         """`step` for an already checked dt > 0 and 6 finite floats, computed by world_core.c `hinge_step`."""
-        state = self.state
-        angle, rate, stuck = self._hinge_core().step(state.angle, state.rate, dt, wrench)
-        self.state = HingeState(angle, rate, stuck != 0.0)
-        return self.state
+        core, state = self._hinge_core(), self.state
+        out = core.step(state.angle, state.rate, dt, wrench)
+        self.state = state = HingeState(out[0], out[1], out[2] != 0.0)
+        key = self._motion_key
+        if key is None or key[0] != out[0] or key[1] != out[1] or key[2] is not core:
+            self._motion, self._motion_key = out[3:], (out[0], out[1], core)  # the grasp frame after the step
+        return state
 
 
 @dataclass(frozen=True)

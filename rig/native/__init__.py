@@ -88,7 +88,7 @@ _SIGNATURES: dict[str, tuple[type | None, list[type]]] = {
     "world_advance": (_I, [_P, ctypes.c_int64, ctypes.c_int64, _I]),
     "hinge_grasp_motion": (None, [_P, _D, _D, _P]),
     "hinge_axial_torque": (_D, [_P, _D, _P]),
-    "hinge_step_flat": (None, [_P, _P, _D, _P]),
+    "hinge_step_flat": (None, [_P, _P, _D, _P, _P]),
     "grasp_wrench_flat": (None, [_P, _P, _P, _P]),
     "fdc_new": (_P, [_P, _I, _P, _P, _P]),
     "fdc_free": (None, [_P]),
@@ -580,10 +580,11 @@ class HingeCore:
         self._motion_call, self._torque_call = lib.hinge_grasp_motion, lib.hinge_axial_torque
         self._step_call = lib.hinge_step_flat
         self._motion = (ctypes.c_double * HINGE_MOTION)()
-        self._state = (ctypes.c_double * 3)()
+        self._stepped = (ctypes.c_double * (3 + HINGE_MOTION))()  # the state, then the motion after the step
         self._wrench = (ctypes.c_double * 6)()
         self._motion_address = ctypes.addressof(self._motion)
-        self._state_address = ctypes.addressof(self._state)
+        self._state_address = ctypes.addressof(self._stepped)
+        self._stepped_motion_address = self._state_address + 3 * ctypes.sizeof(ctypes.c_double)
         self._wrench_address = ctypes.addressof(self._wrench)
 
     def __reduce__(self) -> tuple[type, tuple[bytes]]:
@@ -604,12 +605,14 @@ class HingeCore:
         self, angle: float, rate: float, h: float, wrench: list[float] | tuple[float, ...]
     ) -> list[float]:
         """One step of h seconds from (angle, rate) under the wrench [f; tau] (6 floats) at the grasp point:
-        [angle, rate, stuck (0.0 / 1.0)] after it."""
-        state = self._state
-        state[0], state[1] = angle, rate
+        [angle, rate, stuck (0.0 / 1.0)] after it, then the grasp frame's `motion` there (27 floats)."""
+        out = self._stepped
+        out[0], out[1] = angle, rate
         self._wrench[:] = wrench
-        self._step_call(self.description, self._state_address, h, self._wrench_address)
-        return state[:]
+        self._step_call(
+            self.description, self._state_address, h, self._wrench_address, self._stepped_motion_address
+        )
+        return out[:]
 
 
 class GraspCore:

@@ -293,12 +293,16 @@ static void hinge_step(const hinge_t *o, double *state, const double r[3], doubl
 
 /* The grasp frame of a hinge (HINGE_DESCRIPTION doubles) at (angle, rate) into out: p (3), R (9), v (3),
  * w (3), the lever r from the hinge origin (3), the hinge axis (3), world axes (HINGE_MOTION doubles). */
+static void grasp_motion(const hinge_t *o, double angle, double rate, double *out) {
+    grasp_frame(o, angle, out, out + 3, out + 18);
+    grasp_twist(o, rate, out + 18, out + 12, out + 15);
+    memcpy(out + 21, o->axis, 3 * sizeof(double));
+}
+
 void hinge_grasp_motion(const double *hinge, double angle, double rate, double *out) {
     hinge_t o;
     hinge_read(&o, hinge);
-    grasp_frame(&o, angle, out, out + 3, out + 18);
-    grasp_twist(&o, rate, out + 18, out + 12, out + 15);
-    memcpy(out + 21, o.axis, 3 * sizeof(double));
+    grasp_motion(&o, angle, rate, out);
 }
 
 /* The torque about a hinge's axis of the wrench [f; tau] (6) at its grasp point at an angle. */
@@ -311,13 +315,15 @@ double hinge_axial_torque(const double *hinge, double angle, const double *wrenc
 }
 
 /* One step of h seconds of a hinge under the wrench [f; tau] (6) at its grasp point: state (angle, rate,
- * stuck 0/1) in place. */
-void hinge_step_flat(const double *hinge, double *state, double h, const double *wrench) {
+ * stuck 0/1) in place, and the grasp frame's motion after it into motion (hinge_grasp_motion's out; the
+ * objects' next grasp pose and twist without a second call). */
+void hinge_step_flat(const double *hinge, double *state, double h, const double *wrench, double *motion) {
     hinge_t o;
     double p[3], R[9], r[3];
     hinge_read(&o, hinge);
     grasp_frame(&o, state[0], p, R, r);
     hinge_step(&o, state, r, h, wrench);
+    grasp_motion(&o, state[0], state[1], motion);
 }
 
 /* The grasp's wrench (a GRASP_DESCRIPTION) for the tcp's and the grasp frame's motions (each p (3), R (9),

@@ -183,3 +183,76 @@ def test_rotation_vector_matches_scipy():
         axis = rng.normal(size=3)
         rv = axis / np.linalg.norm(axis) * angle
         np.testing.assert_allclose(rotation_vector(Rotation.from_rotvec(rv).as_matrix()), rv, atol=1e-9)
+
+
+def test_pendulum_grasp_frame_and_gravity_step_by_hand():
+    # A tilted pivot frame; the grasp frame is the pivot frame turned by the angle about its y,
+    # Ry = [[c, 0, s], [0, 1, 0], [-s, 0, c]], at the bob (-l s, 0, -l c); its twist is w x r with w = rate a.
+    # One step from rate 0, no wrench, no damping: J w' = a . (r x m g) = -m g l sin(angle) for an upright
+    # pivot, so w = -dt g sin(angle) / l and angle' = angle + dt w (the semi-implicit step).
+    pivot = Pose.from_rpy(np.array([0.1, -0.2, 1.0]), np.array([0.3, 0.0, 0.0]))
+    p = PendulumParams(damping=0.0)
+    angle, rate = 0.4, 0.7
+    pendulum = Pendulum(pivot, p, angle=angle, rate=rate)
+    c, s = np.cos(angle), np.sin(angle)
+    Ry = np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+    r = pivot.rotation @ np.array([-p.length * s, 0.0, -p.length * c])
+    got = pendulum.grasp_pose()
+    np.testing.assert_allclose(got.rotation, pivot.rotation @ Ry, atol=1e-15)
+    np.testing.assert_allclose(got.position, pivot.position + r, atol=1e-15)
+    axis = pivot.rotation[:, 1]
+    np.testing.assert_allclose(pendulum.axis(), axis, atol=1e-15)
+    twist = np.r_[np.cross(rate * axis, r), rate * axis]
+    np.testing.assert_allclose(pendulum.grasp_twist(), twist, atol=1e-15)
+
+    upright = Pendulum(Pose(np.array([0.0, 0.0, 1.0])), p, angle=angle)
+    state = upright.step(DT, np.zeros(6))
+    w = -DT * 9.81 * np.sin(angle) / p.length
+    np.testing.assert_allclose([state.rate, state.angle], [w, angle + DT * w], rtol=1e-12)
+    assert not state.stuck
+
+
+def test_one_valve_step_by_hand_friction_and_end_stops():
+    # The module docstring's step with viscous b implicit and the Coulomb impulse: from rate w under torque
+    # tau, w_free = (w + dt tau / J) / (1 + dt b / J), the friction's largest change
+    # dw_c = dt tau_c / J / (1 + dt b / J); w' = w_free - sign(w_free) dw_c unless |w_free| <= dw_c (stuck,
+    # w' = 0); angle' = angle + dt w'. An end stop clamps the angle and zeroes the rate.
+    p = ValveParams()
+    J, b, tc = p.inertia, p.viscous, p.coulomb
+    for w, tau in ((0.5, 0.08), (-0.5, 0.02), (0.0, 0.03)):
+        valve = Valve(Pose(), p, angle=0.2, rate=w)
+        state = valve.step(DT, np.r_[0, 0, 0, 0, 0, tau])
+        implicit = 1 + DT * b / J
+        free, dw = (w + DT * tau / J) / implicit, DT * tc / J / implicit
+        expected = 0.0 if abs(free) <= dw else free - np.sign(free) * dw
+        assert state.stuck == (abs(free) <= dw)
+        np.testing.assert_allclose([state.rate, state.angle], [expected, 0.2 + DT * expected], rtol=1e-12)
+    assert Valve(Pose(), p, angle=0.2).step(DT, np.r_[0, 0, 0, 0, 0, 0.03]).stuck  # 0.03 < tau_c: held
+    low = Valve(Pose(), ValveParams(limits=(0.0, 1.0)), angle=1e-5, rate=-1.0).step(DT, np.zeros(6))
+    assert low.angle == 0.0 and low.rate == 0.0
+    # the torque of a rim force about the axis is the radius times its tangential part: a . (r x f)
+    rim = Valve(Pose(), ValveParams(grasp_radius=0.05), angle=np.pi / 2)  # grasp point at (0, 0.05, 0)
+    assert rim.axial_torque(np.r_[-3.0, 0.0, 0.0, 0, 0, 0.01]) == pytest.approx(0.05 * 3.0 + 0.01, rel=1e-15)
+
+
+def test_objects_and_couplings_copy_and_follow_a_new_pose():
+    # A copy (deepcopy, pickle) carries its own core, made again from the description: the same numbers.
+    import copy
+    import pickle
+
+    valve = Valve(Pose(np.array([0.1, 0.0, 0.0])), ValveParams(grasp_radius=0.05), angle=0.3, rate=0.2)
+    coupling = GraspCoupling(rest=Pose(np.array([0.0, 0.001, 0.0])))
+    tcp = Pose(np.array([0.1, 0.05, 0.002]))
+    wrench = coupling.wrench(tcp, np.zeros(6), valve.grasp_pose(), valve.grasp_twist())
+    for make in (copy.deepcopy, lambda x: pickle.loads(pickle.dumps(x))):
+        v, c = make(valve), make(coupling)
+        w = c.wrench(tcp, np.zeros(6), v.grasp_pose(), v.grasp_twist())
+        np.testing.assert_array_equal(w.on_object, wrench.on_object)
+        assert v.step(DT, w.on_object) == copy.deepcopy(valve).step(DT, w.on_object)
+    # a valve moved to a new pose: its grasp frame moves with it
+    valve.pose = Pose(np.array([0.0, 1.0, 0.0]))
+    np.testing.assert_allclose(valve.grasp_pose().position, [0.05 * np.cos(0.3), 1.0 + 0.05 * np.sin(0.3), 0])
+    with pytest.raises(ValueError, match="twists"):
+        coupling.wrench(tcp, np.zeros(5), valve.grasp_pose(), valve.grasp_twist())
+    with pytest.raises(ValueError, match="wrench"):
+        valve.axial_torque(np.zeros(3))

@@ -19,7 +19,15 @@ import pytest
 from hil.frames import Pose
 from rig import vec3
 from rig.arm.sim import UR3_HOME
-from rig.objects import CouplingWrench, GraspCoupling, HingeState, Pendulum, PendulumParams, Valve
+from rig.objects import (
+    CouplingWrench,
+    GraspCoupling,
+    HingeState,
+    Pendulum,
+    PendulumParams,
+    Valve,
+    ValveParams,
+)
 from rig.world import NOMINAL_PLATFORM_POSE, FixedPlatform, FollowedPlatform, World, valve_at_tcp
 
 H_NS = 1_000_000
@@ -374,3 +382,20 @@ def test_the_core_s_f_t_truth_equals_pinocchio_s_frames():
         expected = np.concatenate([sensor.rotation.T @ force, sensor.rotation.T @ moment])
         np.testing.assert_allclose(world.ft_wrench(), expected, rtol=0, atol=1e-12)
     assert not arm.in_contact and np.linalg.norm(expected) > 1.0  # the gripper's weight alone
+
+
+def test_the_object_bindings_check_their_descriptions():
+    """rig.native.HingeCore / GraspCore take HINGE_DESCRIPTION / GRASP_DESCRIPTION floats and nothing else;
+    a valve's description read back is the one it was made from (its pose, axis z, the grasp point at angle
+    0, no weight, its parameters, no end stops)."""
+    from rig import native
+
+    with pytest.raises(ValueError, match="shape"):
+        native.HingeCore(np.zeros(native.HINGE_DESCRIPTION - 1))
+    with pytest.raises(ValueError, match="grasp description"):
+        native.GraspCore(bytes(8 * native.GRASP_DESCRIPTION + 8))
+    pose = Pose(np.array([0.1, 0.2, 0.3]))
+    valve = Valve(pose, ValveParams(grasp_radius=0.04))
+    axis, grasp0, weight = [0, 0, 1], [0.04, 0, 0], [0, 0, 0]
+    expected = np.r_[pose.position, np.eye(3).ravel(), axis, grasp0, weight, 5e-4, 0.05, 0.02, 0, 0, 0]
+    np.testing.assert_array_equal(valve.hinge_description(), expected)
