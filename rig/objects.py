@@ -124,6 +124,8 @@ class _HingedBody:
         hinge = self.hinge_pose()
         key = self._core_key
         if self._core is None or key is None or key[0] is not hinge or key[1] is not self.params:
+            if abs(float(np.linalg.norm(self.hinge_axis_local)) - 1.0) > 1e-12:  # Rodrigues needs a unit axis
+                raise ValueError(f"hinge_axis_local must be a unit vector, got {self.hinge_axis_local!r}")
             limits = self.limits
             description = np.concatenate(
                 [

@@ -291,14 +291,15 @@ static void hinge_step(const hinge_t *o, double *state, const double r[3], doubl
 
 /* --- the object and the grasp for rig.objects: the functions above on flat descriptions ---------------- */
 
-/* The grasp frame of a hinge (HINGE_DESCRIPTION doubles) at (angle, rate) into out: p (3), R (9), v (3),
- * w (3), the lever r from the hinge origin (3), the hinge axis (3), world axes (HINGE_MOTION doubles). */
+/* The grasp frame's motion at (angle, rate) into out: p (3), R (9), v (3), w (3), the lever r from the
+ * hinge origin (3), the hinge axis (3), world axes (HINGE_MOTION doubles). */
 static void grasp_motion(const hinge_t *o, double angle, double rate, double *out) {
     grasp_frame(o, angle, out, out + 3, out + 18);
     grasp_twist(o, rate, out + 18, out + 12, out + 15);
     memcpy(out + 21, o->axis, 3 * sizeof(double));
 }
 
+/* The grasp frame's motion (grasp_motion's out) of a hinge (HINGE_DESCRIPTION doubles) at (angle, rate). */
 void hinge_grasp_motion(const double *hinge, double angle, double rate, double *out) {
     hinge_t o;
     hinge_read(&o, hinge);
