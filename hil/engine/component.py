@@ -7,12 +7,17 @@ A component declares:
 - named input ports, each with the value it holds before its first sample arrives (or when unconnected);
 - named output ports, each with the value downstream components hold before the first step;
 - ``priority``: breaks ties in the stepping order between components not ordered by their connections;
-- ``latency_ns`` (optional): an *offloaded* component. Its outputs of the step at t are delivered at
-  t + latency_ns, at the start of that instant, before any step. As fast as possible the step runs inline
-  (and is held back); in real time it runs in a worker thread meanwhile, so heavy work (an optimiser, image
-  detection) stays off the control loop. Both modes deliver the same values at the same sim time. While a
-  step is in flight the component is busy and further triggers are dropped (counted in ``skipped``); a
-  worker not done at its delivery time blocks the loop and counts as an overrun.
+- ``latency_ns`` (optional): an *offloaded* component. Its step at t (a tick or a trigger) starts its work
+  at t in a worker beside the loop (``offload``: "thread", the default, or "process") and its outputs are
+  delivered at exactly t + latency_ns, at the start of that instant, before any step; if the worker is not
+  done by then the loop waits for it (an overrun in real time). The values and their sim times do not
+  depend on the worker (``Scheduler(..., workers=False)`` runs the work inline: the same outputs, bit for
+  bit). While a step is in flight the component is busy and further ticks or triggers are dropped (counted
+  in ``skipped``). An exception in the work is raised at the delivery instant. The work is ``work(t_ns,
+  inputs)`` (default: the step itself), its outputs ``finish(t_ns, result)`` (default: the result), run in
+  the loop at delivery. For "process" the work and its result cross a pipe: ``work`` must return a
+  picklable callable that depends only on the configuration and inputs it carries (the child's state is
+  not the component's); see hil.engine.worker.
 
 ``step(t_ns, inputs) -> outputs`` gets the current time in integer ns and a dict port -> held value, and
 returns a mapping port -> new value for the outputs it updates this step (it may omit ports: those keep
@@ -33,6 +38,7 @@ FMU's doStep over a communication step with internal steps); see docs/engine.md 
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable, Iterable, Mapping
 from typing import Any
 
@@ -64,6 +70,7 @@ class Component:
         outputs: Mapping[str, Any] | Iterable[str] = (),
         priority: int = 0,
         latency_ns: int | None = None,
+        offload: str | None = None,
         batchable: bool = False,
     ) -> None:
         if not name or "." in name:
@@ -83,6 +90,11 @@ class Component:
         ):
             raise ValueError(f"component {name!r}: latency_ns must be an integer > 0, got {latency_ns!r}")
         self.latency_ns = latency_ns
+        if offload is not None and latency_ns is None:
+            raise ValueError(f"component {name!r}: offload needs latency_ns (when the outputs are delivered)")
+        if offload not in (None, "thread", "process"):
+            raise ValueError(f"component {name!r}: offload must be 'thread' or 'process', got {offload!r}")
+        self.offload: str | None = None if latency_ns is None else (offload or "thread")
         if batchable and (rate_hz is None or latency_ns is not None):
             raise ValueError(f"component {name!r}: batchable needs rate_hz and no latency_ns")
         if batchable and type(self).advance is Component.advance:
@@ -101,6 +113,17 @@ class Component:
         """(Batchable components.) The same as ``step`` at each of the ``ticks`` ticks in [t_from_ns,
         t_to_ns] with ``inputs`` held; return each output port updated at any of them with its last value."""
         raise NotImplementedError(f"{type(self).__name__}.advance")
+
+    def work(self, t_ns: int, inputs: dict[str, Any]) -> Callable[[], Any]:
+        """(Offloaded components.) The work of the step at t_ns, a callable of no arguments run in the
+        worker; its result goes to ``finish``. The default is the step itself. With offload="process" it
+        must be picklable and must not rely on the component's state (the child has a copy)."""
+        return functools.partial(self.step, t_ns, inputs)
+
+    def finish(self, t_ns: int, result: Any) -> PortValues:
+        """(Offloaded components.) The outputs of the step at t_ns from its work's result, called in the
+        loop at the delivery instant t_ns + latency_ns. The default: the result is the outputs."""
+        return result
 
     def reset(self) -> None:
         """Return to the initial state. The default holds no state."""

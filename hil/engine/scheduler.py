@@ -14,6 +14,11 @@ zero-delay connections into ports that are not triggers of event components and 
 batchable components is advanced, between two instants where anything else happens, over all its ticks
 before the next one in one ``advance`` call, as long as no new sample becomes visible on its inputs there.
 Its outputs are emitted (and observed) at the last tick of each such span; its ticks are counted one by one.
+
+Offloaded components (``latency_ns``): the work of a step at t is handed to the component's worker
+(hil.engine.worker: a thread or a child process, started with the run) at t, and its outputs are emitted at
+t + latency_ns, first thing at that instant (waiting for the worker if it is not done), so what every
+component sees and when does not depend on where or how fast the work ran.
 """
 
 from __future__ import annotations
@@ -23,7 +28,6 @@ import time
 from array import array
 from collections import deque
 from collections.abc import Callable, Iterable, Mapping
-from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -32,6 +36,7 @@ from hil.engine.component import Component
 from hil.engine.pacing import AsFastAsPossible, RealTime
 from hil.engine.system import Connection, System
 from hil.engine.timing import ComponentTiming, TimingObserver, TimingRecorder
+from hil.engine.worker import Worker, make_worker
 
 Observer = Callable[[int, str, Mapping[str, Any]], None]
 Progress = Callable[[int, int], None]
@@ -81,6 +86,7 @@ class RunResult:
     instants: int = 0
     policy: str = "none"
     skipped: dict[str, int] = field(default_factory=dict)
+    offload_wait_s: dict[str, float] = field(default_factory=dict)
     extra: dict[str, Any] = field(default_factory=dict)
     timing: list[ComponentTiming] = field(default_factory=list)
 
@@ -113,6 +119,7 @@ class RunResult:
             "lateness_us": self.lateness_us,
             "policy": self.policy,
             "skipped": dict(self.skipped),
+            "offload_wait_s": dict(self.offload_wait_s),
             "timing": {
                 t.component: {k: v for k, v in t.to_dict().items() if k != "component"} for t in self.timing
             },
@@ -134,6 +141,8 @@ class _Run:
         timing_period_ns: int = NS_PER_S,
         batched: frozenset[str] = frozenset(),
         end_ns: int = _NEVER,
+        inline: bool = False,
+        start_method: str | None = None,
     ) -> None:
         comps = system.components
         incoming: dict[str, list[tuple[str, _Link]]] = {n: [] for n in comps}
@@ -166,8 +175,11 @@ class _Run:
         self.overruns = [0] * n
         self.skipped = [0] * n
         self.instants = 0
-        self.in_flight: list[tuple[int, int, Future[Any]]] = []  # heap of (delivery time, index, result)
-        self.workers: dict[int, ThreadPoolExecutor] = {}
+        self.in_flight: list[tuple[int, int, int]] = []  # heap of (delivery time, index, step time)
+        self.workers: list[Worker | None] = [
+            None if c.offload is None else make_worker(c.name, c.offload, inline, start_method) for c in order
+        ]
+        self.wait_ns = [0] * n  # wall time the loop waited for each worker at delivery
         self.timing = TimingRecorder([c.name for c in order], self.realtime, timing_period_ns)
         # batched advance only as fast as possible: paced, every tick keeps its own wall-clock deadline
         self.batched = [] if self.realtime else [i for i, c in enumerate(order) if c.name in batched]
@@ -210,28 +222,41 @@ class _Run:
             if self.realtime and time.perf_counter_ns() > self.pacer.deadline_wall_ns(self.next_tick[i]):
                 self.overruns[i] += 1
 
+    def start_workers(self) -> None:
+        """Start the offloaded components' workers (a process worker forks here, before the first
+        deadline, not in the middle of the loop)."""
+        for worker in self.workers:
+            if worker is not None:
+                worker.start()
+
     def offload(self, i: int, t: int, inputs: dict[str, Any]) -> None:
-        """Start the step of an offloaded component; its outputs are delivered at t + latency."""
-        comp = self.order[i]
-        if self.realtime:
-            pool = self.workers.setdefault(i, ThreadPoolExecutor(1, thread_name_prefix=comp.name))
-            future = pool.submit(_timed_step, comp, t, inputs)
-        else:
-            future = Future()
-            future.set_result(_timed_step(comp, t, inputs))
-        heapq.heappush(self.in_flight, (t + self.latency[i], i, future))
+        """Hand the work of the step at t of offloaded component i to its worker; its outputs are
+        delivered at t + latency."""
+        worker = self.workers[i]
+        assert worker is not None
+        worker.submit(t, self.order[i].work(t, inputs))
+        heapq.heappush(self.in_flight, (t + self.latency[i], i, t))
         self.busy[i] = True
         self.steps[i] += 1
 
     def deliver(self, t: int) -> None:
-        """Emit the offloaded outputs due at t, in (time, order) order, before any step at t."""
+        """Emit the offloaded outputs due at t, in (time, order) order, before any step at t: wait for
+        the worker if it is not done (an overrun in real time); its exception is raised here."""
         while self.in_flight and self.in_flight[0][0] == t:
-            _, i, future = heapq.heappop(self.in_flight)
-            if self.realtime and not future.done():
-                self.overruns[i] += 1  # the worker did not finish within its declared latency
-            outputs, duration_ns = future.result()
+            _, i, started = heapq.heappop(self.in_flight)
+            worker = self.workers[i]
+            assert worker is not None
+            if not worker.done():
+                if self.realtime:
+                    self.overruns[i] += 1  # the worker did not finish within its declared latency
+                wait_from = _now_ns()
+                value, duration_ns = worker.result()
+                self.wait_ns[i] += _now_ns() - wait_from
+            else:
+                value, duration_ns = worker.result()
             self.timing.step_ns[i].append(duration_ns)  # measured in the worker, counted at delivery
             self.busy[i] = False
+            outputs = self.order[i].finish(started, value)
             if outputs:
                 self.emit(i, t, outputs)
 
@@ -324,13 +349,18 @@ class _Run:
                 obs(t, summaries)
 
     def close(self) -> None:
-        for pool in self.workers.values():
-            pool.shutdown(wait=True, cancel_futures=True)
-        for c in self.order:
-            c.close()
+        """Cancel and join the workers (a step still in flight is dropped), then close the components."""
+        try:
+            for worker in self.workers:
+                if worker is not None:
+                    worker.close()
+        finally:
+            for c in self.order:
+                c.close()
 
     def result(self, t: int, wall_s: float, interrupted: bool) -> RunResult:
         names = [c.name for c in self.order]
+        offloaded = [i for i in range(len(names)) if self.latency[i] is not None]
         return RunResult(
             sim_time_ns=t,
             wall_time_s=wall_s,
@@ -345,16 +375,10 @@ class _Run:
             lateness_us=self.pacer.lateness_us(),
             instants=self.instants,
             policy=self.pacer.policy,
-            skipped={name: self.skipped[i] for i, name in enumerate(names) if self.latency[i] is not None},
+            skipped={names[i]: self.skipped[i] for i in offloaded},
+            offload_wait_s={names[i]: self.wait_ns[i] / NS_PER_S for i in offloaded},
             timing=self.timing.totals(t, self.steps, self.overruns, self.skipped),
         )
-
-
-def _timed_step(comp: Component, t: int, inputs: dict[str, Any]) -> tuple[Any, int]:
-    """An offloaded step and its duration (ns), measured where it runs (in its worker in real time)."""
-    start = time.perf_counter_ns()
-    outputs = comp.step(t, inputs)
-    return outputs, time.perf_counter_ns() - start
 
 
 def _batchable(system: System) -> frozenset[str]:
@@ -377,6 +401,9 @@ class Scheduler:
 
     The system is read when the scheduler is made: add components and connections first.
     ``batch=False`` steps batchable components at every tick too (``batched``: the ones that are batched).
+    ``workers=False`` runs the work of offloaded components inline, in the loop (held back to its delivery:
+    the same outputs at the same sim times; for a debugger, a profiler, or as the synchronous reference);
+    ``start_method``: how process workers start (multiprocessing; default ``fork`` where available).
     """
 
     def __init__(
@@ -387,8 +414,12 @@ class Scheduler:
         timing_observers: Iterable[TimingObserver] = (),
         timing_period_ns: int = NS_PER_S,
         batch: bool = True,
+        workers: bool = True,
+        start_method: str | None = None,
     ) -> None:
         self.system = system
+        self.workers = bool(workers)
+        self.start_method = start_method
         self.order = system.order()
         self.observers = list(observers)
         self.timing_observers = list(timing_observers)
@@ -424,7 +455,15 @@ class Scheduler:
         pacer = pacer if pacer is not None else AsFastAsPossible()
         every = progress_every_ns if progress_every_ns is not None else max(duration_ns // 100, 1)
         run = _Run(
-            self.system, self.order, self.observers, pacer, self.timing_period_ns, self.batched, duration_ns
+            self.system,
+            self.order,
+            self.observers,
+            pacer,
+            self.timing_period_ns,
+            self.batched,
+            duration_ns,
+            inline=not self.workers,
+            start_method=self.start_method,
         )
         timing_observers = self.timing_observers
         n = len(self.order)
@@ -435,8 +474,9 @@ class Scheduler:
         interrupted = False
         next_progress = 0
         wall0 = time.perf_counter_ns()
-        pacer.start()  # after wall0: every deadline, hence the end, is at least its sim time after wall0
         try:
+            run.start_workers()  # before the pacer starts: their start-up is no lateness of the loop
+            pacer.start()  # after wall0: every deadline, hence the end, is at least its sim time after wall0
             while t < duration_ns:
                 late = pacer.wait_until(t)
                 run.instants += 1

@@ -506,9 +506,13 @@ class Plan:
 
 class PlannerComponent(Component):
     """Base placement (paper §2.3): triggered by first contact, runs hil.planning.optimize_base (constrained
-    PSO, Alg. 1) offloaded with ``latency_ns`` (heavy work off the control loop). Output ``plan`` (Plan): the
-    planner's offset is in the nominal arm_base axes (rig.planning's convention); it is rotated into world
-    axes here with the arm_base's nominal rotation in the world."""
+    PSO, Alg. 1) offloaded: in a worker process beside the control loop (``offload``, "process" by default),
+    started at the contact instant, its plan delivered exactly ``latency_ns`` later (the loop waits there if
+    the search is not done), the same plan as optimize_base called in the loop (the work carries only the
+    picklable configuration: task, dims, radius, seed, PSO parameters, the placement problem, the
+    envelope). Output ``plan`` (Plan): the planner's offset is in the nominal arm_base axes (rig.planning's
+    convention); it is rotated into world axes here, at delivery, with the arm_base's nominal rotation in
+    the world."""
 
     def __init__(
         self,
@@ -521,6 +525,7 @@ class PlannerComponent(Component):
         latency_ns: int,
         weights: DirectionalWeights | None = None,
         envelope: DisturbanceEnvelope | None = None,
+        offload: str = "process",
     ) -> None:
         super().__init__(
             "planner",
@@ -528,17 +533,24 @@ class PlannerComponent(Component):
             inputs={"contact": None},
             outputs={"plan": None},
             latency_ns=latency_ns,
+            offload=offload,
         )
         self.task, self.dims, self.radius, self.params, self.seed = task, dims, radius_m, params, seed
         self.R_world_base = np.asarray(R_world_base, dtype=float)
         self.problem = build_problem(task, weights=weights) if weights is not None else None
         self.envelope = envelope  # the disturbance the planner tightens its constraints by (None: none)
 
-    def step(self, t_ns: int, inputs: dict[str, Any]) -> dict[str, Any]:
-        result = optimize_base(
-            self.task, self.dims, self.radius, self.seed, self.params, self.problem, self.envelope
-        )
+    def work(self, t_ns: int, inputs: dict[str, Any]) -> Callable[[], OptimizationResult]:
+        """The search, as a picklable call of optimize_base on the planner's configuration."""
+        config = (self.task, self.dims, self.radius, self.seed, self.params, self.problem, self.envelope)
+        return functools.partial(optimize_base, *config)
+
+    def finish(self, t_ns: int, result: OptimizationResult) -> dict[str, Any]:
         return {"plan": Plan(self.R_world_base @ np.asarray(result.best_offset_m), result)}
+
+    def step(self, t_ns: int, inputs: dict[str, Any]) -> dict[str, Any]:
+        """The plan computed in the caller (what the scheduler's worker and delivery do, at once)."""
+        return self.finish(t_ns, self.work(t_ns, inputs)())
 
 
 class VehiclePathComponent(Component):

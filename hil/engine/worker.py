@@ -1,0 +1,239 @@
+"""Where the step of an offloaded component runs: inline, in a worker thread, or in a worker process.
+
+The scheduler hands a worker the *work* of an offloaded step (``Component.work``: a callable of no
+arguments) at the step's instant and takes its result at the delivery instant (``result()`` waits for it
+there if it is not done). Each worker holds at most one step in flight (an offloaded component is busy
+until its delivery). All three give the same value for the same work; they differ in where the work runs:
+
+- ``InlineWorker``: at once, in the loop (``Scheduler(..., workers=False)``: the synchronous reference,
+  for a debugger or a profiler). An exception is held back and raised at delivery, as a worker's would be.
+- ``ThreadWorker``: a thread of this process. Shares the GIL: work that holds it (pure-Python loops)
+  still slows the loop; numpy, sleeps and I/O release it. A running step cannot be cancelled: ``close``
+  waits for it.
+- ``ProcessWorker``: a child process (``multiprocessing``) started when the run starts, before the first
+  deadline, so the work really runs on another core. The work and its result cross a pipe: both must be
+  picklable (module-level functions and plain data, e.g. ``functools.partial(f, config)``). Ctrl-C is
+  the loop's (the child ignores SIGINT); ``close`` ends the child (SIGTERM while a step is in flight,
+  SIGKILL if it does not go) and joins it: no process outlives the run.
+
+An exception raised by the work is raised again by ``result()`` in the loop, with a note naming the
+component and the step's time (a process worker's traceback is chained as the cause).
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import signal
+import time
+import traceback
+from collections.abc import Callable
+from concurrent.futures import Future, ThreadPoolExecutor
+from multiprocessing.connection import Connection
+from typing import Any
+
+Work = Callable[[], Any]
+_JOIN_TIMEOUT_S = 5.0
+
+
+def default_start_method() -> str:
+    """fork where the platform has it (the child starts in milliseconds with every module already
+    imported; see docs/engine.md for the measured start costs), else spawn."""
+    return "fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn"
+
+
+def _timed(work: Work) -> tuple[Any, int]:
+    start = time.perf_counter_ns()
+    value = work()
+    return value, time.perf_counter_ns() - start
+
+
+def _with_note(exc: BaseException, name: str, t_ns: int) -> BaseException:
+    exc.add_note(f"(in the offloaded step of component {name!r} at t = {t_ns} ns)")
+    return exc
+
+
+class InlineWorker:
+    """Runs the work at once, in the loop; holds its result (or exception) until ``result()``."""
+
+    def __init__(self, name: str) -> None:
+        self.name = name
+        self._pending: tuple[int, tuple[Any, int] | None, Exception | None] | None = None
+
+    def start(self) -> None:
+        """Nothing to start."""
+
+    def submit(self, t_ns: int, work: Work) -> None:
+        try:
+            self._pending = (t_ns, _timed(work), None)
+        except Exception as exc:  # held back to the delivery instant; Ctrl-C is not held back
+            self._pending = (t_ns, None, exc)
+
+    def done(self) -> bool:
+        return True
+
+    def result(self) -> tuple[Any, int]:
+        """The work's value and its duration (ns); raises the work's exception."""
+        assert self._pending is not None, "result() without a step in flight"
+        t_ns, value, exc = self._pending
+        self._pending = None
+        if exc is not None:
+            raise _with_note(exc, self.name, t_ns)
+        assert value is not None
+        return value
+
+    def close(self) -> None:
+        self._pending = None
+
+
+class ThreadWorker:
+    """Runs the work in one thread of this process."""
+
+    def __init__(self, name: str) -> None:
+        self.name = name
+        self._pool: ThreadPoolExecutor | None = None
+        self._future: Future[tuple[Any, int]] | None = None
+        self._t_ns = 0
+
+    def start(self) -> None:
+        self._pool = ThreadPoolExecutor(1, thread_name_prefix=self.name)
+
+    def submit(self, t_ns: int, work: Work) -> None:
+        assert self._pool is not None, "submit() before start()"
+        self._t_ns = t_ns
+        self._future = self._pool.submit(_timed, work)
+
+    def done(self) -> bool:
+        return self._future is not None and self._future.done()
+
+    def result(self) -> tuple[Any, int]:
+        assert self._future is not None, "result() without a step in flight"
+        future, self._future = self._future, None
+        try:
+            return future.result()
+        except Exception as exc:
+            raise _with_note(exc, self.name, self._t_ns) from None
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+            self._pool = None
+        self._future = None
+
+
+class RemoteTraceback(Exception):
+    """The traceback of an exception raised in a process worker (chained as the cause of the re-raise)."""
+
+    def __init__(self, text: str) -> None:
+        super().__init__(text)
+        self.text = text
+
+    def __str__(self) -> str:
+        return f"\n{self.text}"
+
+
+def _serve(conn: Connection) -> None:
+    """The child's loop: receive a work, run it, send back (ok, value or exception, duration, traceback)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the loop's: it ends this process
+    while True:
+        try:
+            work = conn.recv()
+        except EOFError:  # the loop went away
+            return
+        if work is None:
+            return
+        start = time.perf_counter_ns()
+        try:
+            reply: tuple[Any, ...] = (True, work(), time.perf_counter_ns() - start, "")
+        except Exception as exc:
+            reply = (False, exc, time.perf_counter_ns() - start, traceback.format_exc())
+        try:
+            conn.send(reply)
+        except Exception as exc:  # an unpicklable value or exception: say what it was
+            text = reply[3] or traceback.format_exc()
+            what = "result" if reply[0] else f"exception {type(reply[1]).__name__}: {reply[1]}"
+            conn.send((False, TypeError(f"the work's {what} cannot be sent back: {exc}"), reply[2], text))
+
+
+class ProcessWorker:
+    """Runs the work in one child process, started by ``start()`` with ``start_method``
+    (``default_start_method()`` if None)."""
+
+    def __init__(self, name: str, start_method: str | None = None) -> None:
+        self.name = name
+        self.start_method = start_method or default_start_method()
+        self._process: multiprocessing.process.BaseProcess | None = None
+        self._conn: Connection | None = None
+        self._in_flight = False
+        self._t_ns = 0
+
+    def start(self) -> None:
+        ctx = multiprocessing.get_context(self.start_method)
+        parent, child = ctx.Pipe()
+        process = ctx.Process(target=_serve, args=(child,), name=f"hil-worker-{self.name}", daemon=True)
+        process.start()
+        child.close()
+        self._process, self._conn = process, parent
+
+    def submit(self, t_ns: int, work: Work) -> None:
+        assert self._conn is not None, "submit() before start()"
+        self._t_ns = t_ns
+        try:
+            self._conn.send(work)
+        except Exception as exc:  # e.g. a lambda or a local function: not picklable
+            raise _with_note(exc, self.name, t_ns) from None
+        self._in_flight = True
+
+    def done(self) -> bool:
+        return self._conn is not None and self._in_flight and self._conn.poll()
+
+    def result(self) -> tuple[Any, int]:
+        assert self._conn is not None and self._in_flight, "result() without a step in flight"
+        try:
+            ok, value, duration_ns, text = self._conn.recv()
+        except (EOFError, ConnectionError):
+            assert self._process is not None
+            self._process.join(_JOIN_TIMEOUT_S)
+            raise RuntimeError(
+                f"the worker process of component {self.name!r} died "
+                f"(exit code {self._process.exitcode}) in the step at t = {self._t_ns} ns"
+            ) from None
+        self._in_flight = False
+        if not ok:
+            raise _with_note(value, self.name, self._t_ns) from RemoteTraceback(text)
+        return value, duration_ns
+
+    def close(self) -> None:
+        """End the child (at once if a step is in flight: it is cancelled) and join it."""
+        process, conn = self._process, self._conn
+        self._process = self._conn = None
+        if process is None or conn is None:
+            return
+        try:
+            if self._in_flight:
+                process.terminate()
+            else:
+                conn.send(None)
+        except (BrokenPipeError, OSError):
+            pass  # already gone
+        process.join(_JOIN_TIMEOUT_S)
+        if process.is_alive():
+            process.kill()
+            process.join()
+        process.close()
+        conn.close()
+        self._in_flight = False
+
+
+Worker = InlineWorker | ThreadWorker | ProcessWorker
+
+
+def make_worker(name: str, offload: str, inline: bool, start_method: str | None = None) -> Worker:
+    """The worker of an offloaded component: ``offload`` "thread" or "process"; ``inline``: run it in
+    the loop instead (the synchronous reference)."""
+    if inline:
+        return InlineWorker(name)
+    if offload == "process":
+        return ProcessWorker(name, start_method)
+    if offload == "thread":
+        return ThreadWorker(name)
+    raise ValueError(f"offload must be 'thread' or 'process', got {offload!r}")
