@@ -94,12 +94,18 @@ class Component:
             raise ValueError(f"component {name!r}: offload needs latency_ns (when the outputs are delivered)")
         if offload not in (None, "thread", "process"):
             raise ValueError(f"component {name!r}: offload must be 'thread' or 'process', got {offload!r}")
-        self.offload: str | None = None if latency_ns is None else (offload or "thread")
+        self._offload = offload
         if batchable and (rate_hz is None or latency_ns is not None):
             raise ValueError(f"component {name!r}: batchable needs rate_hz and no latency_ns")
         if batchable and type(self).advance is Component.advance:
             raise ValueError(f"component {name!r}: batchable, but {type(self).__name__} has no advance()")
         self.batchable = bool(batchable)
+
+    @property
+    def offload(self) -> str | None:
+        """Where the work of an offloaded step runs, "thread" (the default) or "process"; None when the
+        component is not offloaded (read when a run starts: ``latency_ns`` may be set after __init__)."""
+        return None if self.latency_ns is None else (self._offload or "thread")
 
     @property
     def rate_hz(self) -> float | None:

@@ -1,0 +1,76 @@
+"""The planner off the control loop: its PSO runs in a worker process started with the run, and the plan
+delivered at contact + latency is, to the bit, what optimize_base gives when called directly."""
+
+from __future__ import annotations
+
+import multiprocessing
+
+import numpy as np
+import pytest
+
+from hil.engine import Component, FunctionComponent, Scheduler, System
+from hil.planning.manipulability import DirectionalWeights
+from hil.planning.optimize import build_problem, optimize_base
+from hil.planning.pso import PsoParams
+from hil.planning.robust import DisturbanceEnvelope
+from hil.system.components import PlannerComponent
+
+MS = 1_000_000
+PSO = PsoParams(n_pop=12, l_max=6)  # small: the test is about where it runs, not how well it searches
+WEIGHTS = DirectionalWeights(f_w=1.0, v_w=1.0)
+ENVELOPE = DisturbanceEnvelope(np.array([0.01, 0.0, 0.02]))
+R_WORLD_BASE = np.diag([-1.0, -1.0, 1.0])  # the mount turns the arm base by pi about z
+SEED = 3
+
+
+class PlanProbe(Component):
+    """Records the plan it holds at each 1 kHz tick."""
+
+    def __init__(self) -> None:
+        super().__init__("probe", rate_hz=1000, inputs={"plan": None})
+        self.seen: list[tuple[int, object]] = []
+
+    def reset(self) -> None:
+        self.seen = []
+
+    def step(self, t_ns: int, inputs: dict) -> dict:
+        self.seen.append((t_ns, inputs["plan"]))
+        return {}
+
+
+def first_contact(t_ns: int, inputs: dict) -> dict:
+    return {"contact": t_ns} if t_ns == 8 * MS else {}
+
+
+def planner_run(workers: bool, envelope: DisturbanceEnvelope | None) -> tuple[PlanProbe, object]:
+    s = System()
+    s.add(FunctionComponent("contact", first_contact, rate_hz=125, outputs=("contact",)))
+    planner = s.add(PlannerComponent("valve", 3, 0.15, PSO, SEED, R_WORLD_BASE, 50 * MS, WEIGHTS, envelope))
+    assert planner.offload == "process"
+    probe = s.add(PlanProbe())
+    s.connect("contact.contact", "planner.contact")
+    s.connect("planner.plan", "probe.plan")
+    result = Scheduler(s, workers=workers).run(80 * MS)
+    return probe, result
+
+
+@pytest.mark.parametrize("envelope", [None, ENVELOPE])
+def test_the_offloaded_plan_is_optimize_base_s_to_the_bit(envelope):
+    """Contact at 8 ms, latency 50 ms: the plan is held from 58 ms on; its offset and o_total equal those
+    of optimize_base called here with the same configuration (bit for bit), and so does the inline run."""
+    probe, result = planner_run(True, envelope)
+    seen = dict(probe.seen)
+    assert seen[57 * MS] is None and seen[58 * MS] is not None
+    plan = seen[58 * MS]
+    direct = optimize_base("valve", 3, 0.15, SEED, PSO, build_problem("valve", weights=WEIGHTS), envelope)
+    assert plan.result.best_offset_m == direct.best_offset_m  # lists of floats: exact equality
+    assert plan.result.o_total == direct.o_total and plan.result.o_total_fixed == direct.o_total_fixed
+    assert plan.result.evaluations == direct.evaluations
+    assert np.array_equal(plan.offset_world, R_WORLD_BASE @ np.asarray(direct.best_offset_m))
+    assert result.steps["planner"] == 1 and multiprocessing.active_children() == []
+
+    inline, _ = planner_run(False, envelope)
+    plan_inline = dict(inline.seen)[58 * MS]
+    assert plan_inline.result.best_offset_m == plan.result.best_offset_m
+    assert plan_inline.result.o_total == plan.result.o_total
+    assert all((a is None) == (b is None) for (_, a), (_, b) in zip(inline.seen, probe.seen, strict=True))
