@@ -28,7 +28,7 @@ class ComponentTiming:
 
     ``count``: steps started in the window (periodic ticks, event triggers, offloaded starts);
     ``step_us``: median, p99 (numpy's linear percentile) and max of the step durations measured in the
-    window (an offloaded step is measured where it runs - in its worker in real time - and its duration
+    window (an offloaded step is measured where it runs - in its worker - and its duration
     falls in the window of its delivery; None when no duration was measured); ``lateness_us``: p50, p99,
     max of the wake-up lateness of the instants it was stepped at (real time only, else None);
     ``overruns``: its deadline misses in the window; ``skipped``: triggers dropped while an offloaded
