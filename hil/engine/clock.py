@@ -33,7 +33,7 @@ class Rate:
     accumulate rounding. ``Rate(33).time_ns(k) == round(k * 1e9 / 33)``.
     """
 
-    __slots__ = ("_hz",)
+    __slots__ = ("_add", "_den", "_hz", "_num")
 
     def __init__(self, hz: float | int | Fraction) -> None:
         if isinstance(hz, float) and not math.isfinite(hz):
@@ -44,6 +44,10 @@ class Rate:
         if value > NS_PER_S:
             raise ValueError(f"rate_hz must be <= 1e9 (one tick per ns at most), got {hz!r}")
         self._hz = value
+        # floor(k * 1e9 * q / p + 1/2) = floor((2 k 1e9 q + p) / (2 p)) for f = p / q, all in integers;
+        # the constants once here (a Fraction's numerator is a property: 0.7 us per tick time otherwise)
+        p, q = value.numerator, value.denominator
+        self._num, self._add, self._den = 2 * NS_PER_S * q, p, 2 * p
 
     @property
     def hz(self) -> float:
@@ -51,17 +55,15 @@ class Rate:
 
     def time_ns(self, k: int) -> int:
         """The time of tick k in ns: round-half-up of k * 1e9 / f, exact."""
-        # floor(k * 1e9 * q / p + 1/2) = floor((2 k 1e9 q + p) / (2 p)) for f = p / q, all in integers
-        p, q = self._hz.numerator, self._hz.denominator
-        return (2 * k * NS_PER_S * q + p) // (2 * p)
+        return (k * self._num + self._add) // self._den
 
     def ticks_before(self, t_ns: int) -> int:
         """How many ticks happen in [0, t_ns): the smallest k with time_ns(k) >= t_ns."""
         if t_ns <= 0:
             return 0
-        # time_ns(k) >= t  <=>  k * 1e9 / f + 1/2 >= t  <=>  k >= (t - 1/2) * f / 1e9
-        k = math.ceil((Fraction(t_ns) - Fraction(1, 2)) * self._hz / NS_PER_S)
-        return max(k, 0)
+        # floor((k num + add) / den) >= t  <=>  k num + add >= t den (t an integer)  <=>  k >= (t den - add)
+        # / num: the ceiling of that, in integers
+        return max(-((self._add - t_ns * self._den) // self._num), 0)
 
     def __repr__(self) -> str:
         return f"Rate({self.hz:g} Hz)"

@@ -186,26 +186,42 @@ class _Run:
         periodic = [i for i in range(n) if self.next_tick[i] is not None]
         self.unbatched_ticks = [i for i in periodic if i not in self.batched]
         self.end_ns = end_ns
+        # the hot path's lookups, once: names, rates, the trigger links, the timing arrays' lists (the
+        # recorder replaces the arrays in these lists at each window, never the lists)
+        self.names = [c.name for c in order]
+        self.rates = [c.rate for c in order]
+        self.trigger_links = [lk for lk in self.trigger if lk is not None]
+        self.step_ns = self.timing.step_ns
+        self.lateness_ns = self.timing.lateness_ns
+        self.indices = range(n)
 
-    def due(self, i: int, t: int) -> bool:
-        """Periodic: its next tick is t. Event-triggered: a sample on its trigger port is visible at t."""
-        tick = self.next_tick[i]
-        if tick is not None:
-            return tick == t
-        trig = self.trigger[i]
-        return trig is not None and bool(trig.queue) and trig.queue[0][0] <= t
+    def step_due(self, t: int, late_ns: int | None) -> None:
+        """Step every component due at t, in order: a periodic one whose next tick is t, an event-triggered
+        one with a sample on its trigger port visible at t (seen after the steps before it at t)."""
+        next_tick, trigger, step = self.next_tick, self.trigger, self.step
+        for i in self.indices:
+            tick = next_tick[i]
+            if tick is not None:
+                if tick != t:
+                    continue
+            else:
+                trig = trigger[i]
+                if trig is None:
+                    continue
+                queue = trig.queue
+                if not queue or queue[0][0] > t:
+                    continue
+            step(i, t, late_ns)
 
     def step(self, i: int, t: int, late_ns: int | None) -> None:
         """Step component i at t; ``late_ns``: the wake-up lateness of instant t (real time), else None."""
-        comp = self.order[i]
         inputs = dict(self.defaults[i])
         for name, link in self.fed[i]:
-            inputs[name] = link.read(t)
-        timing = self.timing
+            inputs[name] = link.read(t) if link.queue else link.held  # no sample in flight: the held one
         if self.latency[i] is None:
             start = _now_ns()
-            outputs = comp.step(t, inputs)
-            timing.step_ns[i].append(_now_ns() - start)
+            outputs = self.order[i].step(t, inputs)
+            self.step_ns[i].append(_now_ns() - start)
             if outputs:
                 self.emit(i, t, outputs)
             self.steps[i] += 1
@@ -214,12 +230,13 @@ class _Run:
         else:
             self.offload(i, t, inputs)
         if late_ns is not None:
-            timing.lateness_ns[i].append(late_ns)
-        tick = self.next_tick[i]
-        if tick is not None:
-            self.tick_index[i] += 1
-            self.next_tick[i] = comp.rate.time_ns(self.tick_index[i])
-            if self.realtime and time.perf_counter_ns() > self.pacer.deadline_wall_ns(self.next_tick[i]):
+            self.lateness_ns[i].append(late_ns)
+        rate = self.rates[i]
+        if rate is not None:
+            k = self.tick_index[i] + 1
+            self.tick_index[i] = k
+            tick = self.next_tick[i] = rate.time_ns(k)
+            if self.realtime and _now_ns() > self.pacer.deadline_wall_ns(tick):
                 self.overruns[i] += 1
 
     def start_workers(self) -> None:
@@ -261,15 +278,18 @@ class _Run:
                 self.emit(i, t, outputs)
 
     def emit(self, i: int, t: int, outputs: Mapping[str, Any]) -> None:
+        """Push each output's sample onto its links (``_Link.push``, inlined) and tell the observers."""
         ports = self.outs[i]
         for port, value in outputs.items():
             links = ports.get(port)
             if links is None:
-                raise ValueError(f"{self.order[i].name!r} returned unknown output port {port!r}")
+                raise ValueError(f"{self.names[i]!r} returned unknown output port {port!r}")
             for link in links:
-                link.push(t, value)
-        for obs in self.observers:
-            obs(t, self.order[i].name, outputs)
+                link.queue.append((t + link.delay_ns, value))
+        if self.observers:
+            name = self.names[i]
+            for obs in self.observers:
+                obs(t, name, outputs)
 
     def next_instant(self, t: int) -> int:
         """The earliest pending periodic tick, trigger-port arrival or offloaded delivery after t.
@@ -281,9 +301,10 @@ class _Run:
         candidates = [next_tick[i] for i in self.unbatched_ticks]
         if self.in_flight:
             candidates.append(self.in_flight[0][0])
-        for link in self.trigger:
-            if link is not None and link.queue and link.queue[0][0] > t:
-                candidates.append(link.queue[0][0])
+        for link in self.trigger_links:
+            queue = link.queue
+            if queue and queue[0][0] > t:
+                candidates.append(queue[0][0])
         if self.batched:
             limit = min(candidates, default=_NEVER)
             limit = min(limit, self.end_ns, self.timing.next_window_ns)
@@ -310,12 +331,8 @@ class _Run:
         comp = self.order[i]
         rate = comp.rate
         k = self.tick_index[i]
-        last, after = tick, rate.time_ns(k + 1)
-        ticks = 1
-        while after < horizon:
-            last = after
-            ticks += 1
-            after = rate.time_ns(k + ticks)
+        ticks = rate.ticks_before(horizon) - k  # ticks k, k+1, ... before the horizon (tick k is: >= 1)
+        last, after = rate.time_ns(k + ticks - 1), rate.time_ns(k + ticks)
         inputs = dict(self.defaults[i])
         for name, link in self.fed[i]:
             inputs[name] = link.read(tick)
@@ -336,7 +353,7 @@ class _Run:
         timing = self.timing
         while timing.next_window_ns <= t:
             end = timing.next_window_ns
-            summaries = timing.window(end, self.steps, self.overruns, self.skipped)
+            summaries = timing.window(end, self.steps, self.overruns, self.skipped, bool(observers))
             for obs in observers:
                 obs(end, summaries)
 
@@ -344,7 +361,7 @@ class _Run:
         """Close the partial window [start, t) at the end of the run, if it holds anything."""
         timing = self.timing
         if t > timing.start_ns:
-            summaries = timing.window(t, self.steps, self.overruns, self.skipped)
+            summaries = timing.window(t, self.steps, self.overruns, self.skipped, bool(observers))
             for obs in observers:
                 obs(t, summaries)
 
@@ -466,7 +483,6 @@ class Scheduler:
             start_method=self.start_method,
         )
         timing_observers = self.timing_observers
-        n = len(self.order)
         if reset:
             for c in self.order:
                 c.reset()
@@ -480,10 +496,9 @@ class Scheduler:
             while t < duration_ns:
                 late = pacer.wait_until(t)
                 run.instants += 1
-                run.deliver(t)
-                for i in range(n):
-                    if run.due(i, t):
-                        run.step(i, t, late)
+                if run.in_flight:
+                    run.deliver(t)
+                run.step_due(t, late)
                 if progress is not None and t >= next_progress:
                     progress(t, duration_ns)
                     next_progress = t + every

@@ -89,26 +89,33 @@ class TimingRecorder:
         self.next_window_ns = period_ns
 
     def window(
-        self, end_ns: int, steps: Sequence[int], overruns: Sequence[int], skipped: Sequence[int]
+        self,
+        end_ns: int,
+        steps: Sequence[int],
+        overruns: Sequence[int],
+        skipped: Sequence[int],
+        summarise: bool = True,
     ) -> list[ComponentTiming]:
         """Summarise [start, end_ns) for every component, then start the next window at end_ns.
         ``steps``/``overruns``/``skipped`` are the run's running totals (the window's share is the
-        difference)."""
+        difference). ``summarise=False`` (nobody observes the windows) only moves the window's samples
+        into the run's totals and returns [] (no percentiles)."""
         out = []
         for i, name in enumerate(self.names):
             durations, late = self.step_ns[i], self.lateness_ns[i]
-            out.append(
-                ComponentTiming(
-                    component=name,
-                    start_ns=self.start_ns,
-                    end_ns=end_ns,
-                    count=steps[i] - self._steps_before[i],
-                    step_us=_stats(durations, _STEP_KEYS),
-                    lateness_us=_stats(late, _LATENESS_KEYS) if self.realtime else None,
-                    overruns=overruns[i] - self._overruns_before[i],
-                    skipped=skipped[i] - self._skipped_before[i],
+            if summarise:
+                out.append(
+                    ComponentTiming(
+                        component=name,
+                        start_ns=self.start_ns,
+                        end_ns=end_ns,
+                        count=steps[i] - self._steps_before[i],
+                        step_us=_stats(durations, _STEP_KEYS),
+                        lateness_us=_stats(late, _LATENESS_KEYS) if self.realtime else None,
+                        overruns=overruns[i] - self._overruns_before[i],
+                        skipped=skipped[i] - self._skipped_before[i],
+                    )
                 )
-            )
             self._all_step[i].extend(durations)
             self._all_lateness[i].extend(late)
             self.step_ns[i], self.lateness_ns[i] = array("q"), array("q")
