@@ -217,7 +217,15 @@ class _Run:
         """Step component i at t; ``late_ns``: the wake-up lateness of instant t (real time), else None."""
         inputs = dict(self.defaults[i])
         for name, link in self.fed[i]:
-            inputs[name] = link.read(t) if link.queue else link.held  # no sample in flight: the held one
+            queue = link.queue
+            if queue:  # _Link.read, inlined: consume the samples visible at t
+                if link.strict:
+                    while queue and queue[0][0] < t:
+                        link.held = queue.popleft()[1]
+                else:
+                    while queue and queue[0][0] <= t:
+                        link.held = queue.popleft()[1]
+            inputs[name] = link.held
         if self.latency[i] is None:
             start = _now_ns()
             outputs = self.order[i].step(t, inputs)
