@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import multiprocessing
 import signal
+import sys
 import time
 import traceback
 from collections.abc import Callable
@@ -167,6 +168,9 @@ class ProcessWorker:
         self._t_ns = 0
 
     def start(self) -> None:
+        for stream in (sys.stdout, sys.stderr):  # a forked child would flush a copy of what they buffer
+            if stream is not None:
+                stream.flush()
         ctx = multiprocessing.get_context(self.start_method)
         parent, child = ctx.Pipe()
         process = ctx.Process(target=_serve, args=(child,), name=f"hil-worker-{self.name}", daemon=True)

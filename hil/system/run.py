@@ -240,6 +240,7 @@ def run_scenario(
     live: bool = False,
     progress: bool = False,
     hardware: HardwareOptions | None = None,
+    workers: bool = True,
 ) -> RunResult:
     """Run ``scenario`` on its rig; write the MCAP log to ``log_path`` (None: no file, unless ``live``),
     paced by the wall clock with ``realtime`` (at timing.rtf), served over Foxglove WebSocket with ``live``,
@@ -250,6 +251,10 @@ def run_scenario(
     always paced by the wall clock (real time is forced: the physical world runs in real time); the
     result's events and the log's /events say so.
 
+    The planner's search runs in a worker process beside the loop (docs/engine.md "Offloaded
+    components"); ``workers=False`` runs it inline in the loop instead (``Scheduler(workers=False)``: the
+    synchronous reference, the same result and log to the bit).
+
     The log is finalised on every exit path (normal end, Ctrl-C, exception). A diverged simulation is a
     safety stop (metrics.safety_stop) and ends the run; an interrupted run reports the sim time reached.
     """
@@ -258,7 +263,7 @@ def run_scenario(
     # built before the progress bar shows: a device that cannot be reached is the only line printed
     system, handles = build_system(scenario, realtime=paced, hardware=hardware)
     with progress_bar(scenario.duration_ns, enabled=progress) as bar:
-        return _run_scenario(scenario, system, handles, log_path, paced, live, bar)
+        return _run_scenario(scenario, system, handles, log_path, paced, live, bar, workers)
 
 
 HARDWARE_PACING_NOTE = "hardware rig: paced by the wall clock (real time forced)"
@@ -272,6 +277,7 @@ def _run_scenario(
     paced: bool,
     live: bool,
     bar: Any,
+    workers: bool = True,
 ) -> RunResult:
     on_hardware = scenario.rig.kind == "hardware"
     events = _Events()
@@ -293,7 +299,7 @@ def _run_scenario(
         log = None
         observers: list[Any] = [_event_observer(handles, events, None)]
         engine_dict, safety_stop, sim_time_s = _run(
-            system, handles, observers, duration_ns, pacer, bar, events, None
+            system, handles, observers, duration_ns, pacer, bar, events, None, workers
         )
         result = _result(scenario, handles, engine_dict, sim_time_s, start, safety_stop, events, None)
         return result
@@ -312,7 +318,7 @@ def _run_scenario(
         observers = [_make_recorder(log, handles, events), _event_observer(handles, events, log)]
         try:
             engine_dict, safety_stop, sim_time_s = _run(
-                system, handles, observers, duration_ns, pacer, bar, events, log
+                system, handles, observers, duration_ns, pacer, bar, events, log, workers
             )
             result = _result(scenario, handles, engine_dict, sim_time_s, start, safety_stop, events, log_path)
         except BaseException as exc:
@@ -335,11 +341,12 @@ def _run(
     bar: Any,
     events: _Events,
     log: RunLog | None,
+    workers: bool = True,
 ) -> tuple[dict[str, Any], str | None, float]:
     """The scheduler run; a diverged world (FloatingPointError) becomes a safety stop."""
     timing = [log.timing_observer] if log is not None else []
     try:
-        scheduler = Scheduler(system, observers=observers, timing_observers=timing)
+        scheduler = Scheduler(system, observers=observers, timing_observers=timing, workers=workers)
         engine = scheduler.run(duration_ns, pacer=pacer, progress=bar)
     except FloatingPointError as exc:
         t_ns = round(handles.world.t * 1e9)

@@ -101,6 +101,7 @@ def test_delivered_exactly_at_trigger_plus_latency(kind):
     assert result.steps["opt"] == 1 and result.skipped == {"opt": 0}
     pid = seen[28 * MS][1]
     assert (pid != os.getpid()) == (kind == "process")  # the process worker is another process
+    assert multiprocessing.active_children() == []  # joined at the end of the run
 
 
 def test_every_worker_gives_the_synchronous_values_to_the_bit():

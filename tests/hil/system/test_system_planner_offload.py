@@ -76,24 +76,21 @@ def test_the_offloaded_plan_is_optimize_base_s_to_the_bit(envelope):
     assert all((a is None) == (b is None) for (_, a), (_, b) in zip(inline.seen, probe.seen, strict=True))
 
 
-def test_a_run_with_the_planner_offloaded_logs_what_the_synchronous_run_logs(tmp_path, monkeypatch):
+def test_a_run_with_the_planner_offloaded_logs_what_the_synchronous_run_logs(tmp_path):
     """A short valve-uvms-disturbed whose plan arrives inside the run (contact at 8 ms, latency 0.2 s):
     with the PSO in its worker process, every log payload (every channel but the wall-clock
     /engine/timing) and every metric equal those of the run with the search inline
-    (``Scheduler(workers=False)``, the synchronous reference)."""
-    import functools
-
+    (``run_scenario(workers=False)``: ``Scheduler(workers=False)``, the synchronous reference)."""
     from hil.log import iter_messages
     from hil.scenario import load_scenario
-    from hil.system import run as system_run
     from hil.system.run import run_scenario
 
     overrides = {"duration_s": 0.6, "optimise.l_max": 5, "optimise.latency_s": 0.2}
     runs = []
     for workers in (True, False):
-        monkeypatch.setattr(system_run, "Scheduler", functools.partial(Scheduler, workers=workers))
         log = tmp_path / f"workers_{workers}.mcap"
-        result = run_scenario(load_scenario("valve-uvms-disturbed", overrides), log_path=log)
+        scenario = load_scenario("valve-uvms-disturbed", overrides)
+        result = run_scenario(scenario, log_path=log, workers=workers)
         payloads = [
             (m.topic, m.log_time_ns, repr(m.data)) for m in iter_messages(log) if m.topic != "/engine/timing"
         ]
@@ -104,4 +101,6 @@ def test_a_run_with_the_planner_offloaded_logs_what_the_synchronous_run_logs(tmp
     assert len(offloaded_log) > 400 and offloaded_log == inline_log
     assert offloaded.metrics == inline.metrics
     assert offloaded.engine["steps"] == inline.engine["steps"]
+    assert inline.engine["timing"]["planner"]["step_us"] is not None  # it ran, in the loop
+    assert offloaded.engine["offload_wait_s"]["planner"] >= 0.0
     assert multiprocessing.active_children() == []
