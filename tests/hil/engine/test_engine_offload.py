@@ -249,3 +249,24 @@ def test_offload_declarations_are_checked():
         Component("x", rate_hz=1, latency_ns=MS, offload="gpu")
     assert Component("x", rate_hz=1, latency_ns=MS).offload == "thread"
     assert Component("x", rate_hz=1).offload is None
+
+
+def _run_in_daemon(queue: multiprocessing.Queue) -> None:
+    """In a daemonic process (as a Dask worker is): the process-offloaded component still runs."""
+    s, probe = offload_system(seeded_search, "process")
+    Scheduler(s).run(50 * MS)
+    value, pid = dict(probe.seen)[28 * MS]
+    queue.put((value, pid == os.getpid()))
+
+
+def test_in_a_daemonic_process_a_process_worker_falls_back_to_a_thread():
+    """A daemonic process may not have children (multiprocessing forbids it; Dask workers are daemonic):
+    the work runs in a thread of that process, with the same value."""
+    ctx = multiprocessing.get_context("fork")
+    queue = ctx.Queue()
+    daemon = ctx.Process(target=_run_in_daemon, args=(queue,), daemon=True)
+    daemon.start()
+    value, same_process = queue.get(timeout=60)
+    daemon.join(60)
+    assert daemon.exitcode == 0 and same_process
+    assert value == seeded_search(8 * MS, {"contact": 8 * MS})["y"][0]
