@@ -270,3 +270,19 @@ def test_in_a_daemonic_process_a_process_worker_falls_back_to_a_thread():
     daemon.join(60)
     assert daemon.exitcode == 0 and same_process
     assert value == seeded_search(8 * MS, {"contact": 8 * MS})["y"][0]
+
+
+def sleepy_search(t_ns: int, inputs: dict) -> dict:
+    time.sleep(0.04)
+    return {"y": ("slept", inputs["contact"])}
+
+
+def test_a_process_worker_in_time_is_no_overrun_and_gives_the_fast_values():
+    """40 ms of work within its 100 ms latency, paced by the wall clock: no overrun of the offloaded
+    component, and the probe sees exactly what it sees as fast as possible."""
+    s, probe = offload_system(sleepy_search, "process", latency_ns=100 * MS)
+    Scheduler(s).run(150 * MS)
+    fast_seen = list(probe.seen)
+    paced = Scheduler(s).run(150 * MS, pacer=RealTime())
+    assert probe.seen == fast_seen and dict(probe.seen)[108 * MS] == ("slept", 8 * MS)
+    assert paced.overruns["opt"] == 0 and paced.offload_wait_s["opt"] == 0.0
