@@ -7,9 +7,10 @@ Measured, back to back in this process:
   in the loop (``workers=False``, the synchronous reference), alternately ``repeats`` times each: RTF and
   wall time of the run (median and best), CPU time of this process and of the worker processes
   (``time.process_time``, ``RUSAGE_CHILDREN``), and whether the metrics are identical to the bit.
-- ``stall``: a 1 kHz loop paced in real time beside a 0.3 s pure-Python search (it holds the GIL), offloaded
-  at 10 ms with 1 s latency to a worker thread and to a worker process: the wake-up lateness of the loop's
-  instants while the search runs (p50, p99, max, instants over 1 ms late) and the loop's deadline misses.
+- ``stall``: a 1 kHz loop paced in real time (under SCHED_FIFO where permitted, as ``hil bench engine``)
+  beside a 0.3 s pure-Python search (it holds the GIL), offloaded at 10 ms with 1 s latency to a worker
+  thread and to a worker process: the wake-up lateness of the loop's instants while the search runs (p50,
+  p99, max, instants over 1 ms late) and the loop's deadline misses.
 - ``start_ms``: the start cost of a process worker per start method (start, and first result of a trivial
   work), in this process with hil.system loaded.
 - ``engine_us_per_instant``: the engine alone on valve-uvms-disturbed's system (every component a stub with
@@ -34,6 +35,7 @@ from hil.system.build import build_system
 from hil.system.run import run_scenario
 
 MS = 1_000_000
+FIFO_PRIORITY = 10
 METRIC_KEYS = ("position_error_norm", "max_force_n", "max_torque_nm", "o_total")
 
 
@@ -123,7 +125,7 @@ def stall(offload: str) -> dict[str, Any]:
         )
     )
     s.connect("loop.go", "search.go")
-    pacer = _RecordingPacer()
+    pacer = _RecordingPacer(fifo_priority=FIFO_PRIORITY)
     result = Scheduler(s).run(1_100 * MS, pacer=pacer)
     samples = np.array(pacer.samples, dtype=np.int64)
     busy = samples[(samples[:, 0] >= 10 * MS) & (samples[:, 0] < 300 * MS), 1] / 1e3
