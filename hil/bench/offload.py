@@ -11,6 +11,10 @@ Measured, back to back in this process:
   beside a 0.3 s pure-Python search (it holds the GIL), offloaded at 10 ms with 1 s latency to a worker
   thread and to a worker process: the wake-up lateness of the loop's instants while the search runs (p50,
   p99, max, instants over 1 ms late) and the loop's deadline misses.
+- ``realtime``: ``valve-uvms-disturbed`` paced by the wall clock (SCHED_FIFO where permitted), 3 s (quick:
+  1 s), its planner's PSO in a worker thread (how real time ran it before) and in a worker process,
+  alternately ``repeats`` times each: the wake-up lateness of the instants while the PSO runs ([8 ms,
+  508 ms): p99, max, instants over 1 ms late) and of the rest ([1 s, end)), and the deadline misses.
 - ``start_ms``: the start cost of a process worker per start method (start, and first result of a trivial
   work), in this process with hil.system loaded.
 - ``engine_us_per_instant``: the engine alone on valve-uvms-disturbed's system (every component a stub with
@@ -81,6 +85,40 @@ def scenario_runs(quick: bool, repeats: int) -> dict[str, Any]:
         "metrics_identical": all(r["metrics"] == reference for r in runs[True] + runs[False]),
         "metrics": dict(zip(METRIC_KEYS, reference, strict=True)),
     }
+
+
+def _lateness(samples: np.ndarray, lo_ns: int, hi_ns: int) -> dict[str, Any]:
+    late_us = samples[(samples[:, 0] >= lo_ns) & (samples[:, 0] < hi_ns), 1] / 1e3
+    return {
+        "p99_us": round(float(np.percentile(late_us, 99)), 1),
+        "max_us": round(float(late_us.max()), 1),
+        "over_1ms": int((late_us > 1000).sum()),
+        "instants": int(late_us.size),
+    }
+
+
+def realtime_runs(quick: bool, repeats: int) -> dict[str, Any]:
+    """valve-uvms-disturbed in real time with the planner's PSO in a thread and in a process worker."""
+    duration_s = 1.0 if quick else 3.0
+    runs: dict[str, list[dict[str, Any]]] = {"thread": [], "process": []}
+    for _ in range(repeats):
+        for kind in runs:
+            system, handles = build_system(
+                load_scenario("valve-uvms-disturbed", {"duration_s": duration_s}), realtime=True
+            )
+            handles.components["planner"].offload = kind
+            pacer = _RecordingPacer(fifo_priority=FIFO_PRIORITY)
+            result = Scheduler(system).run(round(duration_s * NS_PER_S), pacer=pacer)
+            samples = np.array(pacer.samples, dtype=np.int64)
+            runs[kind].append(
+                {
+                    "search": _lateness(samples, 8 * MS, 508 * MS),
+                    "rest": _lateness(samples, NS_PER_S, round(duration_s * NS_PER_S)) if not quick else None,
+                    "deadline_misses": result.deadline_misses,
+                    "policy": result.policy,
+                }
+            )
+    return {"duration_s": duration_s, "repeats": repeats, **runs}
 
 
 def _pure_python_search(t_ns: int, inputs: dict[str, Any]) -> dict[str, Any]:
@@ -221,6 +259,7 @@ def run(quick: bool = False) -> dict[str, Any]:
         "name": "offload",
         "scenario": scenario_runs(quick, 1 if quick else 5),
         "stall": {"thread": stall("thread"), "process": stall("process")},
+        "realtime": realtime_runs(quick, 1 if quick else 3),
         "start_ms": start_costs(("fork",) if quick else ("fork", "forkserver", "spawn")),
         "engine_us_per_instant": engine_only(1.0 if quick else 12.0),
     }

@@ -92,9 +92,8 @@ class Component:
         self.latency_ns = latency_ns
         if offload is not None and latency_ns is None:
             raise ValueError(f"component {name!r}: offload needs latency_ns (when the outputs are delivered)")
-        if offload not in (None, "thread", "process"):
-            raise ValueError(f"component {name!r}: offload must be 'thread' or 'process', got {offload!r}")
-        self._offload = offload
+        self._offload: str | None = None
+        self.offload = offload
         if batchable and (rate_hz is None or latency_ns is not None):
             raise ValueError(f"component {name!r}: batchable needs rate_hz and no latency_ns")
         if batchable and type(self).advance is Component.advance:
@@ -104,8 +103,14 @@ class Component:
     @property
     def offload(self) -> str | None:
         """Where the work of an offloaded step runs, "thread" (the default) or "process"; None when the
-        component is not offloaded (read when a run starts: ``latency_ns`` may be set after __init__)."""
+        component is not offloaded. Read when a run starts: it (and ``latency_ns``) may be set before."""
         return None if self.latency_ns is None else (self._offload or "thread")
+
+    @offload.setter
+    def offload(self, kind: str | None) -> None:
+        if kind not in (None, "thread", "process"):
+            raise ValueError(f"component {self.name!r}: offload must be 'thread' or 'process', got {kind!r}")
+        self._offload = kind
 
     @property
     def rate_hz(self) -> float | None:

@@ -5,6 +5,9 @@ import json
 import multiprocessing
 
 from hil.bench import available, load
+from hil.engine import Rate
+
+MS = 1_000_000
 
 
 def test_quick_run_reports_both_ways_and_identical_metrics():
@@ -22,4 +25,12 @@ def test_quick_run_reports_both_ways_and_identical_metrics():
     # components at the arm rate (125 Hz), the camera 30, three at the vehicle rate (33 Hz: k = 0..32), the
     # planner once
     assert result["engine_us_per_instant"]["steps"] == 1000 + 7 * 125 + 30 + 3 * 33 + 1
+    # paced: one instant per distinct tick time of the 1000, 125, 33 and 30 Hz components in [8, 508) ms
+    ticks = set()
+    for hz in (1000, 125, 33, 30):
+        rate = Rate(hz)
+        ticks |= {rate.time_ns(k) for k in range(rate.ticks_before(8 * MS), rate.ticks_before(508 * MS))}
+    for kind in ("thread", "process"):
+        (run,) = result["realtime"][kind]
+        assert run["search"]["instants"] == len(ticks) == 525
     assert multiprocessing.active_children() == []

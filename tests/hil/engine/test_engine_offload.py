@@ -249,6 +249,11 @@ def test_offload_declarations_are_checked():
         Component("x", rate_hz=1, latency_ns=MS, offload="gpu")
     assert Component("x", rate_hz=1, latency_ns=MS).offload == "thread"
     assert Component("x", rate_hz=1).offload is None
+    c = Component("x", rate_hz=1, latency_ns=MS)
+    c.offload = "process"  # may be chosen after construction, before a run
+    assert c.offload == "process"
+    with pytest.raises(ValueError, match="offload must be 'thread' or 'process'"):
+        c.offload = "gpu"
 
 
 def _run_in_daemon(queue: multiprocessing.Queue) -> None:
