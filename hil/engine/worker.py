@@ -39,9 +39,10 @@ _JOIN_TIMEOUT_S = 5.0
 
 
 def default_start_method() -> str:
-    """fork where the platform has it (the child starts in milliseconds with every module already
-    imported; see docs/engine.md for the measured start costs), else spawn."""
-    return "fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn"
+    """fork on Linux (the child starts in milliseconds with every module already imported; see
+    docs/engine.md for the measured start costs), else spawn (Windows has no fork; on macOS it is unsafe
+    with the system frameworks, and Python's own default there is spawn)."""
+    return "fork" if sys.platform.startswith("linux") else "spawn"
 
 
 def _timed(work: Work) -> tuple[Any, int]:
