@@ -428,7 +428,7 @@ class Scheduler:
     ``batch=False`` steps batchable components at every tick too (``batched``: the ones that are batched).
     ``workers=False`` runs the work of offloaded components inline, in the loop (held back to its delivery:
     the same outputs at the same sim times; for a debugger, a profiler, or as the synchronous reference);
-    ``start_method``: how process workers start (multiprocessing; default ``fork`` where available).
+    ``start_method``: how process workers start (multiprocessing; default ``fork`` on Linux, else ``spawn``).
     """
 
     def __init__(
