@@ -14,6 +14,11 @@ zero-delay connections into ports that are not triggers of event components and 
 batchable components is advanced, between two instants where anything else happens, over all its ticks
 before the next one in one ``advance`` call, as long as no new sample becomes visible on its inputs there.
 Its outputs are emitted (and observed) at the last tick of each such span; its ticks are counted one by one.
+
+Offloaded components (``latency_ns``): the work of a step at t is handed to the component's worker
+(hil.engine.worker: a thread or a child process, started with the run) at t, and its outputs are emitted at
+t + latency_ns, first thing at that instant (waiting for the worker if it is not done), so what every
+component sees and when does not depend on where or how fast the work ran.
 """
 
 from __future__ import annotations
@@ -23,7 +28,6 @@ import time
 from array import array
 from collections import deque
 from collections.abc import Callable, Iterable, Mapping
-from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -32,6 +36,7 @@ from hil.engine.component import Component
 from hil.engine.pacing import AsFastAsPossible, RealTime
 from hil.engine.system import Connection, System
 from hil.engine.timing import ComponentTiming, TimingObserver, TimingRecorder
+from hil.engine.worker import Worker, make_worker
 
 Observer = Callable[[int, str, Mapping[str, Any]], None]
 Progress = Callable[[int, int], None]
@@ -81,6 +86,7 @@ class RunResult:
     instants: int = 0
     policy: str = "none"
     skipped: dict[str, int] = field(default_factory=dict)
+    offload_wait_s: dict[str, float] = field(default_factory=dict)
     extra: dict[str, Any] = field(default_factory=dict)
     timing: list[ComponentTiming] = field(default_factory=list)
 
@@ -113,6 +119,7 @@ class RunResult:
             "lateness_us": self.lateness_us,
             "policy": self.policy,
             "skipped": dict(self.skipped),
+            "offload_wait_s": dict(self.offload_wait_s),
             "timing": {
                 t.component: {k: v for k, v in t.to_dict().items() if k != "component"} for t in self.timing
             },
@@ -134,6 +141,8 @@ class _Run:
         timing_period_ns: int = NS_PER_S,
         batched: frozenset[str] = frozenset(),
         end_ns: int = _NEVER,
+        inline: bool = False,
+        start_method: str | None = None,
     ) -> None:
         comps = system.components
         incoming: dict[str, list[tuple[str, _Link]]] = {n: [] for n in comps}
@@ -166,34 +175,61 @@ class _Run:
         self.overruns = [0] * n
         self.skipped = [0] * n
         self.instants = 0
-        self.in_flight: list[tuple[int, int, Future[Any]]] = []  # heap of (delivery time, index, result)
-        self.workers: dict[int, ThreadPoolExecutor] = {}
+        self.in_flight: list[tuple[int, int, int]] = []  # heap of (delivery time, index, step time)
+        self.workers: list[Worker | None] = [
+            None if c.offload is None else make_worker(c.name, c.offload, inline, start_method) for c in order
+        ]
+        self.wait_ns = [0] * n  # wall time the loop waited for each worker at delivery
         self.timing = TimingRecorder([c.name for c in order], self.realtime, timing_period_ns)
         # batched advance only as fast as possible: paced, every tick keeps its own wall-clock deadline
         self.batched = [] if self.realtime else [i for i, c in enumerate(order) if c.name in batched]
         periodic = [i for i in range(n) if self.next_tick[i] is not None]
         self.unbatched_ticks = [i for i in periodic if i not in self.batched]
         self.end_ns = end_ns
+        # the hot path's lookups, once: names, rates, the trigger links, the timing arrays' lists (the
+        # recorder replaces the arrays in these lists at each window, never the lists)
+        self.names = [c.name for c in order]
+        self.rates = [c.rate for c in order]
+        self.trigger_links = [lk for lk in self.trigger if lk is not None]
+        self.step_ns = self.timing.step_ns
+        self.lateness_ns = self.timing.lateness_ns
+        self.indices = range(n)
 
-    def due(self, i: int, t: int) -> bool:
-        """Periodic: its next tick is t. Event-triggered: a sample on its trigger port is visible at t."""
-        tick = self.next_tick[i]
-        if tick is not None:
-            return tick == t
-        trig = self.trigger[i]
-        return trig is not None and bool(trig.queue) and trig.queue[0][0] <= t
+    def step_due(self, t: int, late_ns: int | None) -> None:
+        """Step every component due at t, in order: a periodic one whose next tick is t, an event-triggered
+        one with a sample on its trigger port visible at t (seen after the steps before it at t)."""
+        next_tick, trigger, step = self.next_tick, self.trigger, self.step
+        for i in self.indices:
+            tick = next_tick[i]
+            if tick is not None:
+                if tick != t:
+                    continue
+            else:
+                trig = trigger[i]
+                if trig is None:
+                    continue
+                queue = trig.queue
+                if not queue or queue[0][0] > t:
+                    continue
+            step(i, t, late_ns)
 
     def step(self, i: int, t: int, late_ns: int | None) -> None:
         """Step component i at t; ``late_ns``: the wake-up lateness of instant t (real time), else None."""
-        comp = self.order[i]
         inputs = dict(self.defaults[i])
         for name, link in self.fed[i]:
-            inputs[name] = link.read(t)
-        timing = self.timing
+            queue = link.queue
+            if queue:  # _Link.read, inlined: consume the samples visible at t
+                if link.strict:
+                    while queue and queue[0][0] < t:
+                        link.held = queue.popleft()[1]
+                else:
+                    while queue and queue[0][0] <= t:
+                        link.held = queue.popleft()[1]
+            inputs[name] = link.held
         if self.latency[i] is None:
             start = _now_ns()
-            outputs = comp.step(t, inputs)
-            timing.step_ns[i].append(_now_ns() - start)
+            outputs = self.order[i].step(t, inputs)
+            self.step_ns[i].append(_now_ns() - start)
             if outputs:
                 self.emit(i, t, outputs)
             self.steps[i] += 1
@@ -202,49 +238,66 @@ class _Run:
         else:
             self.offload(i, t, inputs)
         if late_ns is not None:
-            timing.lateness_ns[i].append(late_ns)
-        tick = self.next_tick[i]
-        if tick is not None:
-            self.tick_index[i] += 1
-            self.next_tick[i] = comp.rate.time_ns(self.tick_index[i])
-            if self.realtime and time.perf_counter_ns() > self.pacer.deadline_wall_ns(self.next_tick[i]):
+            self.lateness_ns[i].append(late_ns)
+        rate = self.rates[i]
+        if rate is not None:
+            k = self.tick_index[i] + 1
+            self.tick_index[i] = k
+            tick = self.next_tick[i] = rate.time_ns(k)
+            if self.realtime and _now_ns() > self.pacer.deadline_wall_ns(tick):
                 self.overruns[i] += 1
 
+    def start_workers(self) -> None:
+        """Start the offloaded components' workers (a process worker forks here, before the first
+        deadline, not in the middle of the loop)."""
+        for worker in self.workers:
+            if worker is not None:
+                worker.start()
+
     def offload(self, i: int, t: int, inputs: dict[str, Any]) -> None:
-        """Start the step of an offloaded component; its outputs are delivered at t + latency."""
-        comp = self.order[i]
-        if self.realtime:
-            pool = self.workers.setdefault(i, ThreadPoolExecutor(1, thread_name_prefix=comp.name))
-            future = pool.submit(_timed_step, comp, t, inputs)
-        else:
-            future = Future()
-            future.set_result(_timed_step(comp, t, inputs))
-        heapq.heappush(self.in_flight, (t + self.latency[i], i, future))
+        """Hand the work of the step at t of offloaded component i to its worker; its outputs are
+        delivered at t + latency."""
+        worker = self.workers[i]
+        assert worker is not None
+        worker.submit(t, self.order[i].work(t, inputs))
+        heapq.heappush(self.in_flight, (t + self.latency[i], i, t))
         self.busy[i] = True
         self.steps[i] += 1
 
     def deliver(self, t: int) -> None:
-        """Emit the offloaded outputs due at t, in (time, order) order, before any step at t."""
+        """Emit the offloaded outputs due at t, in (time, order) order, before any step at t: wait for
+        the worker if it is not done (an overrun in real time); its exception is raised here."""
         while self.in_flight and self.in_flight[0][0] == t:
-            _, i, future = heapq.heappop(self.in_flight)
-            if self.realtime and not future.done():
-                self.overruns[i] += 1  # the worker did not finish within its declared latency
-            outputs, duration_ns = future.result()
+            _, i, started = heapq.heappop(self.in_flight)
+            worker = self.workers[i]
+            assert worker is not None
+            if not worker.done():
+                if self.realtime:
+                    self.overruns[i] += 1  # the worker did not finish within its declared latency
+                wait_from = _now_ns()
+                value, duration_ns = worker.result()
+                self.wait_ns[i] += _now_ns() - wait_from
+            else:
+                value, duration_ns = worker.result()
             self.timing.step_ns[i].append(duration_ns)  # measured in the worker, counted at delivery
             self.busy[i] = False
+            outputs = self.order[i].finish(started, value)
             if outputs:
                 self.emit(i, t, outputs)
 
     def emit(self, i: int, t: int, outputs: Mapping[str, Any]) -> None:
+        """Push each output's sample onto its links (``_Link.push``, inlined) and tell the observers."""
         ports = self.outs[i]
         for port, value in outputs.items():
             links = ports.get(port)
             if links is None:
-                raise ValueError(f"{self.order[i].name!r} returned unknown output port {port!r}")
+                raise ValueError(f"{self.names[i]!r} returned unknown output port {port!r}")
             for link in links:
-                link.push(t, value)
-        for obs in self.observers:
-            obs(t, self.order[i].name, outputs)
+                link.queue.append((t + link.delay_ns, value))
+        if self.observers:
+            name = self.names[i]
+            for obs in self.observers:
+                obs(t, name, outputs)
 
     def next_instant(self, t: int) -> int:
         """The earliest pending periodic tick, trigger-port arrival or offloaded delivery after t.
@@ -256,9 +309,10 @@ class _Run:
         candidates = [next_tick[i] for i in self.unbatched_ticks]
         if self.in_flight:
             candidates.append(self.in_flight[0][0])
-        for link in self.trigger:
-            if link is not None and link.queue and link.queue[0][0] > t:
-                candidates.append(link.queue[0][0])
+        for link in self.trigger_links:
+            queue = link.queue
+            if queue and queue[0][0] > t:
+                candidates.append(queue[0][0])
         if self.batched:
             limit = min(candidates, default=_NEVER)
             limit = min(limit, self.end_ns, self.timing.next_window_ns)
@@ -285,12 +339,8 @@ class _Run:
         comp = self.order[i]
         rate = comp.rate
         k = self.tick_index[i]
-        last, after = tick, rate.time_ns(k + 1)
-        ticks = 1
-        while after < horizon:
-            last = after
-            ticks += 1
-            after = rate.time_ns(k + ticks)
+        ticks = rate.ticks_before(horizon) - k  # ticks k, k+1, ... before the horizon (tick k is: >= 1)
+        last, after = rate.time_ns(k + ticks - 1), rate.time_ns(k + ticks)
         inputs = dict(self.defaults[i])
         for name, link in self.fed[i]:
             inputs[name] = link.read(tick)
@@ -311,7 +361,7 @@ class _Run:
         timing = self.timing
         while timing.next_window_ns <= t:
             end = timing.next_window_ns
-            summaries = timing.window(end, self.steps, self.overruns, self.skipped)
+            summaries = timing.window(end, self.steps, self.overruns, self.skipped, bool(observers))
             for obs in observers:
                 obs(end, summaries)
 
@@ -319,18 +369,23 @@ class _Run:
         """Close the partial window [start, t) at the end of the run, if it holds anything."""
         timing = self.timing
         if t > timing.start_ns:
-            summaries = timing.window(t, self.steps, self.overruns, self.skipped)
+            summaries = timing.window(t, self.steps, self.overruns, self.skipped, bool(observers))
             for obs in observers:
                 obs(t, summaries)
 
     def close(self) -> None:
-        for pool in self.workers.values():
-            pool.shutdown(wait=True, cancel_futures=True)
-        for c in self.order:
-            c.close()
+        """Cancel and join the workers (a step still in flight is dropped), then close the components."""
+        try:
+            for worker in self.workers:
+                if worker is not None:
+                    worker.close()
+        finally:
+            for c in self.order:
+                c.close()
 
     def result(self, t: int, wall_s: float, interrupted: bool) -> RunResult:
         names = [c.name for c in self.order]
+        offloaded = [i for i in range(len(names)) if self.latency[i] is not None]
         return RunResult(
             sim_time_ns=t,
             wall_time_s=wall_s,
@@ -345,16 +400,10 @@ class _Run:
             lateness_us=self.pacer.lateness_us(),
             instants=self.instants,
             policy=self.pacer.policy,
-            skipped={name: self.skipped[i] for i, name in enumerate(names) if self.latency[i] is not None},
+            skipped={names[i]: self.skipped[i] for i in offloaded},
+            offload_wait_s={names[i]: self.wait_ns[i] / NS_PER_S for i in offloaded},
             timing=self.timing.totals(t, self.steps, self.overruns, self.skipped),
         )
-
-
-def _timed_step(comp: Component, t: int, inputs: dict[str, Any]) -> tuple[Any, int]:
-    """An offloaded step and its duration (ns), measured where it runs (in its worker in real time)."""
-    start = time.perf_counter_ns()
-    outputs = comp.step(t, inputs)
-    return outputs, time.perf_counter_ns() - start
 
 
 def _batchable(system: System) -> frozenset[str]:
@@ -377,6 +426,9 @@ class Scheduler:
 
     The system is read when the scheduler is made: add components and connections first.
     ``batch=False`` steps batchable components at every tick too (``batched``: the ones that are batched).
+    ``workers=False`` runs the work of offloaded components inline, in the loop (held back to its delivery:
+    the same outputs at the same sim times; for a debugger, a profiler, or as the synchronous reference);
+    ``start_method``: how process workers start (multiprocessing; default ``fork`` on Linux, else ``spawn``).
     """
 
     def __init__(
@@ -387,8 +439,12 @@ class Scheduler:
         timing_observers: Iterable[TimingObserver] = (),
         timing_period_ns: int = NS_PER_S,
         batch: bool = True,
+        workers: bool = True,
+        start_method: str | None = None,
     ) -> None:
         self.system = system
+        self.workers = bool(workers)
+        self.start_method = start_method
         self.order = system.order()
         self.observers = list(observers)
         self.timing_observers = list(timing_observers)
@@ -424,10 +480,17 @@ class Scheduler:
         pacer = pacer if pacer is not None else AsFastAsPossible()
         every = progress_every_ns if progress_every_ns is not None else max(duration_ns // 100, 1)
         run = _Run(
-            self.system, self.order, self.observers, pacer, self.timing_period_ns, self.batched, duration_ns
+            self.system,
+            self.order,
+            self.observers,
+            pacer,
+            self.timing_period_ns,
+            self.batched,
+            duration_ns,
+            inline=not self.workers,
+            start_method=self.start_method,
         )
         timing_observers = self.timing_observers
-        n = len(self.order)
         if reset:
             for c in self.order:
                 c.reset()
@@ -435,15 +498,15 @@ class Scheduler:
         interrupted = False
         next_progress = 0
         wall0 = time.perf_counter_ns()
-        pacer.start()  # after wall0: every deadline, hence the end, is at least its sim time after wall0
         try:
+            run.start_workers()  # before the pacer starts: their start-up is no lateness of the loop
+            pacer.start()  # after wall0: every deadline, hence the end, is at least its sim time after wall0
             while t < duration_ns:
                 late = pacer.wait_until(t)
                 run.instants += 1
-                run.deliver(t)
-                for i in range(n):
-                    if run.due(i, t):
-                        run.step(i, t, late)
+                if run.in_flight:
+                    run.deliver(t)
+                run.step_due(t, late)
                 if progress is not None and t >= next_progress:
                     progress(t, duration_ns)
                     next_progress = t + every
