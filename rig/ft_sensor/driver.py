@@ -8,6 +8,7 @@ record by rdt_sequence: a gap in the sequence counts as lost records, a record o
 
 from __future__ import annotations
 
+import operator
 import select
 import socket
 import time
@@ -114,21 +115,23 @@ class NetFtDriver:
         except RdtDecodeError:
             self.malformed += 1
             return
-        if self._latest is not None:
-            delta = sequence_delta(record.rdt_sequence, self._latest.rdt_sequence)
-            if delta <= 0:
-                self.out_of_order += 1
-                if record.rdt_sequence in self._missing:  # counted lost; it came late instead
-                    del self._missing[record.rdt_sequence]
-                    self.lost -= 1
-                return
-            for missing in range(1, min(delta, MISSING_WINDOW + 1)):
-                self._missing[(self._latest.rdt_sequence + missing) & 0xFFFFFFFF] = None
-            while len(self._missing) > MISSING_WINDOW:
-                self._missing.pop(next(iter(self._missing)))
-            self.lost += delta - 1
+        latest = self._latest
+        if latest is not None:
+            delta = sequence_delta(record.rdt_sequence, latest.rdt_sequence)
+            if delta != 1:  # not the next record: a late, repeated or lost one
+                if delta <= 0:
+                    self.out_of_order += 1
+                    if record.rdt_sequence in self._missing:  # counted lost; it came late instead
+                        del self._missing[record.rdt_sequence]
+                        self.lost -= 1
+                    return
+                for missing in range(1, min(delta, MISSING_WINDOW + 1)):
+                    self._missing[(latest.rdt_sequence + missing) & 0xFFFFFFFF] = None
+                while len(self._missing) > MISSING_WINDOW:
+                    self._missing.pop(next(iter(self._missing)))
+                self.lost += delta - 1
         self.received += 1
-        wrench = np.array([c * s for c, s in zip(record.counts, self._scale, strict=True)])
+        wrench = np.array(list(map(operator.mul, record.counts, self._scale)))
         self._latest = FtSample(wrench, record.rdt_sequence, record.ft_sequence, record.status, self.clock())
 
     def poll(self, max_datagrams: int = MAX_DATAGRAMS_PER_READ) -> int:

@@ -14,8 +14,10 @@ RdtDecodeError (a ValueError) on anything malformed, never another exception typ
 from __future__ import annotations
 
 import functools
+import operator
 import struct
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -55,9 +57,10 @@ class RdtRequest:
     sample_count: int = 0
 
 
-@dataclass(frozen=True)
-class RdtRecord:
-    """One RDT record: sequence numbers, status word (0 = healthy) and the six readings in counts."""
+class RdtRecord(NamedTuple):
+    """One RDT record: sequence numbers, status word (0 = healthy) and the six readings in counts.
+
+    A named tuple (immutable, fields by name): one is made per record on both sides, at the sensor rate."""
 
     rdt_sequence: int
     ft_sequence: int
@@ -103,11 +106,13 @@ class Calibration:
     def to_counts(self, wrench: NDArray[np.float64] | list[float]) -> tuple[int, int, int, int, int, int]:
         """Counts (rounded half to even, saturated to int32) of a wrench in N and N m: the sensor side of
         to_si. ValueError for a NaN."""
-        counts = []
         values = wrench if isinstance(wrench, list) else np.asarray(wrench, dtype=float).tolist()
-        for w, s in zip(values, self.si_per_count_floats, strict=True):
-            q = w / s
-            counts.append(INT32_MAX if q >= INT32_MAX else INT32_MIN if q <= INT32_MIN else round(q))
+        if len(values) != 6:
+            raise ValueError(f"wrench must have 6 entries, got {len(values)}")
+        counts = [
+            INT32_MAX if q >= INT32_MAX else INT32_MIN if q <= INT32_MIN else round(q)
+            for q in map(operator.truediv, values, self.si_per_count_floats)
+        ]
         return tuple(counts)  # type: ignore[return-value]
 
 
@@ -137,8 +142,8 @@ def encode_record(record: RdtRecord) -> bytes:
 def decode_record(data: bytes) -> RdtRecord:
     if len(data) != RECORD.size:
         raise RdtDecodeError(f"RDT record of {len(data)} bytes, expected {RECORD.size}")
-    rdt_sequence, ft_sequence, status, *counts = RECORD.unpack(data)
-    return RdtRecord(rdt_sequence, ft_sequence, status, tuple(counts))  # type: ignore[arg-type]
+    fields = RECORD.unpack(data)
+    return RdtRecord(fields[0], fields[1], fields[2], fields[3:])  # type: ignore[arg-type]
 
 
 def encode_calibration_request() -> bytes:

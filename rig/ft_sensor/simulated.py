@@ -13,6 +13,7 @@ records due in ``dt`` of sensor time without threads (reproducible co-simulation
 from __future__ import annotations
 
 import math
+import operator
 import select
 import socket
 import threading
@@ -43,6 +44,10 @@ MAX_REQUESTS_PER_STEP = 64
 #: Status word of a record whose load was not finite (the twin's stand-in for the Net F/T's error bits).
 STATUS_SOURCE_FAULT = 0x80000000
 DEFAULT_BIAS = np.array([1.5, -0.8, 3.2, 0.05, -0.03, 0.02])  # a plausible unloaded offset, N and N m
+#: Records whose noise is drawn at once: the generator fills a block in order, so the numbers are those of
+#: one draw of 6 per record (the same stream), at a fraction of numpy's per-call cost.
+NOISE_BLOCK_RECORDS = 256
+_FLOAT64 = np.dtype(np.float64)
 
 
 def _vector6(name: str, value: Iterable[float] | float) -> NDArray[np.float64]:
@@ -107,6 +112,8 @@ class SimulatedNetFt:
         self._noise_std = tuple(self.noise_std.tolist())
         self.calibration = calibration
         self.rng = np.random.default_rng(seed)
+        self._noise: list[float] = []  # standard normals drawn ahead from rng, 6 per record
+        self._noise_at = 0
         self.drop_sequences = frozenset(drop_sequences)
         self.delay_sequences = frozenset(delay_sequences)  # sent after the record that follows them
         self.udp = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -148,13 +155,18 @@ class SimulatedNetFt:
         # raw_reading on floats (a record per tick: numpy's per-call cost on 6-vectors was most of it), the
         # same operations in the same order as the numpy expression, so the same numbers
         load = self.wrench_source(t)
-        if isinstance(load, np.ndarray) and load.shape == (6,) and load.dtype == np.float64:
+        if type(load) is np.ndarray and load.dtype == _FLOAT64 and load.shape == (6,):
             values = load.tolist()
-            if not all(map(math.isfinite, values)):
+            # a sum is finite if every term is (an overflow of finite terms is told apart by the full test)
+            if not math.isfinite(sum(values)) and not all(map(math.isfinite, values)):
                 raise ValueError("wrench_source(t) must be finite")
         else:
             values = _vector6("wrench_source(t)", load).tolist()
-        noise = self.rng.normal(0.0, 1.0, 6).tolist()
+        at = self._noise_at
+        if at == len(self._noise):
+            self._noise, at = self.rng.standard_normal(6 * NOISE_BLOCK_RECORDS).tolist(), 0
+        self._noise_at = at + 6
+        noise = self._noise[at : at + 6]
         return [
             w + b + d * t + n * s
             for w, b, d, n, s in zip(values, self._bias, self._drift, noise, self._noise_std, strict=True)
@@ -224,7 +236,7 @@ class SimulatedNetFt:
             return
         self._rdt_sequence = (self._rdt_sequence + 1) & 0xFFFFFFFF
         sequence = self._rdt_sequence
-        counts = self.calibration.to_counts([r - t for r, t in zip(raw, self._tare, strict=True)])
+        counts = self.calibration.to_counts(list(map(operator.sub, raw, self._tare)))
         packet = encode_record(RdtRecord(sequence, self._ft_sequence, status, counts))
         if self._remaining is not None:
             self._remaining -= 1

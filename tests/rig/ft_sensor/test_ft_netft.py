@@ -9,7 +9,7 @@ import pytest
 
 from rig.ft_sensor.driver import NetFtDriver
 from rig.ft_sensor.rdt import Calibration
-from rig.ft_sensor.simulated import SimulatedNetFt
+from rig.ft_sensor.simulated import NOISE_BLOCK_RECORDS, SimulatedNetFt
 
 LOAD = np.array([10.0, -5.0, 20.0, 0.5, -0.2, 0.1])
 BIAS = np.array([1.5, -0.8, 3.2, 0.05, -0.03, 0.02])
@@ -154,3 +154,19 @@ def test_a_non_finite_load_is_flagged_in_the_status_word_not_raised():
         sample = driver.read_sample()
         assert sample.status == 0x80000000
         np.testing.assert_allclose(sample.wrench, LOAD, atol=1e-6)  # the last good reading, flagged
+
+
+def test_noise_is_one_draw_of_six_per_record_from_the_seeded_generator():
+    # The sensor draws its noise ahead in blocks (NOISE_BLOCK_RECORDS records at once); the readings must
+    # be those of one rng.normal(0, 1, 6) per record from default_rng(seed), computed here independently
+    # with numpy (load + bias + noise * std), over more than one block, then quantised to the 1e-6 counts.
+    std = np.array([0.05, 0.04, 0.03, 0.002, 0.001, 0.003])
+    rng = np.random.default_rng(11)
+    with pair(rate_hz=500.0, bias=BIAS, noise_std=std, seed=11) as (sim, driver):
+        sim.wrench = LOAD.copy()
+        driver.start()
+        for k in range(NOISE_BLOCK_RECORDS + 40):
+            sim.step(1.0 / 500.0)
+            expected = LOAD + BIAS + rng.normal(0.0, 1.0, 6) * std
+            counts = np.round(expected / 1e-6)  # numpy rounds half to even, as the sensor's round()
+            np.testing.assert_array_equal(driver.read(), counts * 1e-6, err_msg=f"record {k}")
