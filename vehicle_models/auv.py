@@ -15,7 +15,8 @@ integration (the integrator holds while any axis saturates).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+import operator
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -23,7 +24,8 @@ from numpy.typing import NDArray
 
 from fmus.auv import MAPPING, ParameterSet, parameter_set
 from fmus.build import ensure_built
-from hil.frames import Pose, rotation_vector
+from hil.frames import Pose
+from rig import vec3
 from vehicle_models.base import VehicleInputs, VehicleState
 from vehicle_models.fmu import FmuVehicle
 
@@ -62,54 +64,68 @@ class StationKeepingController:
         self.params = params
         w = params.bandwidth_rad_s
         self.kp, self.kd, self.ki = 3 * w * w, 3 * w, w**3
-        self._limit = np.array([params.max_force_n] * 3 + [params.max_torque_nm] * 3)
+        self._inertia = tuple(inertia.tolist())
+        self._limit = (float(params.max_force_n),) * 3 + (float(params.max_torque_nm),) * 3
         self.saturated = False
         self.reset(Pose())
 
     def reset(self, setpoint: Pose) -> None:
         """Forget the integrators and the setpoint history; hold ``setpoint``."""
-        self._integral = np.zeros(6)
+        self._integral = [0.0] * 6
         self._last_setpoint = setpoint
-        self._last_velocity = np.zeros(6)
+        self._last_velocity = [0.0] * 6
         self._have_history = False
 
     def update(self, dt: float, state: VehicleState, setpoint: Pose | None) -> Vec:
-        """The control wrench [f; tau] (body axes x fwd, y left, z up) for the next ``dt`` seconds."""
+        """The control wrench [f; tau] (body axes x fwd, y left, z up) for the next ``dt`` seconds.
+
+        On Python floats (33 Hz, 6-vectors: numpy's per-call cost was most of the step), the operations of
+        the numpy expressions in the module docstring in their order, so the same numbers (tested against
+        them); the two rotation products stay numpy's (its 3x3 product rounds differently from a sum)."""
         if not (dt > 0 and math.isfinite(dt)):
             raise ValueError(f"dt must be > 0 and finite, got {dt}")
         if setpoint is None:
             setpoint = self._last_setpoint
-        if not (np.all(np.isfinite(setpoint.position)) and np.all(np.isfinite(setpoint.rotation))):
+        position_d = setpoint.position.tolist()
+        R_d = setpoint.rotation
+        if not _finite(position_d + R_d.ravel().tolist()):
             raise ValueError("setpoint pose contains NaN or inf")
         # reference velocity and acceleration from the setpoint sequence (world axes)
         if self._have_history:
-            velocity_d = np.concatenate(
-                (
-                    (setpoint.position - self._last_setpoint.position) / dt,
-                    rotation_vector(setpoint.rotation @ self._last_setpoint.rotation.T) / dt,
-                )
-            )
-            accel_d = (velocity_d - self._last_velocity) / dt
+            last = self._last_setpoint
+            turn = vec3.rotation_vector((R_d @ last.rotation.T).ravel().tolist())
+            velocity_d = [(a - b) / dt for a, b in zip(position_d, last.position.tolist(), strict=True)]
+            velocity_d += [w / dt for w in turn]
+            accel_d = [(v - u) / dt for v, u in zip(velocity_d, self._last_velocity, strict=True)]
         else:
-            velocity_d, accel_d = np.zeros(6), np.zeros(6)
+            velocity_d, accel_d = [0.0] * 6, [0.0] * 6
         self._last_setpoint, self._last_velocity, self._have_history = setpoint, velocity_d, True
 
         R = state.pose.rotation
-        error = np.concatenate(
-            (
-                setpoint.position - state.pose.position,
-                rotation_vector(setpoint.rotation @ R.T),
-            )
-        )
+        error = [a - b for a, b in zip(position_d, state.pose.position.tolist(), strict=True)]
+        error += vec3.rotation_vector((R_d @ R.T).ravel().tolist())
         if not self.saturated:
-            self._integral += error * dt
-        accel = accel_d + self.kd * (velocity_d - state.twist) + self.kp * error + self.ki * self._integral
-        body_accel = np.concatenate((R.T @ accel[:3], R.T @ accel[3:]))
-        wrench = self.inertia * body_accel
-        wrench[:3] += R.T @ np.array([0.0, 0.0, self.net_weight])  # hold the net weight (world +z is up)
-        clipped = np.clip(wrench, -self._limit, self._limit)
-        self.saturated = bool(np.any(clipped != wrench))
-        return clipped
+            self._integral = [i + e * dt for i, e in zip(self._integral, error, strict=True)]
+        kp, kd, ki = self.kp, self.kd, self.ki
+        accel = [
+            a + kd * (v - w) + kp * e + ki * i
+            for a, v, w, e, i in zip(
+                accel_d, velocity_d, state.twist.tolist(), error, self._integral, strict=True
+            )
+        ]
+        R_rows = R.ravel().tolist()
+        body_accel = [*vec3.mtv(R_rows, accel[:3]), *vec3.mtv(R_rows, accel[3:])]
+        wrench = [m * a for m, a in zip(self._inertia, body_accel, strict=True)]
+        weight = vec3.mtv(R_rows, (0.0, 0.0, self.net_weight))  # hold the net weight (world +z is up)
+        wrench[:3] = [f + w for f, w in zip(wrench[:3], weight, strict=True)]
+        clipped = [min(max(w, -c), c) for w, c in zip(wrench, self._limit, strict=True)]
+        self.saturated = any(map(operator.ne, clipped, wrench))  # NaN != NaN: a NaN counts as saturated
+        return np.array(clipped)
+
+
+def _finite(values: list[float]) -> bool:
+    """True if every value is finite (a finite sum says so at once; an overflow of finite terms does not)."""
+    return math.isfinite(sum(values)) or all(map(math.isfinite, values))
 
 
 class ControlledVehicle:
@@ -142,7 +158,9 @@ class ControlledVehicle:
         if inputs.control_wrench is not None:
             wrench = wrench + np.asarray(inputs.control_wrench, dtype=float)
         self.last_control_wrench = wrench
-        return self.plant.step(dt, replace(inputs, control_wrench=wrench))
+        return self.plant.step(
+            dt, VehicleInputs(inputs.setpoint, inputs.arm_wrench, inputs.disturbance, control_wrench=wrench)
+        )
 
     def close(self) -> None:
         """Free the plant's FMU."""

@@ -75,3 +75,75 @@ def test_controller_gains_and_net_weight_feed_forward():
     assert ctrl.update(DT, at_rest, above)[2] == pytest.approx(5.0 + 2.0 * (12.0 * 0.01 + 8.0 * 0.01 * DT))
     with pytest.raises(ValueError, match="bandwidth_rad_s must be > 0"):
         StationKeepingParams(bandwidth_rad_s=0.0)
+
+
+class _NumpyStationKeeping:
+    """The controller's law as numpy expressions (its implementation before it moved to Python floats):
+    the reference the float implementation must equal to the bit."""
+
+    def __init__(self, inertia: np.ndarray, net_weight: float, params: StationKeepingParams) -> None:
+        from hil.frames import rotation_vector
+
+        self.log = rotation_vector
+        self.inertia, self.net_weight = inertia, net_weight
+        w = params.bandwidth_rad_s
+        self.kp, self.kd, self.ki = 3 * w * w, 3 * w, w**3
+        self.limit = np.array([params.max_force_n] * 3 + [params.max_torque_nm] * 3)
+        self.integral, self.last, self.last_velocity, self.history, self.saturated = (
+            np.zeros(6),
+            Pose(),
+            None,
+            False,
+            False,
+        )
+
+    def update(self, dt: float, state: VehicleState, setpoint: Pose) -> np.ndarray:
+        if self.history:
+            velocity_d = np.concatenate(
+                (
+                    (setpoint.position - self.last.position) / dt,
+                    self.log(setpoint.rotation @ self.last.rotation.T) / dt,
+                )
+            )
+            accel_d = (velocity_d - self.last_velocity) / dt
+        else:
+            velocity_d, accel_d = np.zeros(6), np.zeros(6)
+        self.last, self.last_velocity, self.history = setpoint, velocity_d, True
+        R = state.pose.rotation
+        error = np.concatenate((setpoint.position - state.pose.position, self.log(setpoint.rotation @ R.T)))
+        if not self.saturated:
+            self.integral += error * dt
+        accel = accel_d + self.kd * (velocity_d - state.twist) + self.kp * error + self.ki * self.integral
+        wrench = self.inertia * np.concatenate((R.T @ accel[:3], R.T @ accel[3:]))
+        wrench[:3] += R.T @ np.array([0.0, 0.0, self.net_weight])
+        clipped = np.clip(wrench, -self.limit, self.limit)
+        self.saturated = bool(np.any(clipped != wrench))
+        return clipped
+
+
+def test_controller_equals_its_numpy_expressions_to_the_bit():
+    # 300 ticks of random setpoints and states (rotations of up to ~3 rad every fifth tick: errors that
+    # saturate and so freeze the integrator; small ones between): the float implementation against the
+    # numpy one above.
+    from scipy.spatial.transform import Rotation
+
+    rng = np.random.default_rng(5)
+    inertia, params = (
+        np.array([800.0, 900.0, 1000.0, 300.0, 400.0, 500.0]),
+        StationKeepingParams(1.5, 3e3, 1.5e3),
+    )
+    ctrl, ref = StationKeepingController(inertia, 12.0, params), _NumpyStationKeeping(inertia, 12.0, params)
+    ctrl.reset(Pose())
+    saturated = 0
+    for k in range(300):
+        scale = 1.0 if k % 5 == 0 else 1e-3  # every fifth tick far off (saturating), the others close
+        setpoint = Pose(
+            rng.normal(0.0, scale, 3), Rotation.from_rotvec(rng.normal(0.0, scale, 3)).as_matrix()
+        )
+        pose = Pose(rng.normal(0.0, scale, 3), Rotation.from_rotvec(rng.normal(0.0, scale, 3)).as_matrix())
+        state = VehicleState(pose, rng.normal(0.0, 0.3 * scale, 6))
+        out, expected = ctrl.update(DT, state, setpoint), ref.update(DT, state, setpoint)
+        assert out.tolist() == expected.tolist()
+        assert ctrl.saturated == ref.saturated
+        saturated += ctrl.saturated
+    assert 0 < saturated < 300  # both branches of the conditional integration were taken
