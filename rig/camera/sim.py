@@ -27,6 +27,9 @@ PlatformTruth = Callable[[int], Pose]
 #: RealSense-class camera is a few frame periods (our assumption, stated in docs/sensing.md).
 DEFAULT_RATE_HZ = 30.0
 DEFAULT_LATENCY_S = 0.050
+#: Frames whose noise is drawn at once: the generator fills a block in order, so the numbers are those of
+#: the two draws of 3 per frame (rotation, then position), at a fraction of numpy's per-call cost.
+NOISE_BLOCK_FRAMES = 128
 
 
 def measurement_from_detection(
@@ -80,6 +83,9 @@ class FastCamera:
                 raise ValueError(f"{name} must be finite and >= 0 (scalar or 3), got {getattr(self, name)!r}")
             setattr(self, name, value)
         self._rng = np.random.default_rng(self.seed)
+        self._std = (*self.rotation_std.tolist(), *self.position_std.tolist())
+        self._noise: list[float] = []  # standard normals drawn ahead from _rng, 6 per frame
+        self._noise_at = 0
         self._fov = TagRenderer(self.rig.intrinsics, self.rig.tag)  # only its visibility test is used
 
     def capture(self, t_ns: int) -> TagMeasurement | None:
@@ -90,8 +96,11 @@ class FastCamera:
         p, R = rig.tag_in_camera_floats(vec3.vec(platform.position), vec3.mat(platform.rotation))
         if not self._fov.visible_floats(p, R):
             return None
-        noise = vec3.exp3(self._rng.normal(0.0, self.rotation_std, 3).tolist())  # a rotation vector
-        p = vec3.add(p, self._rng.normal(0.0, self.position_std, 3).tolist())
+        z = self._standard_normals()
+        r0, r1, r2, p0, p1, p2 = self._std
+        # as numpy's normal(0, std): 0 + std * z, the rotation's three first
+        noise = vec3.exp3((0.0 + r0 * z[0], 0.0 + r1 * z[1], 0.0 + r2 * z[2]))  # a rotation vector
+        p = vec3.add(p, (0.0 + p0 * z[3], 0.0 + p1 * z[4], 0.0 + p2 * z[5]))
         R = vec3.mm(noise, R)
         return TagMeasurement(
             t_capture_ns=int(t_ns),
@@ -100,6 +109,14 @@ class FastCamera:
             tag_in_camera=vec3.pose(p, R),
             displacement=vec3.pose(*rig.platform_displacement_floats(p, R)),
         )
+
+    def _standard_normals(self) -> list[float]:
+        """The frame's 6 standard normals from the generator's stream (drawn ahead in blocks)."""
+        at = self._noise_at
+        if at == len(self._noise):
+            self._noise, at = self._rng.standard_normal(6 * NOISE_BLOCK_FRAMES).tolist(), 0
+        self._noise_at = at + 6
+        return self._noise[at : at + 6]
 
     def measurement_covariance(self) -> np.ndarray:
         """The 6x6 covariance of this camera's displacement vector at the nominal pose (the KF's R)."""

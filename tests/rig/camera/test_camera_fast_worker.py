@@ -155,3 +155,27 @@ def test_control_loop_keeps_ticking_while_the_worker_renders_and_detects():
     for m in results:  # each result is the pose submitted for its capture time
         k = submitted.index(m.t_capture_ns)
         np.testing.assert_allclose(m.displacement.position, [0.0, 0.001 * k, 0.0], atol=1e-3)
+
+
+def test_fast_camera_noise_is_the_seeded_generators_two_draws_per_frame():
+    # The camera draws its noise ahead in blocks (NOISE_BLOCK_FRAMES frames at once); each frame must carry
+    # the noise of rng.normal(0, rotation_std, 3) then rng.normal(0, position_std, 3) from default_rng(seed),
+    # recomputed here with numpy and scipy: position = true + noise (exact), rotation = exp(noise) R_true
+    # (scipy's exponential against the camera's own, to rounding).
+    from scipy.spatial.transform import Rotation
+
+    from rig.camera.sim import NOISE_BLOCK_FRAMES
+
+    rig = CameraRig()
+    platform = rig.platform_nominal @ Pose(
+        np.array([0.01, -0.02, 0.005]), Rotation.from_rotvec([0.01, 0.02, -0.03]).as_matrix()
+    )
+    camera = FastCamera(lambda t: platform, rig, seed=9)
+    truth = rig.tag_in_camera(platform)
+    rng = np.random.default_rng(9)
+    for k in range(NOISE_BLOCK_FRAMES + 10):
+        m = camera.capture(k)
+        turn = Rotation.from_rotvec(rng.normal(0.0, camera.rotation_std, 3)).as_matrix()
+        shift = rng.normal(0.0, camera.position_std, 3)
+        np.testing.assert_array_equal(m.tag_in_camera.position, truth.position + shift, err_msg=f"frame {k}")
+        np.testing.assert_allclose(m.tag_in_camera.rotation, turn @ truth.rotation, rtol=0, atol=1e-15)
