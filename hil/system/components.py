@@ -358,6 +358,9 @@ class VehicleComponent(Component):
         self.vehicle = vehicle
         self.start = start
         self._fault: str | None = None
+        # a link-monitored vehicle (aerial) has a ``fault`` from its construction on; asked once here, not
+        # every step (through a wrapper's __getattr__ a missing attribute costs a raised AttributeError)
+        self._reports_fault = hasattr(vehicle, "fault")
         self.base_wrench = base_wrench
         self._t_ns = 0
         self._pose = start
@@ -379,7 +382,7 @@ class VehicleComponent(Component):
             return {"arm_wrench": f_b, "fmu_error": str(exc)}
         self._pose = state.pose
         out: dict[str, Any] = {"pose": state.pose, "arm_wrench": f_b, "stamp": t_ns}
-        fault = getattr(self.vehicle, "fault", None)  # a link-monitored vehicle (aerial) reports faults
+        fault = self.vehicle.fault if self._reports_fault else None  # a link-monitored vehicle's faults
         if fault is not None and fault != self._fault:
             out["fault"] = fault
         self._fault = fault
