@@ -8,16 +8,17 @@ driver reads the simulated and the real sensor.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Protocol, runtime_checkable
+from typing import NamedTuple, Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import NDArray
 
 
-@dataclass(frozen=True)
-class FtSample:
+class FtSample(NamedTuple):
     """One reading: wrench [Fx, Fy, Fz, Tx, Ty, Tz] in N and N m in the sensor frame, with its sequence
-    numbers, the sensor status word (0 = healthy) and the host time it was received (s, driver clock)."""
+    numbers, the sensor status word (0 = healthy) and the host time it was received (s, driver clock).
+
+    A named tuple (immutable, fields by name): the driver makes one per record, at the sensor rate."""
 
     wrench: NDArray[np.float64]
     rdt_sequence: int
