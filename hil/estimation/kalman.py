@@ -146,6 +146,7 @@ class BaseMotionFilter:
         self._kf = KalmanFilter(dim_x=2 * N_AXES, dim_z=N_AXES)
         self._kf.H = self._H
         self._kf.R = self._R
+        self._kf.inv = _inverse  # filterpy's hook for the inverse of S (default np.linalg.inv)
         self._models: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self.accepted = 0
         self.rejected_stale = 0
@@ -298,6 +299,18 @@ class BaseMotionFilter:
             n += 1
         if n:
             del posteriors[:n]
+
+
+_IDENTITY6 = np.eye(N_AXES)
+
+
+def _inverse(S: np.ndarray) -> np.ndarray:
+    """The inverse of the 6x6 innovation covariance S, as np.linalg.inv computes it (LAPACK's gesv against
+    the identity: the same numbers, tested) without its ~10 us of Python checks, at each camera frame."""
+    _, _, inverse, info = dgesv(S, _IDENTITY6)
+    if info != 0:
+        raise np.linalg.LinAlgError("the innovation covariance is singular")
+    return inverse
 
 
 def _finite6(value: np.ndarray, name: str) -> np.ndarray:

@@ -172,3 +172,32 @@ def test_filter_beats_the_held_delayed_camera_on_the_paper_disturbance(camera_ty
     assert np.all(rms_kf < rms_held), (rms_kf, rms_held)
     assert np.linalg.norm(rms_kf) < 0.7 * np.linalg.norm(rms_held)
     assert kf.accepted >= 25 * duration_s and kf.rejected_outlier == 0  # ~29 frames/s arrive in time
+
+
+def test_the_gesv_inverse_gives_filterpys_default_inverse_to_the_bit():
+    # The filter hands filterpy its own inverse of S (LAPACK gesv against the identity, without
+    # np.linalg.inv's Python checks). The reference is the same filter with filterpy's default inverse,
+    # np.linalg.inv, put back: 60 on-time updates of random measurements (with the camera's full R) must
+    # give the same estimates and covariances bit for bit; and the inverse itself equals np.linalg.inv on
+    # random SPD matrices.
+    from hil.estimation.kalman import _inverse
+
+    rng = np.random.default_rng(8)
+    A = rng.normal(size=(6, 6)) * 1e-3
+    params = BaseMotionFilterParams(measurement_covariance=A @ A.T + np.eye(6) * 1e-6, gate_probability=1.0)
+    fast, reference = BaseMotionFilter(params), BaseMotionFilter(params)
+    reference._kf.inv = np.linalg.inv
+    for k in range(60):
+        t = (k + 1) * FRAME_NS
+        z = rng.normal(0.0, 0.003, 6)
+        assert fast.update(t, z) == reference.update(t, z)
+        a, b = fast.predict(t + TICK_NS), reference.predict(t + TICK_NS)
+        assert a.position.tolist() == b.position.tolist()
+        assert a.covariance.tolist() == b.covariance.tolist()
+    assert fast.accepted == 60
+    for _ in range(200):
+        B = rng.normal(size=(6, 9)) * rng.uniform(1e-4, 1.0, size=(6, 1))
+        S = B @ B.T + np.diag(rng.uniform(1e-8, 1e-2, 6))
+        assert _inverse(S).tolist() == np.linalg.inv(S).tolist()
+    with pytest.raises(np.linalg.LinAlgError):
+        _inverse(np.zeros((6, 6)))
