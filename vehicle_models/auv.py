@@ -79,9 +79,10 @@ class StationKeepingController:
     def update(self, dt: float, state: VehicleState, setpoint: Pose | None) -> Vec:
         """The control wrench [f; tau] (body axes x fwd, y left, z up) for the next ``dt`` seconds.
 
-        On Python floats (33 Hz, 6-vectors: numpy's per-call cost was most of the step), the operations of
-        the numpy expressions in the module docstring in their order, so the same numbers (tested against
-        them); the two rotation products stay numpy's (its 3x3 product rounds differently from a sum)."""
+        On Python floats (33 Hz, 6-vectors: numpy's per-call cost was most of the step), the law of the
+        module docstring with the operations of its numpy form in their order, so the same numbers (tested
+        against that form to the bit); the two rotation products stay numpy's (its 3x3 matrix product
+        rounds differently from a sum of products)."""
         if not (dt > 0 and math.isfinite(dt)):
             raise ValueError(f"dt must be > 0 and finite, got {dt}")
         if setpoint is None:
