@@ -83,7 +83,6 @@ class FastCamera:
                 raise ValueError(f"{name} must be finite and >= 0 (scalar or 3), got {getattr(self, name)!r}")
             setattr(self, name, value)
         self._rng = np.random.default_rng(self.seed)
-        self._std = (*self.rotation_std.tolist(), *self.position_std.tolist())
         self._noise: list[float] = []  # standard normals drawn ahead from _rng, 6 per frame
         self._noise_at = 0
         self._fov = TagRenderer(self.rig.intrinsics, self.rig.tag)  # only its visibility test is used
@@ -97,7 +96,7 @@ class FastCamera:
         if not self._fov.visible_floats(p, R):
             return None
         z = self._standard_normals()
-        r0, r1, r2, p0, p1, p2 = self._std
+        (r0, r1, r2), (p0, p1, p2) = self.rotation_std.tolist(), self.position_std.tolist()
         # as numpy's normal(0, std): 0 + std * z, the rotation's three first
         noise = vec3.exp3((0.0 + r0 * z[0], 0.0 + r1 * z[1], 0.0 + r2 * z[2]))  # a rotation vector
         p = vec3.add(p, (0.0 + p0 * z[3], 0.0 + p1 * z[4], 0.0 + p2 * z[5]))

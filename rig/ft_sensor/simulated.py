@@ -114,6 +114,7 @@ class SimulatedNetFt:
         self.rng = np.random.default_rng(seed)
         self._noise: list[float] = []  # standard normals drawn ahead from rng, 6 per record
         self._noise_at = 0
+        self._noise_rng = self.rng  # the generator they were drawn from
         self.drop_sequences = frozenset(drop_sequences)
         self.delay_sequences = frozenset(delay_sequences)  # sent after the record that follows them
         self.udp = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -163,8 +164,9 @@ class SimulatedNetFt:
         else:
             values = _vector6("wrench_source(t)", load).tolist()
         at = self._noise_at
-        if at == len(self._noise):
+        if at == len(self._noise) or self._noise_rng is not self.rng:  # used up, or a new generator set
             self._noise, at = self.rng.standard_normal(6 * NOISE_BLOCK_RECORDS).tolist(), 0
+            self._noise_rng = self.rng
         self._noise_at = at + 6
         noise = self._noise[at : at + 6]
         return [

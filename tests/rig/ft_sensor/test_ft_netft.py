@@ -170,3 +170,16 @@ def test_noise_is_one_draw_of_six_per_record_from_the_seeded_generator():
             expected = LOAD + BIAS + rng.normal(0.0, 1.0, 6) * std
             counts = np.round(expected / 1e-6)  # numpy rounds half to even, as the sensor's round()
             np.testing.assert_array_equal(driver.read(), counts * 1e-6, err_msg=f"record {k}")
+
+
+def test_a_new_generator_takes_effect_at_the_next_record():
+    # The block drawn ahead belongs to the generator it came from: a generator set on the sensor (a new
+    # seed) gives the next record's noise, as it did when the noise was drawn record by record.
+    std = np.full(6, 0.01)
+    with pair(rate_hz=500.0, bias=np.zeros(6), noise_std=std, seed=1) as (sim, driver):
+        driver.start()
+        sim.step(1.0 / 500.0)
+        sim.rng = np.random.default_rng(4)
+        sim.step(1.0 / 500.0)
+        expected = np.round(np.random.default_rng(4).normal(0.0, 1.0, 6) * std / 1e-6) * 1e-6
+        np.testing.assert_array_equal(driver.read(), expected)
