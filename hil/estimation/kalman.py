@@ -23,6 +23,7 @@ A chi-square gate on the innovation rejects outliers (e.g. a flipped tag pose).
 from __future__ import annotations
 
 import bisect
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -199,7 +200,7 @@ class BaseMotionFilter:
         advances the filter to it.
         """
         z = np.asarray(displacement, dtype=float).reshape(-1)
-        if z.shape != (N_AXES,) or not np.all(np.isfinite(z)):
+        if z.shape != (N_AXES,) or not _all_finite(z):
             self.rejected_invalid += 1
             return False
         t_c = int(t_capture_ns)
@@ -212,7 +213,7 @@ class BaseMotionFilter:
             self._t_ns = t_c
             return True
         # Late: restore the last posterior strictly before t_c and re-fuse the later measurements after it.
-        i = bisect.bisect_left([s.t_ns for s in posteriors], t_c) - 1
+        i = bisect.bisect_left(posteriors, t_c, key=_capture_time) - 1
         if i < 0 or t_c < self._t_ns - self._history_ns:
             self.rejected_stale += 1
             return False
@@ -256,8 +257,8 @@ class BaseMotionFilter:
         kf = self._kf
         kf.x, kf.P = state.x, state.P
         if dt_ns > 0:
-            F, Q = self.transition(dt_ns)
-            kf.predict(F=F, Q=Q)
+            kf.F, kf.Q = self.transition(dt_ns)  # set, not passed: predict(Q=Q) tests Q for a scalar
+            kf.predict()
         return kf.x, kf.P
 
     def _fuse_from(self, state: _Posterior, t_c: int, z: np.ndarray) -> _Posterior | None:
@@ -302,6 +303,16 @@ class BaseMotionFilter:
 
 
 _IDENTITY6 = np.eye(N_AXES)
+
+
+def _capture_time(state: _Posterior) -> int:
+    return state.t_ns
+
+
+def _all_finite(v: np.ndarray) -> bool:
+    """True if every entry is finite: a finite sum says so at once (an overflow of finite entries does
+    not, and is told apart by numpy's test)."""
+    return math.isfinite(sum(v.tolist())) or bool(np.all(np.isfinite(v)))
 
 
 def _inverse(S: np.ndarray) -> np.ndarray:
