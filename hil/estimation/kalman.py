@@ -23,6 +23,7 @@ A chi-square gate on the innovation rejects outliers (e.g. a flipped tag pose).
 from __future__ import annotations
 
 import bisect
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -146,6 +147,7 @@ class BaseMotionFilter:
         self._kf = KalmanFilter(dim_x=2 * N_AXES, dim_z=N_AXES)
         self._kf.H = self._H
         self._kf.R = self._R
+        self._kf.inv = _inverse  # filterpy's hook for the inverse of S (default np.linalg.inv)
         self._models: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self.accepted = 0
         self.rejected_stale = 0
@@ -198,7 +200,7 @@ class BaseMotionFilter:
         advances the filter to it.
         """
         z = np.asarray(displacement, dtype=float).reshape(-1)
-        if z.shape != (N_AXES,) or not np.all(np.isfinite(z)):
+        if z.shape != (N_AXES,) or not _all_finite(z):
             self.rejected_invalid += 1
             return False
         t_c = int(t_capture_ns)
@@ -211,7 +213,7 @@ class BaseMotionFilter:
             self._t_ns = t_c
             return True
         # Late: restore the last posterior strictly before t_c and re-fuse the later measurements after it.
-        i = bisect.bisect_left([s.t_ns for s in posteriors], t_c) - 1
+        i = bisect.bisect_left(posteriors, t_c, key=_capture_time) - 1
         if i < 0 or t_c < self._t_ns - self._history_ns:
             self.rejected_stale += 1
             return False
@@ -255,8 +257,8 @@ class BaseMotionFilter:
         kf = self._kf
         kf.x, kf.P = state.x, state.P
         if dt_ns > 0:
-            F, Q = self.transition(dt_ns)
-            kf.predict(F=F, Q=Q)
+            kf.F, kf.Q = self.transition(dt_ns)  # set, not passed: predict(Q=Q) tests Q for a scalar
+            kf.predict()
         return kf.x, kf.P
 
     def _fuse_from(self, state: _Posterior, t_c: int, z: np.ndarray) -> _Posterior | None:
@@ -298,6 +300,28 @@ class BaseMotionFilter:
             n += 1
         if n:
             del posteriors[:n]
+
+
+_IDENTITY6 = np.eye(N_AXES)
+
+
+def _capture_time(state: _Posterior) -> int:
+    return state.t_ns
+
+
+def _all_finite(v: np.ndarray) -> bool:
+    """True if every entry is finite: a finite sum says so at once (an overflow of finite entries does
+    not, and is told apart by numpy's test)."""
+    return math.isfinite(sum(v.tolist())) or bool(np.all(np.isfinite(v)))
+
+
+def _inverse(S: np.ndarray) -> np.ndarray:
+    """The inverse of the 6x6 innovation covariance S, as np.linalg.inv computes it (LAPACK's gesv against
+    the identity: the same numbers, tested) without its ~10 us of Python checks, at each camera frame."""
+    _, _, inverse, info = dgesv(S, _IDENTITY6)
+    if info != 0:
+        raise np.linalg.LinAlgError("the innovation covariance is singular")
+    return inverse
 
 
 def _finite6(value: np.ndarray, name: str) -> np.ndarray:
