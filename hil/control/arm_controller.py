@@ -60,6 +60,7 @@ from hil.control.reset import (
 from hil.frames import Pose, compensate_ft, wrench_on_environment, wrench_transform
 from rig import vec3
 from rig.arm.model import GRIPPER_BODY_HEIGHT, GRIPPER_MASS, ArmModel
+from rig.vec3 import exp3, mm, mmt, mtv, mv, rotation_vector, rpy_rows  # the tick's: one lookup fewer a call
 
 Vec = NDArray[np.float64]
 
@@ -74,6 +75,8 @@ TASK_AXES: dict[str, tuple[tuple[float, ...], tuple[float, ...]]] = {
 }
 
 ADMITTANCE_DISPLACEMENTS = ("measured", "tracked")
+
+_SHAPE_6 = (6,)
 
 
 @dataclass(frozen=True)
@@ -192,7 +195,7 @@ def _is_numeric(value: object) -> bool:
     return True
 
 
-@dataclass
+@dataclass(slots=True)  # slots: cheaper to build and read on the 125 Hz path
 class ArmInputs:
     """One tick's measurements (arm_base frame unless said otherwise).
 
@@ -209,7 +212,7 @@ class ArmInputs:
     reference: Pose | None = None
 
 
-@dataclass
+@dataclass(slots=True)  # slots: cheaper to build and read on the 125 Hz path
 class ArmCommand:
     """The joint command for a 125 Hz servo; ``fault`` is None, or why the last safe command is held."""
 
@@ -277,8 +280,16 @@ class ArmController:
         R_wn = rpy_matrix(np.array(p.nominal_base_rpy))
         self._world_z_in_nominal = None if np.allclose(R_wn, np.eye(3)) else R_wn[2].tolist()
         self._fdc_on_tcp = p.fdc.frame == "tcp"
+        # the parameters the tick reads, as attributes (one lookup each instead of two)
+        self._embed_base_motion = p.embed_base_motion_in_target
+        self._embed_reference_motion = p.embed_reference_motion_in_target
+        self._max_target_lead = p.max_target_lead
+        # the target handed to the FDC each tick: one array, written in place (p: [:3], R row-major: [3:])
+        self._fdc_target = np.zeros(12)
+        self._fdc_target_p, self._fdc_target_R = self._fdc_target[:3], self._fdc_target[3:].reshape(3, 3)
         self.reference: Pose | None = None
-        self.target: Pose | None = None
+        self._target_p: list[float] | None = None  # the integrated target tcp pose, floats (see `target`)
+        self._target_R: vec3.M3 | None = None
         self._last_safe: ArmCommand | None = None
         # diagnostics of the last good tick, for logging
         self.f_m = np.zeros(6)  # measured wrench in the task frame
@@ -295,14 +306,22 @@ class ArmController:
         self._set_reference(reference)
         self._led_p, self._led_R = self._reference_p, self._reference_R
         self._reference_t: float | None = None
-        self.target = self.model.placement(q, "tcp")
-        self._target_p, self._target_R = vec3.vec(self.target.position), vec3.mat(self.target.rotation)
+        tcp = self.model.placement(q, "tcp")
+        self._target_p, self._target_R = tcp.position.tolist(), vec3.mat(tcp.rotation)
         self.reset_pi.clear()
         self.admittance.clear()
         self.fdc.reset(q)
         self._last_safe = ArmCommand(q.copy(), np.zeros(self.model.nq), None)
         self._base_prev = None
         self.fault_count = 0
+
+    @property
+    def target(self) -> Pose | None:
+        """The target tcp pose (arm_base) the FDC tracked on the last tick (its state after `reset`), built
+        on each access from the floats the tick integrates; None before `reset`."""
+        if self._target_p is None:
+            return None
+        return vec3.pose(self._target_p, self._target_R)
 
     def _set_reference(self, reference: Pose) -> None:
         self.reference = reference
@@ -328,33 +347,37 @@ class ArmController:
     def step(self, inputs: ArmInputs) -> ArmCommand:
         """One 125 Hz tick: measurements in, joint command out (never NaN: faults hold the last command).
 
-        Written for speed: numpy's per-call overhead (~1-2 us here) dominates 3- and 6-vectors, so the tick
-        makes as few numpy calls as it can and does the per-axis work on Python floats.
+        Written for speed (the tick bounds the run's real-time factor): numpy's per-call overhead (~1-2 us
+        here) dominates 3- and 6-vectors, so the tick makes five numpy calls (the F/T map and the FDC's
+        arrays), does the rest on Python floats (rig.vec3's tuples) and builds no Pose or array on the way.
         """
         if self._last_safe is None:
             raise RuntimeError("ArmController.reset(q, reference) must be called before step()")
-        q, wrench, base = inputs.q, inputs.wrench_ft, inputs.base_motion
-        if q.shape != (6,) or inputs.qd.shape != (6,) or wrench.shape != (6,) or base.shape != (6,):
+        q, qd, wrench, base = inputs.q, inputs.qd, inputs.wrench_ft, inputs.base_motion
+        if q.shape != _SHAPE_6 or qd.shape != _SHAPE_6 or wrench.shape != _SHAPE_6 or base.shape != _SHAPE_6:
             raise ValueError("q, qd, wrench_ft and base_motion must have shape (6,)")
         base_values = base.tolist()
-        # one sum propagates any NaN/inf of the four readings (the cheap test of every good tick)
-        if not math.isfinite(math.fsum(q.tolist() + inputs.qd.tolist() + wrench.tolist() + base_values)):
+        # one sum propagates any NaN/inf of the four readings (the cheap test of every good tick; the builtin
+        # sum, not math.fsum, which raises on inf + -inf instead of returning NaN)
+        if not math.isfinite(sum(q.tolist()) + sum(qd.tolist()) + sum(wrench.tolist()) + sum(base_values)):
             return self._hold(_which_not_finite(inputs))
         ref = inputs.reference
         if ref is not None:
-            if not math.isfinite(math.fsum(ref.position.tolist() + ref.rotation.ravel().tolist())):
+            ref_p, ref_R = ref.position.tolist(), ref.rotation.ravel().tolist()
+            if not math.isfinite(sum(ref_p) + sum(ref_R)):
                 return self._hold("reference is not finite")
 
         # the tcp pose from the FDC's kinematics pass (its Jacobian is reused by the FDC below)
+        fdc = self.fdc
         if self._fdc_on_tcp:
-            p_tcp_arr, R_tcp_arr = self.fdc.frame_pose(q)
+            p_tcp_arr, R_tcp_arr = fdc.frame_pose(q)
         else:
             placement = self.model.placement(q, "tcp")
             p_tcp_arr, R_tcp_arr = placement.position, placement.rotation
-        p_tcp, R_tcp = p_tcp_arr.tolist(), vec3.mat(R_tcp_arr)
+        p_tcp, R_tcp = p_tcp_arr.tolist(), R_tcp_arr.ravel().tolist()
         d = base_values[:3]
-        R_nb = vec3.rpy_rows(*base_values[3:])  # current arm_base axes in the nominal arm_base
-        if self.params.embed_base_motion_in_target:
+        R_nb = rpy_rows(base_values[3], base_values[4], base_values[5])  # arm_base axes in the nominal ones
+        if self._embed_base_motion:
             # the target keeps its pose relative to the world-fixed reference as the base moves under it
             if self._base_prev is not None:
                 d_prev, R_prev = self._base_prev
@@ -363,30 +386,30 @@ class ArmController:
                 )
             self._base_prev = (d, R_nb)
         if ref is not None:
-            if self.params.embed_reference_motion_in_target:
+            if self._embed_reference_motion:
                 # the target keeps its offset from the stabilised (led) reference as the reference moves
                 # (Fig. 4)
-                led_p, led_R = self._led_reference(vec3.vec(ref.position), vec3.mat(ref.rotation), inputs.t)
+                led_p, led_R = self._led_reference(ref_p, ref_R, inputs.t)
                 self._target_p, self._target_R = follow_reference_motion_values(
                     self._target_p, self._target_R, self._led_p, self._led_R, led_p, led_R, d, R_nb,
                 )  # fmt: skip
                 self._led_p, self._led_R = led_p, led_R
-            self._set_reference(ref)
+            self.reference = ref
+            self._reference_p, self._reference_R = ref_p, ref_R
             self._reference_t = inputs.t
 
         # F/T -> f_m in the task frame (§2.1; the composed map of __init__), with the world's up axis in the
         # tcp axes, u = R_tcp^T R_nb^T z_nominal
-        up = R_nb[6:9] if self._world_z_in_nominal is None else vec3.mtv(R_nb, self._world_z_in_nominal)
+        up = R_nb[6:9] if self._world_z_in_nominal is None else mtv(R_nb, self._world_z_in_nominal)
         ft_in = self._ft_in
         ft_in[:6] = wrench
-        ft_in[6:9] = vec3.mtv(R_tcp, up)
-        f_m = np.dot(self._ft_map, ft_in)  # np.dot: less fixed cost per call than the @ ufunc
+        ft_in[6:9] = mtv(R_tcp, up)
+        f_m = self._ft_map.dot(ft_in)  # the method: less fixed cost per call than np.dot or the @ ufunc
 
         # the pose error to the base-stabilised reference (the FDC's e, arm_base axes), in task (tcp) axes
         p_des, R_des = stabilised_reference_values(self._reference_p, self._reference_R, d, R_nb)
-        e_lin = vec3.mtv(R_tcp, (p_des[0] - p_tcp[0], p_des[1] - p_tcp[1], p_des[2] - p_tcp[2]))
-        e_ang = vec3.mtv(R_tcp, vec3.rotation_vector(vec3.mmt(R_des, R_tcp)))
-        error = e_lin + e_ang
+        e_lin = mtv(R_tcp, (p_des[0] - p_tcp[0], p_des[1] - p_tcp[1], p_des[2] - p_tcp[2]))
+        error = e_lin + mtv(R_tcp, rotation_vector(mmt(R_des, R_tcp)))
 
         # eq. (4) on the force axes, eq. (2)-(3) on the velocity axes: the task twist (Python floats)
         if self._has_force_axes:
@@ -399,32 +422,33 @@ class ArmController:
             if self._force_list:  # tracked: on the force axes the PI tracks reference + x_a (x_a = -p_o)
                 x_a = self.admittance.displacement_values()
                 pi_error += [error[i] + x_a[i] for i in self._force_list]
-            v_pi = self.reset_pi.step_values(pi_error)
-            for i, v in zip(self._pi_list, v_pi, strict=True):
+            for i, v in zip(self._pi_list, self.reset_pi.step_values(pi_error), strict=True):
                 twist[i] += v
 
         # integrate the target tcp pose with the twist in arm_base axes, R_tcp (v; w) dt
         dt = self.dt
-        v, w = vec3.mv(R_tcp, twist[0:3]), vec3.mv(R_tcp, twist[3:6])
+        v, w = mv(R_tcp, twist[0:3]), mv(R_tcp, twist[3:6])
         p_t = self._target_p
         moved = [p_t[0] + dt * v[0], p_t[1] + dt * v[1], p_t[2] + dt * v[2]]
         # target anti-windup: an arm that is blocked or speed-limited must not leave the target running away
         lead = [moved[0] - p_tcp[0], moved[1] - p_tcp[1], moved[2] - p_tcp[2]]
         lead_norm = math.sqrt(lead[0] * lead[0] + lead[1] * lead[1] + lead[2] * lead[2])
-        if lead_norm > self.params.max_target_lead:
-            scale = self.params.max_target_lead / lead_norm
+        max_lead = self._max_target_lead
+        if lead_norm > max_lead:
+            scale = max_lead / lead_norm
             moved = [p_tcp[0] + scale * lead[0], p_tcp[1] + scale * lead[1], p_tcp[2] + scale * lead[2]]
         self._target_p = moved
-        self._target_R = vec3.mm(vec3.exp3((dt * w[0], dt * w[1], dt * w[2])), self._target_R)
-        self.target = target = vec3.pose(moved, self._target_R)
+        self._target_R = R_t = mm(exp3((dt * w[0], dt * w[1], dt * w[2])), self._target_R)
 
-        q_cmd, qd_cmd = self.fdc.step_unchecked(q, target.position, target.rotation, dt)
-        if not math.isfinite(math.fsum(q_cmd.tolist() + qd_cmd.tolist())):
+        fdc_target = self._fdc_target
+        fdc_target[:3] = moved
+        fdc_target[3:] = R_t
+        q_cmd, qd_cmd = fdc.step_unchecked(q, self._fdc_target_p, self._fdc_target_R, dt)
+        if not math.isfinite(sum(q_cmd.tolist()) + sum(qd_cmd.tolist())):
             return self._hold("FDC produced a non-finite command")
         self.f_m = f_m
         self.error_task = error
-        cmd = ArmCommand(q_cmd, qd_cmd, None)
-        self._last_safe = cmd
+        self._last_safe = cmd = ArmCommand(q_cmd, qd_cmd, None)
         return cmd
 
 
