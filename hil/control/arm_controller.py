@@ -422,7 +422,7 @@ class ArmController:
             if self._force_list:  # tracked: on the force axes the PI tracks reference + x_a (x_a = -p_o)
                 x_a = self.admittance.displacement_values()
                 pi_error += [error[i] + x_a[i] for i in self._force_list]
-            for i, v in zip(self._pi_list, self.reset_pi.step_values(pi_error), strict=True):
+            for i, v in zip(self._pi_list, self.reset_pi.step_values(pi_error), strict=False):  # same length
                 twist[i] += v
 
         # integrate the target tcp pose with the twist in arm_base axes, R_tcp (v; w) dt
@@ -441,8 +441,7 @@ class ArmController:
         self._target_R = R_t = mm(exp3((dt * w[0], dt * w[1], dt * w[2])), self._target_R)
 
         fdc_target = self._fdc_target
-        fdc_target[:3] = moved
-        fdc_target[3:] = R_t
+        fdc_target[:] = (*moved, *R_t)
         q_cmd, qd_cmd = fdc.step_unchecked(q, self._fdc_target_p, self._fdc_target_R, dt)
         if not math.isfinite(sum(q_cmd.tolist()) + sum(qd_cmd.tolist())):
             return self._hold("FDC produced a non-finite command")

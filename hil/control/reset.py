@@ -145,6 +145,10 @@ class ResetPI:
         """The integrator states x (n_axes,)."""
         return np.array(self._x)
 
+    def integral_values(self) -> list[float]:
+        """x (n_axes,) as the internal list (the tick's fast path; do not modify)."""
+        return self._x
+
     @property
     def e_dot(self) -> Vec:
         """The filtered error derivatives ė (n_axes,) used by the last band test."""
@@ -167,8 +171,8 @@ class ResetPI:
             raise ValueError(f"error must have shape ({self.n_axes},), got {e.shape}")
         return np.array(self.step_values(e.tolist()))
 
-    def step_values(self, errors: list[float]) -> list[float]:
-        """``step`` on a list of n_axes floats, returning a list (the fast path of a 125 Hz tick)."""
+    def step_values(self, errors: Sequence[float]) -> list[float]:
+        """``step`` on a sequence of n_axes floats, returning a list (the fast path of a 125 Hz tick)."""
         if len(errors) != self.n_axes:
             raise ValueError(f"error must have {self.n_axes} values, got {len(errors)}")
         e_prev = self._e_prev
@@ -177,12 +181,14 @@ class ResetPI:
         c = (1.0 - a) / dt
         x, e_dot, sigma_prev, in_band_prev = self._x, self._e_dot, self._sigma_prev, self._in_band_prev
         every_tick, reset_flags, count = self._every_tick, self._reset, self._count
-        u_out = [0.0] * self.n_axes
-        for i, (kp, ki, keep, h, gamma, u_max, aw_gain) in enumerate(self._channels):
+        u_out = []
+        i = 0  # a counter, not enumerate(): one tuple fewer to build and unpack a channel
+        for kp, ki, keep, h, gamma, u_max, aw_gain in self._channels:
             e = errors[i]
-            if not first:
-                e_dot[i] = a * e_dot[i] + c * (e - e_prev[i])  # filtered difference
-            ed = e_dot[i]
+            if first:
+                ed = e_dot[i]
+            else:
+                e_dot[i] = ed = a * e_dot[i] + c * (e - e_prev[i])  # filtered difference
             sigma = h * ed + e
             in_band = in_reset_band(e, ed, h, gamma)  # eq. (3)
             was_in_band = in_band_prev[i]
@@ -190,7 +196,9 @@ class ResetPI:
                 (in_band and (every_tick or not was_in_band))  # entered (or is in) the band
                 or (sigma * sigma_prev[i] < 0.0 and not was_in_band)  # jumped across it
             )
-            sigma_prev[i], in_band_prev[i], reset_flags[i] = sigma, in_band, reset
+            sigma_prev[i] = sigma
+            in_band_prev[i] = in_band
+            reset_flags[i] = reset
             xi = x[i]
             if reset:
                 xi *= keep  # x(t+) = A_p x(t), eq. (2)
@@ -198,7 +206,8 @@ class ResetPI:
             u = kp * e + ki * xi  # eq. (2), output
             u_sat = u_max if u > u_max else (-u_max if u < -u_max else u)  # clipped to +-u_max
             x[i] = xi + dt * (e + aw_gain * (u_sat - u))  # eq. (2), flow, with back-calculation
-            u_out[i] = u_sat
+            u_out.append(u_sat)
+            i += 1
         self._e_prev = list(errors)
         return u_out
 

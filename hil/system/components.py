@@ -318,7 +318,7 @@ class ArmControllerComponent(Component):
         )
         out: dict[str, Any] = {
             "command": command,
-            "f_m": self.controller.f_m.copy(),
+            "f_m": self.controller.f_m,  # a new array each tick: nothing to copy
             "integral": self.position_integral(),
         }
         if command.fault != self._fault:
@@ -330,11 +330,11 @@ class ArmControllerComponent(Component):
     def position_integral(self) -> Vec:
         """The reset PI's position integrator states (task axes x, y, z; NaN on a force-controlled axis,
         which has no PI): eq. (2)-(3)'s x on the position channels."""
-        x = self.controller.reset_pi.integral
-        out = np.full(3, np.nan)
+        x = self.controller.reset_pi.integral_values()
+        out = [math.nan] * 3
         for axis, slot in self._integral_slots:
             out[axis] = x[slot]
-        return out
+        return np.array(out)
 
 
 # --- the vehicle and the platform --------------------------------------------------------------------------
