@@ -42,6 +42,7 @@ with FdcParams' defaults.
 from __future__ import annotations
 
 import math
+import struct
 from dataclasses import dataclass, field, fields
 
 import numpy as np
@@ -77,6 +78,9 @@ TASK_AXES: dict[str, tuple[tuple[float, ...], tuple[float, ...]]] = {
 ADMITTANCE_DISPLACEMENTS = ("measured", "tracked")
 
 _SHAPE_6 = (6,)
+# native doubles into the bytearrays behind the tick's numpy inputs (exact: float64 both ways)
+_pack_9_floats = struct.Struct("@9d").pack_into
+_pack_12_floats = struct.Struct("@12d").pack_into
 
 
 @dataclass(frozen=True)
@@ -275,7 +279,10 @@ class ArmController:
         W = _gravity_wrench_map(p.ft_load_mass, np.array(p.ft_load_com), p.gravity)
         # with the bias as a last column: f_m = ft_map [raw; u_tcp; 1], u_tcp = R_tcp^T up
         self._ft_map = np.hstack([XN, -XN @ W @ tcp_ft.rotation.T, (-XN @ np.array(p.ft_bias))[:, None]])
-        self._ft_in = np.zeros(10)
+        # [raw; u_tcp; 1] lives in a bytearray: the tick writes its nine floats with one struct.pack_into, a
+        # third of the cost of numpy's conversion of a Python sequence into an array slice
+        self._ft_in_bytes = bytearray(10 * 8)
+        self._ft_in = np.frombuffer(self._ft_in_bytes, dtype=np.float64)
         self._ft_in[9] = 1.0
         R_wn = rpy_matrix(np.array(p.nominal_base_rpy))
         self._world_z_in_nominal = None if np.allclose(R_wn, np.eye(3)) else R_wn[2].tolist()
@@ -284,9 +291,11 @@ class ArmController:
         self._embed_base_motion = p.embed_base_motion_in_target
         self._embed_reference_motion = p.embed_reference_motion_in_target
         self._max_target_lead = p.max_target_lead
-        # the target handed to the FDC each tick: one array, written in place (p: [:3], R row-major: [3:])
-        self._fdc_target = np.zeros(12)
-        self._fdc_target_p, self._fdc_target_R = self._fdc_target[:3], self._fdc_target[3:].reshape(3, 3)
+        # the target handed to the FDC each tick: one array (p: [:3], R row-major: [3:]) over a bytearray,
+        # written in place with one struct.pack_into, as the F/T input
+        self._fdc_target_bytes = bytearray(12 * 8)
+        fdc_target = np.frombuffer(self._fdc_target_bytes, dtype=np.float64)
+        self._fdc_target_p, self._fdc_target_R = fdc_target[:3], fdc_target[3:].reshape(3, 3)
         self.reference: Pose | None = None
         self._target_p: list[float] | None = None  # the integrated target tcp pose, floats (see `target`)
         self._target_R: vec3.M3 | None = None
@@ -356,10 +365,10 @@ class ArmController:
         q, qd, wrench, base = inputs.q, inputs.qd, inputs.wrench_ft, inputs.base_motion
         if q.shape != _SHAPE_6 or qd.shape != _SHAPE_6 or wrench.shape != _SHAPE_6 or base.shape != _SHAPE_6:
             raise ValueError("q, qd, wrench_ft and base_motion must have shape (6,)")
-        base_values = base.tolist()
+        wrench_values, base_values = wrench.tolist(), base.tolist()
         # one sum propagates any NaN/inf of the four readings (the cheap test of every good tick; the builtin
         # sum, not math.fsum, which raises on inf + -inf instead of returning NaN)
-        if not math.isfinite(sum(q.tolist()) + sum(qd.tolist()) + sum(wrench.tolist()) + sum(base_values)):
+        if not math.isfinite(sum(q.tolist()) + sum(qd.tolist()) + sum(wrench_values) + sum(base_values)):
             return self._hold(_which_not_finite(inputs))
         ref = inputs.reference
         if ref is not None:
@@ -401,10 +410,8 @@ class ArmController:
         # F/T -> f_m in the task frame (§2.1; the composed map of __init__), with the world's up axis in the
         # tcp axes, u = R_tcp^T R_nb^T z_nominal
         up = R_nb[6:9] if self._world_z_in_nominal is None else mtv(R_nb, self._world_z_in_nominal)
-        ft_in = self._ft_in
-        ft_in[:6] = wrench
-        ft_in[6:9] = mtv(R_tcp, up)
-        f_m = self._ft_map.dot(ft_in)  # the method: less fixed cost per call than np.dot or the @ ufunc
+        _pack_9_floats(self._ft_in_bytes, 0, *wrench_values, *mtv(R_tcp, up))  # [raw; u_tcp] of _ft_in
+        f_m = self._ft_map.dot(self._ft_in)  # the method: less fixed cost per call than np.dot or the @ ufunc
 
         # the pose error to the base-stabilised reference (the FDC's e, arm_base axes), in task (tcp) axes
         p_des, R_des = stabilised_reference_values(self._reference_p, self._reference_R, d, R_nb)
@@ -440,8 +447,7 @@ class ArmController:
         self._target_p = moved
         self._target_R = R_t = mm(exp3((dt * w[0], dt * w[1], dt * w[2])), self._target_R)
 
-        fdc_target = self._fdc_target
-        fdc_target[:] = (*moved, *R_t)
+        _pack_12_floats(self._fdc_target_bytes, 0, *moved, *R_t)  # the FDC's target arrays
         q_cmd, qd_cmd = fdc.step_unchecked(q, self._fdc_target_p, self._fdc_target_R, dt)
         if not math.isfinite(sum(q_cmd.tolist()) + sum(qd_cmd.tolist())):
             return self._hold("FDC produced a non-finite command")

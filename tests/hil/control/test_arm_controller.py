@@ -233,6 +233,38 @@ def test_nan_or_inf_reading_holds_the_last_safe_command(model):
     assert after.fault is None and np.isfinite(after.q).all()
 
 
+def test_opposite_infinities_in_two_readings_hold_instead_of_raising(model):
+    # +inf in q and -inf in the wrench: their sum is NaN, a fault (math.fsum, the guard's former sum, raised
+    # ValueError "-inf + inf in fsum" here instead of holding)
+    ctrl = ArmController(model)
+    ctrl.reset(Q0, model.placement(Q0, "tcp"))
+    q, wrench = Q0.copy(), np.zeros(6)
+    q[0], wrench[2] = np.inf, -np.inf
+    held = ctrl.step(ArmInputs(0.0, q, np.zeros(6), wrench, np.zeros(6)))
+    assert held.fault is not None and "q" in held.fault and "wrench_ft" in held.fault
+    np.testing.assert_array_equal(held.q, Q0)
+    np.testing.assert_array_equal(held.qd, np.zeros(6))
+
+
+def test_target_is_the_tracked_pose_as_a_fresh_pose(model):
+    ctrl = ArmController(model)
+    assert ctrl.target is None  # before reset
+    tcp0 = model.placement(Q0, "tcp")
+    ctrl.reset(Q0, tcp0)
+    # after reset the target is the tcp at q (the same kinematics, so equal to the last bit)
+    np.testing.assert_array_equal(ctrl.target.position, tcp0.position)
+    np.testing.assert_array_equal(ctrl.target.rotation, tcp0.rotation)
+    assert ctrl.target is not ctrl.target  # built on each access: a caller cannot alias the tick's state
+    first = ctrl.target
+    first.position[0] += 1.0  # modifying a returned Pose leaves the controller's target alone
+    np.testing.assert_array_equal(ctrl.target.position, tcp0.position)
+    # one tick with the base 5 mm along +y of the nominal frame: the world-fixed reference is 5 mm along -y
+    # in the current arm_base, and the target starts towards it (the PI's speed limit, 0.25 m/s: 2 mm a tick)
+    ctrl.step(ArmInputs(0.0, Q0.copy(), np.zeros(6), np.zeros(6), np.array([0.0, 0.005, 0, 0, 0, 0])))
+    dy = ctrl.target.position[1] - tcp0.position[1]
+    assert -0.25 * DT - 1e-12 <= dy < 0.0
+
+
 def test_step_before_reset_and_wrong_shapes(model):
     ctrl = ArmController(model)
     with pytest.raises(RuntimeError, match="reset"):

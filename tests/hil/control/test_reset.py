@@ -264,3 +264,12 @@ def test_follow_base_motion_keeps_the_pose_fixed_in_the_nominal_frame():
     lifted = follow_base_motion(pose, Pose(), Pose(np.array([0.0, 0.0, 0.05])))
     np.testing.assert_allclose(lifted.position, pose.position - [0.0, 0.0, 0.05], atol=1e-15)
     np.testing.assert_array_equal(lifted.rotation, pose.rotation)
+
+
+def test_integral_values_is_the_integrator_state_as_floats():
+    # the fast accessor of the tick and the array property are the same state; by hand for one sample of
+    # e = (0.1, -0.2) from rest (no reset on a first sample): x = dt e = (1e-3, -2e-3)
+    pi = ResetPI(kp=1.0, ki=0.5, d_r=0.7, h=0.0, gamma=1e-3, dt=0.01, n_axes=2)
+    pi.step_values([0.1, -0.2])
+    assert pi.integral_values() == pytest.approx([1e-3, -2e-3], rel=1e-15)
+    np.testing.assert_array_equal(pi.integral, np.array(pi.integral_values()))
