@@ -318,7 +318,7 @@ class ArmControllerComponent(Component):
         )
         out: dict[str, Any] = {
             "command": command,
-            "f_m": self.controller.f_m,  # a new array each tick: nothing to copy
+            "f_m": self.controller.f_m,  # a new array each good tick, never written into: no copy
             "integral": self.position_integral(),
         }
         if command.fault != self._fault:
