@@ -357,8 +357,9 @@ class ArmController:
         """One 125 Hz tick: measurements in, joint command out (never NaN: faults hold the last command).
 
         Written for speed (the tick bounds the run's real-time factor): numpy's per-call overhead (~1-2 us
-        here) dominates 3- and 6-vectors, so the tick makes five numpy calls (the F/T map and the FDC's
-        arrays), does the rest on Python floats (rig.vec3's tuples) and builds no Pose or array on the way.
+        here) dominates 3- and 6-vectors, so numpy does only the F/T map's matrix product and holds the FDC's
+        arrays (read with tolist, written with struct.pack_into); the rest is Python floats (rig.vec3's
+        tuples), and no Pose or array is built on the way.
         """
         if self._last_safe is None:
             raise RuntimeError("ArmController.reset(q, reference) must be called before step()")
