@@ -25,6 +25,7 @@ import os
 import shutil
 import subprocess
 import tempfile
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -35,7 +36,7 @@ from hil.errors import BadInputError
 
 NATIVE_DIR_ENV = "VMS_HIL_NATIVE_DIR"
 _HERE = Path(__file__).parent
-SOURCES = (_HERE / "arm_core.c", _HERE / "world_core.c", _HERE / "fdc_core.c")
+SOURCES = (_HERE / "arm_core.c", _HERE / "world_core.c", _HERE / "fdc_core.c", _HERE / "stewart_core.c")
 HEADERS = (_HERE / "core.h",)
 MAX_DOF = 12  # arm_core.c's MAX_DOF
 TRACKER_MISC = 3  # servoj_update's state after q_r, qd_r, start, goal: elapsed, stopping, deceleration
@@ -100,6 +101,8 @@ _SIGNATURES: dict[str, tuple[type | None, list[type]]] = {
     "fdc_sigma_min": (_D, [_I, _I, _P]),
     "fdc_singularity_damping": (_D, [_D, _D, _D]),
     "fdc_pose_error": (None, [_P, _P, _P, _P, _D, _D, _P]),
+    "stewart_legs": (None, [_P, _P, _P, _P, _P, _P]),
+    "stewart_forward_kinematics": (_I, [_P, _P, _P, _P, _D, _I, _P, _P]),
 }
 _library: ctypes.CDLL | None = None
 
@@ -758,3 +761,71 @@ def fdc_pose_error(
     arrays = (_doubles(p, (3,)), _doubles(R, (3, 3)), _doubles(p_target, (3,)), _doubles(R_target, (3, 3)))
     library().fdc_pose_error(*map(_pointer, arrays), max_position, max_angle, _pointer(e))
     return e
+
+
+STEWART_ANCHORS = 36  # stewart_core.c's layout: per leg the platform anchor P_i, then the base anchor B_i
+FK_CONVERGED, FK_NOT_CONVERGED, FK_SINGULAR = 0, 1, 2  # stewart_forward_kinematics' status
+
+
+class StewartKinematics:
+    """A Stewart platform's legs and forward kinematics in the core (stewart_core.c), for the 33 Hz cycle.
+
+    ``platform_anchors``/``base_anchors`` (6, 3) are rig.stewart.geometry's, paired by row. Poses are floats
+    (position 3, row-major rotation 9; rig.vec3); the buffers are ctypes arrays allocated once, so a call is
+    one ctypes call and a slice."""
+
+    def __init__(self, platform_anchors: Vec, base_anchors: Vec) -> None:
+        P, B = _doubles(platform_anchors, (6, 3)), _doubles(base_anchors, (6, 3))
+        if not (np.all(np.isfinite(P)) and np.all(np.isfinite(B))):
+            raise ValueError("platform_anchors and base_anchors must be finite")
+        lib = library()
+        self._anchors = (_D * STEWART_ANCHORS)(*np.hstack([P, B]).ravel().tolist())
+        self._io = (_D * 18)()  # the target lengths (6), then the pose p (3), R (9), in and out
+        self._legs = (_D * 24)()  # stewart_legs' output: arms (18), then the lengths (6)
+        self._vectors = (_D * 18)()
+        self._iterations, self._worst = _I(), _D()
+        self._lock = threading.Lock()  # one set of buffers: a controller's thread and a caller may share it
+        anchors, io = ctypes.addressof(self._anchors), ctypes.addressof(self._io)
+        self._fk = lib.stewart_forward_kinematics
+        self._fk_args = (
+            anchors,
+            io,
+            io + 6 * ctypes.sizeof(_D),
+            io + 9 * ctypes.sizeof(_D),
+        )
+        self._fk_out = (ctypes.addressof(self._iterations), ctypes.addressof(self._worst))
+        self._leg_fn = lib.stewart_legs
+        legs = ctypes.addressof(self._legs)
+        self._leg_args = (
+            legs,
+            ctypes.addressof(self._vectors),
+            legs + 18 * ctypes.sizeof(_D),
+        )
+
+    def forward_kinematics(
+        self,
+        lengths: list[float],
+        p: tuple[float, ...],
+        R: tuple[float, ...],
+        tol: float,
+        max_iterations: int,
+    ) -> tuple[int, int, float, list[float]]:
+        """Newton's method from the pose (p, R) to the leg ``lengths``: (status, iterations taken, the last
+        residual max |l - IK| tested, the pose reached as 12 floats p then R). Status FK_CONVERGED,
+        FK_NOT_CONVERGED, or FK_SINGULAR (J singular at the pose returned: no step taken there)."""
+        with self._lock:
+            io = self._io
+            io[:] = (*lengths, *p, *R)
+            status = self._fk(*self._fk_args, tol, max_iterations, *self._fk_out)
+            return status, self._iterations.value, self._worst.value, io[6:18]
+
+    def legs(
+        self, p: tuple[float, ...], R: tuple[float, ...]
+    ) -> tuple[list[float], list[float], list[float]]:
+        """Per leg (flat, leg after leg): the arms R P_i (18), the leg vectors p + R P_i - B_i (18) and the
+        lengths (6) of the pose (p, R)."""
+        with self._lock:
+            self._io[6:18] = (*p, *R)
+            anchors, pose = self._fk_args[0], self._fk_args[2:]
+            self._leg_fn(anchors, *pose, *self._leg_args)
+            return self._legs[0:18], self._vectors[:], self._legs[18:24]

@@ -102,5 +102,6 @@ void arm_frame(arm_t *a, int j, const double *placement, double *out);
 int arm_finite(const arm_t *a);
 
 void so3_log(const double R[9], double out[3]); /* world_core.c */
+void so3_exp(const double w[3], double out[9]); /* world_core.c */
 
 #endif

@@ -17,10 +17,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.linalg.lapack import dgesv
 
 from hil.frames import Pose
 from rig import vec3
+from rig.native import FK_CONVERGED, FK_NOT_CONVERGED, StewartKinematics
 
 Vec = NDArray[np.float64]
 
@@ -187,6 +187,19 @@ class StewartGeometry:
             pose_max=self.pose_max * length_axes,
         )
 
+    def native_kinematics(self) -> StewartKinematics:
+        """This platform's kinematics in the compiled core (made, and the core built, at the first call)."""
+        kinematics = self.__dict__.get("_native")
+        if kinematics is None:
+            kinematics = StewartKinematics(self.platform_anchors, self.base_anchors)
+            object.__setattr__(self, "_native", kinematics)
+        return kinematics
+
+    def __getstate__(self) -> dict:
+        state = dict(self.__dict__)
+        state.pop("_native", None)  # ctypes buffers: made again where the copy is used
+        return state
+
     def home_pose(self) -> Pose:
         """The platform level, centred, ``home_height`` above the base."""
         return Pose(np.array([0.0, 0.0, self.home_height]), np.eye(3))
@@ -304,25 +317,31 @@ def forward_kinematics_floats(
     max_iterations: int = 30,
 ) -> tuple[vec3.V3, vec3.M3]:
     """:func:`forward_kinematics` on floats (the 33 Hz cycle's): from the pose (p, R), the pose (p, R) with
-    the given leg lengths (validated by the caller). Raises ForwardKinematicsError as it does."""
-    for _ in range(max_iterations):
-        legs = _legs(geometry, p, R)
-        residual = [target - length for target, (_, _, length) in zip(lengths, legs, strict=True)]
-        if max(map(abs, residual)) < tol:
+    the given leg lengths (validated by the caller). Raises ForwardKinematicsError as it does.
+
+    The iterations run in the compiled core (rig.native.StewartKinematics, stewart_core.c: the legs and the
+    Jacobian as :func:`_legs` and :func:`_jacobian` compute them, the step by Gaussian elimination with
+    partial pivoting); a singular Jacobian on the way (an exactly zero pivot) takes numpy's least-squares
+    step here, and the iterations go on in the core."""
+    kinematics = geometry.native_kinematics()
+    remaining = max_iterations
+    while True:
+        status, taken, worst, pose = kinematics.forward_kinematics(list(lengths), p, R, tol, remaining)
+        p, R = (pose[0], pose[1], pose[2]), tuple(pose[3:12])  # type: ignore[assignment]
+        if status == FK_CONVERGED:
             return p, R
-        # LAPACK's gesv (np.linalg.solve's routine, called directly: a fifth of its per-call cost here)
-        J = _jacobian(legs)
-        _, _, x, info = dgesv(J, residual)
-        if info == 0:
-            dx, dy, dz, wx, wy, wz = x.tolist()
-        else:  # singular on the way: take the least-squares step
-            dx, dy, dz, wx, wy, wz = np.linalg.lstsq(J, np.array(residual), rcond=None)[0].tolist()
-        p = (p[0] + dx, p[1] + dy, p[2] + dz)
-        R = vec3.mm(vec3.exp3((wx, wy, wz)), R)
-    residual = [
-        target - length for target, length in zip(lengths, leg_lengths_floats(geometry, p, R), strict=True)
-    ]
-    worst = max(abs(r) for r in residual)
+        remaining -= taken
+        if status == FK_NOT_CONVERGED or remaining <= 0:
+            break
+        legs = _legs(geometry, p, R)  # FK_SINGULAR at (p, R): the least-squares step
+        residual = [target - length for target, (_, _, length) in zip(lengths, legs, strict=True)]
+        step = np.linalg.lstsq(_jacobian(legs), np.array(residual), rcond=None)[0].tolist()
+        p = (p[0] + step[0], p[1] + step[1], p[2] + step[2])
+        R = vec3.mm(vec3.exp3(step[3:]), R)
+        remaining -= 1
+    worst = max(
+        abs(t - length) for t, length in zip(lengths, leg_lengths_floats(geometry, p, R), strict=True)
+    )
     if worst < tol:
         return p, R
     raise ForwardKinematicsError(

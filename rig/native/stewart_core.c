@@ -1,0 +1,109 @@
+/* The Stewart platform's kinematics (rig.stewart.geometry): the legs of a pose and the forward kinematics by
+ * Newton's method, for the simulated controller's 33 Hz cycle.
+ *
+ * A platform is described by its anchors, flat: per leg i, the platform anchor P_i (platform frame) then the
+ * base anchor B_i (base frame), STEWART_ANCHORS doubles. A pose is (p, R): the platform in the base frame,
+ * R row-major.
+ *
+ * The legs are computed operation for operation as rig.stewart.geometry's Python did (the same numbers);
+ * the Newton step solves J dx = residual by Gaussian elimination with partial pivoting (LAPACK dgetf2's
+ * algorithm, unblocked), which differs from LAPACK's dgesv in the last bits of the step only. */
+#include <math.h>
+#include <string.h>
+
+#include "core.h"
+
+enum { STEWART_LEGS = 6, STEWART_ANCHORS = 36 };
+
+/* Per leg: the platform anchor's arm R P_i (3), the leg vector p + R P_i - B_i (3) and its length. */
+void stewart_legs(const double *anchors, const double p[3], const double R[9], double *arms, double *vectors,
+                  double *lengths) {
+    for (int i = 0; i < STEWART_LEGS; ++i) {
+        const double *P = anchors + 6 * i, *B = P + 3;
+        double u = R[0] * P[0] + R[1] * P[1] + R[2] * P[2];
+        double v = R[3] * P[0] + R[4] * P[1] + R[5] * P[2];
+        double w = R[6] * P[0] + R[7] * P[1] + R[8] * P[2];
+        double lx = p[0] + u - B[0], ly = p[1] + v - B[1], lz = p[2] + w - B[2];
+        arms[3 * i] = u, arms[3 * i + 1] = v, arms[3 * i + 2] = w;
+        vectors[3 * i] = lx, vectors[3 * i + 1] = ly, vectors[3 * i + 2] = lz;
+        lengths[i] = sqrt(lx * lx + ly * ly + lz * lz);
+    }
+}
+
+/* The leg-rate Jacobian's rows [n_i^T, ((R P_i) x n_i)^T], row-major 6x6 (geometry._jacobian). */
+static void stewart_jacobian(const double *arms, const double *vectors, const double *lengths, double *J) {
+    for (int i = 0; i < STEWART_LEGS; ++i) {
+        const double *a = arms + 3 * i, *l = vectors + 3 * i;
+        double n0 = l[0] / lengths[i], n1 = l[1] / lengths[i], n2 = l[2] / lengths[i];
+        double *row = J + 6 * i;
+        row[0] = n0, row[1] = n1, row[2] = n2;
+        row[3] = a[1] * n2 - a[2] * n1, row[4] = a[2] * n0 - a[0] * n2, row[5] = a[0] * n1 - a[1] * n0;
+    }
+}
+
+/* Solves A x = b in place (A 6x6 row-major, overwritten by its LU factors; b becomes x) by Gaussian
+ * elimination with partial pivoting. 0, or 1 if a pivot is exactly zero (A singular, as LAPACK's info > 0). */
+static int solve6(double *A, double *b) {
+    for (int k = 0; k < STEWART_LEGS; ++k) {
+        int pivot = k;
+        for (int i = k + 1; i < STEWART_LEGS; ++i)
+            if (fabs(A[6 * i + k]) > fabs(A[6 * pivot + k])) pivot = i;
+        if (A[6 * pivot + k] == 0.0) return 1;
+        if (pivot != k) {
+            double row[STEWART_LEGS], t = b[k];
+            memcpy(row, A + 6 * k, sizeof row);
+            memcpy(A + 6 * k, A + 6 * pivot, sizeof row);
+            memcpy(A + 6 * pivot, row, sizeof row);
+            b[k] = b[pivot], b[pivot] = t;
+        }
+        for (int i = k + 1; i < STEWART_LEGS; ++i) {
+            double m = A[6 * i + k] / A[6 * k + k];
+            for (int j = k + 1; j < STEWART_LEGS; ++j) A[6 * i + j] -= m * A[6 * k + j];
+            b[i] -= m * b[k];
+        }
+    }
+    for (int k = STEWART_LEGS - 1; k >= 0; --k) {
+        double s = b[k];
+        for (int j = k + 1; j < STEWART_LEGS; ++j) s -= A[6 * k + j] * b[j];
+        b[k] = s / A[6 * k + k];
+    }
+    return 0;
+}
+
+/* The largest |target_i - length_i| of the pose (p, R) (NaN if any is NaN), the residual into residual[6]. */
+static double stewart_residual(const double *anchors, const double *targets, const double p[3],
+                               const double R[9], double *arms, double *vectors, double *lengths,
+                               double *residual) {
+    double worst = 0.0;
+    stewart_legs(anchors, p, R, arms, vectors, lengths);
+    for (int i = 0; i < STEWART_LEGS; ++i) {
+        residual[i] = targets[i] - lengths[i];
+        if (isnan(residual[i])) return NAN; /* (a diverged iterate: never below tol) */
+        if (fabs(residual[i]) > worst) worst = fabs(residual[i]);
+    }
+    return worst;
+}
+
+/* Forward kinematics: from the pose (p, R) (in/out), Newton's method on the legs towards the leg lengths
+ * ``targets``: each iteration solves J dx = l - IK(pose) and moves the pose by dx = [dp; dtheta] (base axes:
+ * p + dp, exp([dtheta]x) R), until max |l - IK| < tol (the test before each step, as
+ * geometry.forward_kinematics_floats). Returns 0 converged, 1 not converged in max_iterations (the pose is
+ * the last iterate), 2 if J is singular at the pose written back (the caller takes a least-squares step
+ * there and calls again); *iterations counts the steps taken, *worst is the last residual tested. */
+int stewart_forward_kinematics(const double *anchors, const double *targets, double p[3], double R[9], double tol,
+                               int max_iterations, int *iterations, double *worst) {
+    double arms[18], vectors[18], lengths[6], residual[6], J[36], E[9];
+    *iterations = 0;
+    for (int k = 0; k < max_iterations; ++k) {
+        *worst = stewart_residual(anchors, targets, p, R, arms, vectors, lengths, residual);
+        if (*worst < tol) return 0;
+        stewart_jacobian(arms, vectors, lengths, J);
+        if (solve6(J, residual)) return 2;
+        for (int j = 0; j < 3; ++j) p[j] = p[j] + residual[j];
+        so3_exp(residual + 3, E);
+        mm(E, R, R);
+        *iterations = k + 1;
+    }
+    *worst = stewart_residual(anchors, targets, p, R, arms, vectors, lengths, residual);
+    return *worst < tol ? 0 : 1;
+}
