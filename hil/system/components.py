@@ -46,7 +46,7 @@ from rig.ft_sensor.simulated import SimulatedNetFt
 from rig.objects import ContactDetector
 from rig.stewart.cueing import MotionCueing
 from rig.stewart.driver import CanStewartPlatform
-from rig.stewart.geometry import inverse_kinematics, rows_to_rpy, rpy_to_rows
+from rig.stewart.geometry import rows_to_rpy, rpy_to_rows
 from rig.stewart.simulated import SimulatedStewartController
 from rig.world import FollowedPlatform, World
 from vehicle_models.base import VehicleInputs, VehicleModel
@@ -433,6 +433,8 @@ class PlatformComponent(Component):
         self.driver = driver
         self.controller = controller
         self.base_in_world = stewart_base_in_world
+        # its floats, made again if the attribute is given a new pose
+        self._base_floats = (stewart_base_in_world, *vec3.pose_floats(stewart_base_in_world))
         self.offset = offset
         self._dt = _dt(rate_hz)
         self.clock = [0.0]  # the driver's clock (its staleness check), set to the sim time each tick
@@ -440,13 +442,18 @@ class PlatformComponent(Component):
         self._safe_stop = SafeStopHold()
 
     def step(self, t_ns: int, inputs: dict[str, Any]) -> dict[str, Any]:
+        # on floats (rig.vec3) from the vehicle pose to the outputs: numpy's 3-vector and 3x3 calls cost more
+        # than their arithmetic here (each Pose @ Pose ~14 us); Poses are made only for the outputs
         t_s = t_ns / NS_PER_S
         self.clock[0] = t_s
         vehicle: Pose = inputs["vehicle_pose"]
         offset = np.asarray(self.offset(t_s), dtype=float)
-        cue = self.cueing.cue(Pose(vehicle.position + offset, vehicle.rotation), t_s)
-        pose_cmd = self._safe_stop.platform(bool(inputs["hold"]), cue.pose)  # safe stop: last setpoint
-        self.driver.set_pose(pose_cmd)
+        dx, dy, dz = offset.tolist()
+        x, y, z = vehicle.position.tolist()
+        cue = self.cueing.cue_floats((x + dx, y + dy, z + dz), vec3.mat(vehicle.rotation), t_s)
+        held = self._safe_stop.platform(bool(inputs["hold"]), cue)  # safe stop: the last setpoint's cue
+        p_cmd, R_cmd = held.pose_floats
+        self.driver.set_pose_floats(p_cmd, R_cmd)
         if self.controller is not None:  # the simulated controller (None: a real one, running itself)
             # in lockstep the twin answers within its step: the cycle's one read is the poll below
             self.driver.send_cycle()
@@ -456,13 +463,16 @@ class PlatformComponent(Component):
             self.driver.tick()
         self.driver.poll()
         status = self.driver.read_status()
-        top = self.controller.pose if self.controller is not None else status.pose
+        if self.controller is not None:
+            top = self.controller.pose_floats()
+        else:
+            top = None if status.pose is None else vec3.pose_floats(status.pose)
         out: dict[str, Any] = {
-            "target": None if top is None else self.base_in_world @ top,
-            "commanded": self.base_in_world @ pose_cmd,
+            "target": None if top is None else self._in_world(*top),
+            "commanded": self._in_world(p_cmd, R_cmd),
             "disturbance": offset,
-            "pose_cmd": pose_cmd,
-            "legs_cmd": inverse_kinematics(self.driver.geometry, pose_cmd),
+            "pose_cmd": held.pose,
+            "legs_cmd": self.driver.setpoint_leg_lengths,  # the set_pose's inverse kinematics
         }
         if status.leg_lengths is not None:
             out["legs"] = status.leg_lengths
@@ -471,6 +481,13 @@ class PlatformComponent(Component):
         if cue.clips:
             out["clips"] = cue.clips
         return out
+
+    def _in_world(self, p: vec3.V3, R: vec3.M3) -> Pose:
+        """``stewart_base_in_world @ (p, R)`` of a platform pose as floats."""
+        if self._base_floats[0] is not self.base_in_world:
+            self._base_floats = (self.base_in_world, *vec3.pose_floats(self.base_in_world))
+        _, p_base, R_base = self._base_floats
+        return vec3.pose(vec3.add(vec3.mv(R_base, p), p_base), vec3.mm(R_base, R))
 
     def close(self) -> None:
         self.driver.close()

@@ -47,6 +47,8 @@ class CueResult:
     pose: Pose
     displacement: Vec
     clips: tuple[ClipRecord, ...]
+    #: ``pose`` as floats (position 3-tuple, row-major rotation 9-tuple; rig.vec3): the same numbers
+    pose_floats: tuple[vec3.V3, vec3.M3] | None = None
 
     @property
     def clipped(self) -> bool:
@@ -92,8 +94,11 @@ class MotionCueing:
 
     def cue(self, vehicle: Pose, t: float = 0.0) -> CueResult:
         """The platform pose for ``vehicle`` at time ``t`` (s), clipped into the workspace."""
-        p, R = vec3.vec(vehicle.position), vec3.mat(vehicle.rotation)
-        if not all(math.isfinite(v) for v in (*p, *R)):
+        return self.cue_floats(vec3.vec(vehicle.position), vec3.mat(vehicle.rotation), t)
+
+    def cue_floats(self, p: vec3.V3, R: vec3.M3, t: float = 0.0) -> CueResult:
+        """:meth:`cue` of the vehicle pose as floats (position 3-tuple, row-major rotation 9-tuple)."""
+        if not math.isfinite(sum((*p, *R))):  # a NaN or an inf makes the sum non-finite (as would ~1e308 m)
             raise ValueError("vehicle pose must be finite")
         g = self.geometry
         requested = self._displacement(p, R)
@@ -117,7 +122,7 @@ class MotionCueing:
             pose = pose_floats_from_displacement(g, clipped)
         self.clips.extend(clips)
         # (pose_from_displacement(g, clipped): the floats the leg check had)
-        return CueResult(vec3.pose(*pose), np.array(clipped), tuple(clips))
+        return CueResult(vec3.pose(*pose), np.array(clipped), tuple(clips), pose)
 
     def _legs_fit(self, pose: tuple[vec3.V3, vec3.M3]) -> bool:
         g = self.geometry

@@ -26,7 +26,12 @@ from rig import vec3
 from rig._periodic import BackgroundLoop
 from rig.stewart.bus import INTERFACE as INPROCESS
 from rig.stewart.bus import InProcessBus
-from rig.stewart.geometry import DEFAULT_GEOMETRY, StewartGeometry, workspace_violations_floats
+from rig.stewart.geometry import (
+    DEFAULT_GEOMETRY,
+    StewartGeometry,
+    leg_lengths_floats,
+    workspace_violations_floats,
+)
 from rig.stewart.interface import PlatformFault, PlatformState, PlatformStatus
 from rig.stewart.protocol import (
     COUNTER_MODULO,
@@ -85,6 +90,7 @@ class CanStewartPlatform:
         self._stop = False
         self._mode = 0  # 0 pose, 1 legs (Command.Mode)
         self._setpoint: tuple[str, dict[str, float]] | None = None  # (a key of PAIRS, its signals)
+        self._setpoint_legs: list[float] | None = None
         self._tx_counter = 0
         # feedback
         self._state: PlatformState | None = None
@@ -125,8 +131,11 @@ class CanStewartPlatform:
 
     def set_pose(self, pose: Pose) -> None:
         """Pose setpoint (platform in base). Raises ValueError naming the limit if outside the workspace."""
-        p, R = vec3.vec(pose.position), vec3.mat(pose.rotation)
-        if not all(math.isfinite(v) for v in (*p, *R)):
+        self.set_pose_floats(vec3.vec(pose.position), vec3.mat(pose.rotation))
+
+    def set_pose_floats(self, p: vec3.V3, R: vec3.M3) -> None:
+        """:meth:`set_pose` of a pose as floats (position 3-tuple, row-major rotation 9-tuple; rig.vec3)."""
+        if not math.isfinite(sum((*p, *R))):  # a NaN or an inf makes the sum non-finite (as would ~1e308)
             raise ValueError("pose must be finite")
         violations = workspace_violations_floats(self.geometry, p, R)
         if violations:
@@ -134,8 +143,10 @@ class CanStewartPlatform:
             raise ValueError(
                 f"pose outside the workspace: {v.name} = {v.value:.4g} not in [{v.lower}, {v.upper}]"
             )
+        legs = leg_lengths_floats(self.geometry, p, R)  # (the workspace check's: the geometry's cache)
         with self._lock:
             self._mode, self._setpoint = 0, ("PoseSetpoint", pose_signals_floats(p, R))
+            self._setpoint_legs = legs
 
     def set_leg_lengths(self, lengths: NDArray[np.float64]) -> None:
         """Leg-length setpoints (m). Raises ValueError if not 6 finite lengths within the stroke."""
@@ -147,6 +158,14 @@ class CanStewartPlatform:
             raise ValueError(f"lengths must be within the stroke [{g.leg_min}, {g.leg_max}] m, got {values}")
         with self._lock:
             self._mode, self._setpoint = 1, ("LegSetpoint", leg_signals(values))
+            self._setpoint_legs = values.tolist()
+
+    @property
+    def setpoint_leg_lengths(self) -> NDArray[np.float64] | None:
+        """The leg lengths (m) of the current setpoint: those given, or the inverse kinematics of the pose
+        given (the pose's exact legs, before the DBC's quantisation); None before any setpoint."""
+        with self._lock:
+            return None if self._setpoint_legs is None else np.array(self._setpoint_legs)
 
     # --- the cycle ---
     def tick(self) -> None:

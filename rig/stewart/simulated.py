@@ -107,6 +107,11 @@ class SimulatedStewartController:
                 self._pose = vec3.pose(*self._pose_floats)
             return self._pose
 
+    def pose_floats(self) -> tuple[vec3.V3, vec3.M3]:
+        """:attr:`pose` as floats: (position 3-tuple, row-major rotation 9-tuple; rig.vec3)."""
+        with self._lock:
+            return self._pose_floats
+
     def step(self, dt: float) -> None:
         """Process the pending frames, advance the actuators by ``dt`` seconds, send this cycle's feedback."""
         if not np.isfinite(dt) or dt <= 0.0:

@@ -340,3 +340,25 @@ def test_send_errors_are_counted_not_raised():
     driver.tick()  # Command + two setpoint frames, all refused
     assert driver.read_status().send_errors == 3
     driver.close()
+
+
+def test_setpoint_leg_lengths_are_the_ik_of_the_pose_or_the_legs_given(rig):
+    driver, sim, clock = rig
+    assert driver.setpoint_leg_lengths is None
+    target = pose_from_displacement(G, np.array([0.01, 0.02, -0.01, 0.03, -0.02, 0.05]))
+    driver.set_pose_floats(tuple(target.position.tolist()), tuple(target.rotation.ravel().tolist()))
+    # the norm of p + R P_i - B_i by numpy, independently of the geometry's float code
+    expected = np.linalg.norm(
+        target.position + G.platform_anchors @ target.rotation.T - G.base_anchors, axis=1
+    )
+    np.testing.assert_allclose(driver.setpoint_leg_lengths, expected, rtol=0, atol=1e-15)
+    legs = np.full(6, 0.35)
+    driver.set_leg_lengths(legs)
+    assert driver.setpoint_leg_lengths.tolist() == legs.tolist()
+    with pytest.raises(ValueError, match="finite"):
+        driver.set_pose_floats((0.0, np.nan, 0.3), (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0))
+    driver.enable()
+    driver.set_pose(target)
+    run_cycles(driver, sim, clock, 5)
+    p, R = sim.pose_floats()
+    assert list(p) == sim.pose.position.tolist() and list(R) == sim.pose.rotation.ravel().tolist()

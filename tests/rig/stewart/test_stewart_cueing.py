@@ -73,3 +73,16 @@ def test_a_pose_clipped_to_the_limits_is_accepted_by_the_driver_check():
     result = MotionCueing(G).cue(vehicle)
     assert {c.axis for c in result.clips} >= {"roll", "pitch", "yaw"}
     assert in_workspace(G, result.pose)
+
+
+def test_cue_floats_is_cue_of_the_same_pose():
+    vehicle = Pose.from_rpy(np.array([10.02, 5.01, -2.97]), np.array([0.02, -0.01, np.pi / 2 + 0.03]))
+    by_pose = MotionCueing(G, ORIGIN).cue(vehicle, t=0.5)
+    p, R = tuple(vehicle.position.tolist()), tuple(vehicle.rotation.ravel().tolist())
+    by_floats = MotionCueing(G, ORIGIN).cue_floats(p, R, t=0.5)
+    assert by_floats.displacement.tolist() == by_pose.displacement.tolist()
+    assert by_floats.pose_floats == by_pose.pose_floats
+    assert by_floats.pose_floats[0] == tuple(by_floats.pose.position.tolist())
+    assert by_floats.pose_floats[1] == tuple(by_floats.pose.rotation.ravel().tolist())
+    with pytest.raises(ValueError, match="vehicle"):
+        MotionCueing(G).cue_floats((0.0, 0.0, np.inf), R)
