@@ -115,13 +115,11 @@ class MessageLayout:
                 s.identity,
                 s.scale,
                 s.offset,
-                s.choices,
                 s.encode_low,
                 s.encode_high,
-                -(1 << (s.length - 1)) if s.signed else 0,
-                (1 << (s.length - 1)) - 1 if s.signed else (1 << s.length) - 1,
                 (1 << s.length) - 1,
                 s.shift,
+                not _range_fits(s),
             )
             for s in values
         ]
@@ -137,9 +135,11 @@ class MessageLayout:
                 1 << s.length,
                 s.decode_low,
                 s.decode_high,
+                not _raws_in_range(s),
             )
             for s in values
         ]
+        self._by_name = {s.name: s for s in values}
 
     def signal(self, name: str) -> _SignalLayout:
         return next(s for s in self.signals if s.name == name)
@@ -199,23 +199,31 @@ class MessageLayout:
         if not 0 <= counter < COUNTER_MODULO:
             raise cantools.database.EncodeError(f"{self.name}.Counter: {counter} not in [0, 15]")
         data = counter << _COUNTER_LAYOUT[0]
-        for name, identity, scale, offset, choices, low, high, least, most, mask, shift in self._write_plan:
+        for name, identity, scale, offset, low, high, mask, shift, may_not_fit in self._write_plan:
             try:
                 value = values[name]
             except KeyError:
                 self._check_names(values)
                 raise
             raw = round(value) if identity else round((value - offset) / scale)
-            if not low <= value <= high and raw not in choices:
-                raise cantools.database.EncodeError(
-                    f"signal {name} value {value} outside its DBC range in message {self.name}"
-                )
-            if not least <= raw <= most:
-                raise cantools.database.EncodeError(f"{self.name}.{name}: raw {raw} does not fit")
+            if may_not_fit or not low <= value <= high:  # (else the raw value fits: _range_fits)
+                self._check_raw(name, value, raw)
             data |= (raw & mask) << shift
         payload = bytearray(data.to_bytes(_MESSAGE_LENGTH, "little"))
         payload[7] = checksum(self.frame_id, payload)
         return payload
+
+    def _check_raw(self, name: str, value: float, raw: int) -> None:
+        """cantools' strict encode checks of one signal: its value within the DBC range (widened by cantools'
+        tolerance) or its raw value in the value table, and the raw value within the signal's bits."""
+        s = self._by_name[name]
+        if not s.encode_low <= value <= s.encode_high and raw not in s.choices:
+            raise cantools.database.EncodeError(
+                f"signal {name} value {value} outside its DBC range in message {self.name}"
+            )
+        least, most = _raw_limits(s)
+        if not least <= raw <= most:
+            raise cantools.database.EncodeError(f"{self.name}.{name}: raw {raw} does not fit")
 
     def _check_names(self, values: dict[str, float]) -> None:
         unknown = set(values) - self.value_names
@@ -235,16 +243,58 @@ class MessageLayout:
             raise MalformedFrame(f"{self.name}: bad checksum")
         bits = int.from_bytes(data, "little")
         signals = {}
-        for name, identity, scale, offset, shift, mask, sign, full, low, high in self._read_plan:
+        for (
+            name,
+            identity,
+            scale,
+            offset,
+            shift,
+            mask,
+            sign,
+            full,
+            low,
+            high,
+            may_be_outside,
+        ) in self._read_plan:
             raw = (bits >> shift) & mask
             if raw >= sign:  # two's complement (never for an unsigned signal: sign = 2^length)
                 raw -= full
             value = float(raw if identity else raw * scale + offset)
-            if not low <= value <= high:
+            if may_be_outside and not low <= value <= high:  # (else every raw value is: _raws_in_range)
                 s = self.signal(name)
                 raise MalformedFrame(f"{self.name}.{name} = {value} outside [{s.minimum}, {s.maximum}]")
             signals[name] = value
         return signals, (bits >> _COUNTER_LAYOUT[0]) & (COUNTER_MODULO - 1)
+
+
+def _raw_limits(s: _SignalLayout) -> tuple[int, int]:
+    """The raw values a signal's bits hold."""
+    return (-(1 << (s.length - 1)), (1 << (s.length - 1)) - 1) if s.signed else (0, (1 << s.length) - 1)
+
+
+def _raw_of(s: _SignalLayout, value: float) -> int:
+    return round(value) if s.identity else round((value - s.offset) / s.scale)
+
+
+def _value_of(s: _SignalLayout, raw: int) -> float:
+    return float(raw if s.identity else raw * s.scale + s.offset)
+
+
+def _range_fits(s: _SignalLayout) -> bool:
+    """True if every value of the signal's encode range has a raw value within its bits: the raw value is
+    monotonic in the value, so the two ends of the range decide (cantools' arithmetic, as in write)."""
+    least, most = _raw_limits(s)
+    try:
+        ends = (_raw_of(s, s.encode_low), _raw_of(s, s.encode_high))
+    except (OverflowError, ValueError):  # an open range (no DBC minimum or maximum)
+        return False
+    return all(least <= raw <= most for raw in ends)
+
+
+def _raws_in_range(s: _SignalLayout) -> bool:
+    """True if every raw value of the signal's bits decodes within its DBC range (+-1e-9): the value is
+    linear in the raw value, so the two extreme raw values decide (:meth:`MessageLayout.read`)."""
+    return all(s.decode_low <= _value_of(s, raw) <= s.decode_high for raw in _raw_limits(s))
 
 
 def load_dbc(path: Path) -> Any:
@@ -303,7 +353,9 @@ class StewartCanCodec:
                 payload[7] = checksum(frame_id, payload)
         except (cantools.database.EncodeError, KeyError) as exc:
             raise ValueError(f"cannot encode {name} {signals}: {exc}") from exc
-        return can.Message(arbitration_id=frame_id, data=payload, is_extended_id=False)
+        # (positional, in can.Message's parameter order: timestamp, arbitration_id, is_extended_id,
+        # is_remote_frame, is_error_frame, channel, dlc, data; half the cost of keywords)
+        return can.Message(0.0, frame_id, False, False, False, None, None, payload)
 
     def encode_pair(self, pair: str, signals: dict[str, float], counter: int) -> list[can.Message]:
         """The two frames of the two-message value ``pair`` (a key of PAIRS), each with its DBC signals out of
