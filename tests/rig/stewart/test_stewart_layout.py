@@ -167,3 +167,34 @@ def test_codecs_share_one_parse_of_the_dbc_until_the_file_changes(tmp_path):
     stat = copy.stat()
     os.utime(copy, ns=(stat.st_atime_ns, stat.st_mtime_ns + 1_000_000_000))
     assert StewartCanCodec(copy).db is not first.db
+
+
+def test_a_range_wider_than_the_bits_and_a_value_table_are_checked_as_cantools_does():
+    # Wide's DBC range [0, 1000] exceeds its 8 bits: 300 is in range but does not fit (cantools raises);
+    # Coded's value table admits 200 beyond its range [0, 100] (cantools encodes it) but not 150
+    db = cantools.database.load_string(
+        'VERSION ""\nBU_: A B\nBO_ 1 M: 8 A\n'
+        ' SG_ Wide : 0|8@1+ (1,0) [0|1000] "" B\n'
+        ' SG_ Coded : 8|8@1+ (1,0) [0|100] "" B\n'
+        ' SG_ Counter : 48|4@1+ (1,0) [0|15] "" B\n'
+        ' SG_ Checksum : 56|8@1+ (1,0) [0|255] "" B\n'
+        'VAL_ 1 Coded 200 "Special" 7 "Seven" ;\n',
+        database_format="dbc",
+    )
+    message = db.get_message_by_name("M")
+    layout = MessageLayout.of(message)
+    assert layout is not None
+    with pytest.raises(OverflowError):
+        message.encode({"Wide": 300, "Coded": 5, "Counter": 0, "Checksum": 0}, strict=True)
+    with pytest.raises(cantools.database.EncodeError, match="Wide: raw 300 does not fit"):
+        layout.write({"Wide": 300, "Coded": 5}, 0)
+    payload = layout.write({"Wide": 3, "Coded": 200}, 0)
+    expected = bytearray(message.encode({"Wide": 3, "Coded": 200, "Counter": 0, "Checksum": 0}, strict=True))
+    assert payload[:7] == expected[:7] and payload[7] == checksum(1, expected)
+    with pytest.raises(cantools.database.EncodeError, match="Coded value 150 outside"):
+        layout.write({"Wide": 3, "Coded": 150}, 0)
+    # decoding: Wide's raw values 0-255 all lie in [0, 1000], Coded's 101-255 do not (the 200 included: the
+    # decode range check knows no value table)
+    assert layout.read(layout.write({"Wide": 255, "Coded": 100}, 0))[0] == {"Wide": 255.0, "Coded": 100.0}
+    with pytest.raises(MalformedFrame, match="Coded"):
+        layout.read(payload)
