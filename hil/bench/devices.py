@@ -2,10 +2,12 @@
 
 Figures (median and p99 of per-call perf_counter_ns timings):
 - stewart_ik_us, stewart_jacobian_us, stewart_fk_us (Newton warm-started from the previous pose, as the
-  controller does each cycle), stewart_cueing_us (vehicle pose -> clipped platform pose);
+  controller does each cycle; its iterations in the compiled core, rig/native/stewart_core.c),
+  stewart_cueing_us (vehicle pose -> clipped platform pose);
 - stewart_can_cycle_us: one 33 Hz cycle as the platform component runs it, over the in-process CAN bus
-  (rig.stewart.bus.InProcessBus, the simulated rig's): set_pose, driver Command + setpoint pair, simulated
-  controller step (decode, IK, actuators, FK, five feedback frames), driver poll and status;
+  (rig.stewart.bus.InProcessBus, the simulated rig's): set_pose (on floats, with the setpoint's legs),
+  driver Command + setpoint pair, simulated controller step (decode, IK, actuators, FK, five feedback
+  frames), driver poll and status, the controller's pose;
   stewart_can_cycle_virtual_bus_us the same cycle over python-can's ``virtual`` bus (the baseline, timed in
   alternating blocks in the same process), stewart_can_cycle_speedup the ratio of the medians, and the
   process time of each (``*_cpu_s``);
@@ -25,6 +27,7 @@ import numpy as np
 
 from hil.bench._timing import median_p99, time_calls
 from hil.frames import Pose
+from rig import vec3
 from rig.ft_sensor.driver import NetFtDriver
 from rig.ft_sensor.simulated import SimulatedNetFt
 from rig.gripper.driver import RobotiqGripper
@@ -66,21 +69,27 @@ def _stewart(n: int) -> dict[str, Any]:
 
 
 def _cycle(
-    driver: CanStewartPlatform, controller: SimulatedStewartController, poses: list[Pose], i: int
+    driver: CanStewartPlatform,
+    controller: SimulatedStewartController,
+    poses: list[tuple[vec3.V3, vec3.M3]],
+    i: int,
 ) -> None:
-    driver.set_pose(poses[i])
+    driver.set_pose_floats(*poses[i])
+    driver.setpoint_leg_lengths  # noqa: B018 (the component's legs_cmd)
     driver.send_cycle()
     controller.step(1.0 / 33.0)
     driver.poll()
     driver.read_status()
+    controller.pose_floats()
 
 
 def _can_cycle(poses: list[Pose], n: int) -> dict[str, Any]:
     """One 33 Hz cycle as the platform component runs it, on the in-process bus (rig.stewart.bus, the
     simulated rig's) and on python-can's ``virtual`` bus (the baseline it replaced, in the same process):
-    set_pose, the driver's Command + setpoint pair, the controller's step (decode, IK, actuators, FK, five
-    feedback frames), the driver's poll and status. Timed in alternating blocks, so a load change on the
-    machine falls on both; ``*_cpu_s`` is the process time of all the cycles on each."""
+    set_pose (floats, and the setpoint's legs), the driver's Command + setpoint pair, the controller's step
+    (decode, IK, actuators, FK, five feedback frames), the driver's poll and status, the controller's pose.
+    Timed in alternating blocks, so a load change on the machine falls on both; ``*_cpu_s`` is the process
+    time of all the cycles on each."""
     rigs = {}
     for interface in ("inprocess", "virtual"):
         channel = f"bench-{uuid.uuid4().hex}"
@@ -94,7 +103,7 @@ def _can_cycle(poses: list[Pose], n: int) -> dict[str, Any]:
     try:
         for start in range(0, n, block):
             count = min(block, n - start)
-            chunk = poses[start : start + count]
+            chunk = [vec3.pose_floats(pose) for pose in poses[start : start + count]]
             for interface, (driver, controller) in rigs.items():
                 cpu_start = time.process_time()
                 cycle = functools.partial(_cycle, driver, controller, chunk)
