@@ -21,6 +21,7 @@ from hil.control.fdc import FdcParams, ForwardDynamicsController, core_parameter
 from hil.frames import Pose
 from rig import native
 from rig.arm.model import ArmModel
+from tests.random_trees import branched_tree
 
 DT = 0.008
 H = 0.02  # the FDC's internal step, the armature's factor
@@ -29,25 +30,6 @@ H = 0.02  # the FDC's internal step, the armature's factor
 @pytest.fixture(scope="module")
 def arm() -> ArmModel:
     return ArmModel.ur3()
-
-
-def branched_tree(seed: int) -> pin.Model:
-    """Five RevoluteUnaligned joints with random axes, placements and inertias on two branches from joint 0
-    (0 -> 1 -> 2, 0 -> 3 -> 4; depth first, as Pinocchio needs its subtrees contiguous): Jacobian columns
-    and inertia and Coriolis entries of unrelated joints are 0."""
-    rng = np.random.default_rng(seed)
-    model = pin.Model()
-    parents = [0, 1, 2, 1, 4]  # Pinocchio's joint ids (0: the universe)
-    for i, parent in enumerate(parents):
-        axis = rng.normal(size=3)
-        placement = pin.SE3(pin.exp3(rng.normal(size=3)), rng.uniform(-0.3, 0.3, 3))
-        joint = model.addJoint(
-            parent, pin.JointModelRevoluteUnaligned(axis / np.linalg.norm(axis)), placement, f"j{i}"
-        )
-        A = rng.normal(size=(3, 3))
-        inertia = pin.Inertia(rng.uniform(0.2, 3.0), rng.uniform(-0.2, 0.2, 3), A @ A.T + 0.01 * np.eye(3))
-        model.appendBodyToJoint(joint, inertia, pin.SE3.Identity())
-    return model
 
 
 def with_frame(model: pin.Model, joint: int, seed: int) -> tuple[pin.Model, int]:

@@ -12,42 +12,7 @@ import pytest
 from hil.errors import BadInputError
 from rig import native
 from rig.arm.model import ArmModel
-
-
-def unaligned_chain(seed: int) -> pin.Model:
-    """A 5-joint chain of RevoluteUnaligned joints with random axes, placements and inertias (no robot's)."""
-    rng = np.random.default_rng(seed)
-    model = pin.Model()
-    parent = 0
-    for i in range(5):
-        axis = rng.normal(size=3)
-        placement = pin.SE3(pin.exp3(rng.normal(size=3)), rng.uniform(-0.3, 0.3, 3))
-        joint = model.addJoint(
-            parent, pin.JointModelRevoluteUnaligned(axis / np.linalg.norm(axis)), placement, f"j{i}"
-        )
-        A = rng.normal(size=(3, 3))
-        inertia = pin.Inertia(rng.uniform(0.2, 3.0), rng.uniform(-0.2, 0.2, 3), A @ A.T + 0.01 * np.eye(3))
-        model.appendBodyToJoint(joint, inertia, pin.SE3.Identity())
-        parent = joint
-    return model
-
-
-def branched_tree(seed: int) -> pin.Model:
-    """unaligned_chain's joints on two branches from the first (0 -> 1 -> 2, 0 -> 3 -> 4; depth first, as
-    Pinocchio needs its subtrees contiguous): entries of joints on different branches are 0."""
-    rng = np.random.default_rng(seed)
-    model = pin.Model()
-    for i, parent in enumerate([0, 1, 2, 1, 4]):
-        axis = rng.normal(size=3)
-        placement = pin.SE3(pin.exp3(rng.normal(size=3)), rng.uniform(-0.3, 0.3, 3))
-        joint = model.addJoint(
-            parent, pin.JointModelRevoluteUnaligned(axis / np.linalg.norm(axis)), placement, f"j{i}"
-        )
-        A = rng.normal(size=(3, 3))
-        inertia = pin.Inertia(rng.uniform(0.2, 3.0), rng.uniform(-0.2, 0.2, 3), A @ A.T + 0.01 * np.eye(3))
-        model.appendBodyToJoint(joint, inertia, pin.SE3.Identity())
-    return model
-
+from tests.random_trees import branched_tree, unaligned_chain
 
 MODELS = {
     "ur3 with tool": lambda: ArmModel.ur3().pin_model,
