@@ -87,34 +87,25 @@ def test_layout_rejects_what_cantools_rejects(message):
         layout.write(missing, 0)
 
 
-def test_a_message_without_the_protocols_framing_has_no_layout():
-    # a DBC message whose Counter is not the low nibble of byte 6 (here: bits 40-43) goes through cantools
+def _one_message(counter: str) -> cantools.database.Message:
+    """A one-signal DBC message M with the Checksum in byte 7 and the Counter signal ``counter``."""
     db = cantools.database.load_string(
         'VERSION ""\nBU_: A B\nBO_ 1 M: 8 A\n'
         ' SG_ V : 0|16@1+ (1,0) [0|65535] "" B\n'
-        ' SG_ Counter : 40|4@1+ (1,0) [0|15] "" B\n'
+        f' SG_ Counter : {counter} "" B\n'
         ' SG_ Checksum : 56|8@1+ (1,0) [0|255] "" B\n',
         database_format="dbc",
     )
-    assert MessageLayout.of(db.get_message_by_name("M")) is None
+    return db.get_message_by_name("M")
+
+
+def test_a_message_without_the_protocols_framing_has_no_layout():
+    # a DBC message whose Counter is not the low nibble of byte 6 (here: bits 40-43) goes through cantools
+    assert MessageLayout.of(_one_message("40|4@1+ (1,0) [0|15]")) is None
     # nor one whose Counter range leaves out raw values (the layout does not check the framing's range)
-    narrow = cantools.database.load_string(
-        'VERSION ""\nBU_: A B\nBO_ 1 M: 8 A\n'
-        ' SG_ V : 0|16@1+ (1,0) [0|65535] "" B\n'
-        ' SG_ Counter : 48|4@1+ (1,0) [0|9] "" B\n'
-        ' SG_ Checksum : 56|8@1+ (1,0) [0|255] "" B\n',
-        database_format="dbc",
-    )
-    assert MessageLayout.of(narrow.get_message_by_name("M")) is None
+    assert MessageLayout.of(_one_message("48|4@1+ (1,0) [0|9]")) is None
     # the same message with the protocol's framing has one
-    ours = cantools.database.load_string(
-        'VERSION ""\nBU_: A B\nBO_ 1 M: 8 A\n'
-        ' SG_ V : 0|16@1+ (1,0) [0|65535] "" B\n'
-        ' SG_ Counter : 48|4@1+ (1,0) [0|15] "" B\n'
-        ' SG_ Checksum : 56|8@1+ (1,0) [0|255] "" B\n',
-        database_format="dbc",
-    )
-    assert MessageLayout.of(ours.get_message_by_name("M")) is not None
+    assert MessageLayout.of(_one_message("48|4@1+ (1,0) [0|15]")) is not None
 
 
 def test_codec_frames_equal_cantools_frames_with_counter_and_checksum():
