@@ -157,7 +157,7 @@ def quat_xyzw(R: np.ndarray | Sequence[Sequence[float]]) -> tuple[float, float, 
     return (q[0] / n, q[1] / n, q[2] / n, q[3] / n)
 
 
-def _floats(v: Any) -> list[float]:
+def floats(v: Any) -> list[float]:
     """A vector as Python floats: one ``tolist`` for a float64 array (no per-element numpy scalar)."""
     if isinstance(v, np.ndarray) and v.dtype == np.float64:
         return v.tolist()
@@ -172,7 +172,7 @@ Transform = Pose | Sequence[Sequence[float]]
 def _translation_quaternion(pose: Transform) -> tuple[float, ...]:
     """(x, y, z, qx, qy, qz, qw) of a Transform, finite."""
     if isinstance(pose, Pose):
-        values = (*_floats(pose.position)[:3], *quat_xyzw(pose.rotation))
+        values = (*floats(pose.position)[:3], *quat_xyzw(pose.rotation))
     else:
         values = (float(pose[0][3]), float(pose[1][3]), float(pose[2][3]), *quat_xyzw(pose))
     json_text.check_finite(values)
@@ -208,7 +208,7 @@ def pose_in_frame_json(t_ns: int, frame_id: str, pose: Pose) -> str:
 def wrench_json(t_ns: int, frame_id: str, wrench: Any) -> str:
     """hil.Wrench of a 6-vector [f; tau] (the project's order)."""
     sec, nsec = divmod(int(t_ns), 1_000_000_000)
-    f = _floats(wrench)[:6]
+    f = floats(wrench)[:6]
     json_text.check_finite(f)
     return _WRENCH % (sec, nsec, json_text.string(frame_id), *f)
 
@@ -223,9 +223,9 @@ def joint_state_json(
         sec,
         nsec,
         json_text.strings(names),
-        numbers(_floats(position)),
-        numbers(_floats(velocity)),
-        numbers(_floats(effort)),
+        numbers(floats(position)),
+        numbers(floats(velocity)),
+        numbers(floats(effort)),
     )
 
 

@@ -5,6 +5,9 @@ Messages carry sim time: log_time = the message's timestamp = the engine's integ
 the run (Foxglove shows it as a time after 1970-01-01 00:00). So two runs with the same seed write the
 same messages. The file is chunked and zstd-compressed and is finalised when the context manager exits,
 also on an exception or Ctrl-C; a process killed hard loses at most the chunk being written.
+
+With ``background=True`` (a file, no live view) the messages are checked here and encoded and written by a
+second process (hil.log.background): the same file, and the simulation loop's core spends no time on JSON.
 """
 
 from __future__ import annotations
@@ -24,6 +27,7 @@ from foxglove.mcap import MCAPCompression, MCAPWriteOptions
 
 from hil.frames import Pose
 from hil.log import schemas
+from hil.log.background import BackgroundWriter, finite, plain_transform
 from hil.log.channels import FRAME_PARENT, HIL_CHANNELS, ChannelSpec, channel_table
 from hil.log.json_text import NonFiniteError
 
@@ -46,8 +50,36 @@ PACKAGES = (
 )
 
 
+def open_channels(
+    specs: Sequence[tuple[str, dict[str, Any], Mapping[str, str]]],
+) -> tuple[foxglove.Context, dict[str, foxglove.Channel]]:
+    """A foxglove-sdk Context with one channel per (topic, JSON Schema, metadata), in that order."""
+    context = foxglove.Context()
+    channels = {
+        topic: foxglove.Channel(topic, schema=schema, context=context, metadata=dict(metadata))
+        for topic, schema, metadata in specs
+    }
+    return context, channels
+
+
+def open_mcap_file(
+    path: Path, context: foxglove.Context, compression: str, chunk_size: int, overwrite: bool
+) -> Any:
+    """The SDK's MCAP writer of ``context``'s channels: chunked, ``compression`` ('zstd' or 'lz4')."""
+    codec = MCAPCompression.Zstd if compression == "zstd" else MCAPCompression.Lz4
+    options = MCAPWriteOptions(compression=codec, chunk_size=chunk_size, profile="")
+    try:
+        return foxglove.open_mcap(path, context=context, allow_overwrite=overwrite, writer_options=options)
+    except Exception as exc:  # the SDK raises a bare error type for an existing file
+        raise FileExistsError(f"cannot create log {path}: {exc}") from None
+
+
 class RunLog:
-    """Context manager writing one run. ``path=None`` with ``live=True`` serves without a file."""
+    """Context manager writing one run. ``path=None`` with ``live=True`` serves without a file.
+
+    ``background=True`` (a file and no live view) has the file encoded and written by a second process
+    (hil.log.background): the same messages, checked here with the same errors.
+    """
 
     def __init__(
         self,
@@ -60,9 +92,12 @@ class RunLog:
         overwrite: bool = False,
         compression: str = "zstd",
         chunk_size: int = CHUNK_SIZE,
+        background: bool = False,
     ) -> None:
         if path is None and not live:
             raise ValueError("RunLog needs a path, live=True, or both")
+        if background and (path is None or live):
+            raise ValueError("background: needs a path and live=False (the live view is served in-process)")
         if compression not in ("zstd", "lz4"):
             raise ValueError(f"compression must be 'zstd' or 'lz4', got {compression!r}")
         self.path = Path(path) if path is not None else None
@@ -76,11 +111,13 @@ class RunLog:
         self.live_host = live_host
         self.live_port_requested = live_port
         self.overwrite = overwrite
-        self.compression = MCAPCompression.Zstd if compression == "zstd" else MCAPCompression.Lz4
+        self.compression = compression
         self.chunk_size = int(chunk_size)
+        self.background = background
         self._context: foxglove.Context | None = None
         self._channels: dict[str, foxglove.Channel] = {}
         self._writer: Any = None
+        self._worker: BackgroundWriter | None = None
         self._server: Any = None
         self.counts: dict[str, int] = {}
 
@@ -96,21 +133,21 @@ class RunLog:
 
     def open(self) -> None:
         """Create the channels and start the sinks."""
-        self._context = foxglove.Context()
-        for topic, spec in self.specs.items():
-            self._channels[topic] = foxglove.Channel(
-                topic, schema=spec.schema, context=self._context, metadata=dict(spec.metadata)
+        specs = [(topic, spec.schema, spec.metadata) for topic, spec in self.specs.items()]
+        self.counts = dict.fromkeys(self.specs, 0)
+        if self.background:
+            assert self.path is not None
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._worker = BackgroundWriter(
+                self.path, specs, self.compression, self.chunk_size, self.overwrite
             )
-            self.counts[topic] = 0
+            return
+        self._context, self._channels = open_channels(specs)
         if self.path is not None:
             self.path.parent.mkdir(parents=True, exist_ok=True)
-            options = MCAPWriteOptions(compression=self.compression, chunk_size=self.chunk_size, profile="")
-            try:
-                self._writer = foxglove.open_mcap(
-                    self.path, context=self._context, allow_overwrite=self.overwrite, writer_options=options
-                )
-            except Exception as exc:  # the SDK raises a bare error type for an existing file
-                raise FileExistsError(f"cannot create log {self.path}: {exc}") from None
+            self._writer = open_mcap_file(
+                self.path, self._context, self.compression, self.chunk_size, self.overwrite
+            )
         if self.live:
             self._server = foxglove.start_server(
                 name="vms-hil", host=self.live_host, port=self.live_port_requested, context=self._context
@@ -118,6 +155,9 @@ class RunLog:
 
     def close(self) -> None:
         """Finalise the file (summary, indexes, footer) and stop the live server. Idempotent."""
+        if self._worker is not None:
+            worker, self._worker = self._worker, None
+            worker.close()
         if self._writer is not None:
             writer, self._writer = self._writer, None
             writer.close()
@@ -143,17 +183,36 @@ class RunLog:
         self._log(topic, t_ns, text)
 
     def _log(self, topic: str, t_ns: int, text: str) -> None:
-        channel = self._channels.get(topic)
-        if channel is None:
+        if topic not in self.specs:
             raise KeyError(f"no channel {topic!r} in this log (have: {', '.join(self.specs)})")
-        channel.log(text.encode(), log_time=int(t_ns))
+        if self._worker is not None:
+            self._worker.message("text", topic, int(t_ns), (text,))
+        else:
+            self._channels[topic].log(text.encode(), log_time=int(t_ns))
         self.counts[topic] += 1
 
     def _log_encoded(
-        self, topic: str, schema: dict[str, Any], t_ns: int, encode: Callable[..., str], *args: Any
+        self,
+        topic: str,
+        schema: dict[str, Any],
+        t_ns: int,
+        encode: Callable[..., str],
+        kind: str,
+        plain: Callable[[], tuple[tuple[Any, ...], bool]],
+        *args: Any,
     ) -> None:
-        """Log the JSON text ``encode(t_ns, *args)`` (a hil.log.schemas ``*_json`` encoder of ``schema``)."""
+        """Log the JSON text ``encode(t_ns, *args)`` (a hil.log.schemas ``*_json`` encoder of ``schema``).
+
+        In the background: ``plain()`` gives ``args`` as Python floats and whether they are finite, and the
+        worker calls the same encoder (hil.log.background.encode, ``kind``)."""
         self._check_schema(topic, schema)
+        if self._worker is not None:
+            values, ok = plain()
+            if not ok:
+                raise ValueError(f"{topic}: NaN or inf in a message at t = {t_ns} ns")
+            self._worker.message(kind, topic, int(t_ns), values)
+            self.counts[topic] += 1
+            return
         try:
             text = encode(t_ns, *args)
         except NonFiniteError:
@@ -179,20 +238,55 @@ class RunLog:
             expected = FRAME_PARENT.get(child)
             if expected is not None and expected != parent:
                 raise ValueError(f"frame {child!r} has parent {expected!r} in the frame tree, not {parent!r}")
-        self._log_encoded(topic, schemas.FRAME_TRANSFORMS, t_ns, schemas.frame_transforms_json, edges)
+
+        def plain() -> tuple[tuple[Any, ...], bool]:
+            out, ok = [], True
+            for parent, child, pose in edges:
+                values, finite_pose = plain_transform(pose)
+                out.append((parent, child, values))
+                ok = ok and finite_pose
+            return (out,), ok
+
+        self._log_encoded(
+            topic, schemas.FRAME_TRANSFORMS, t_ns, schemas.frame_transforms_json, "tf", plain, edges
+        )
 
     def pose(self, topic: str, t_ns: int, frame_id: str, pose: Pose) -> None:
-        self._log_encoded(topic, schemas.POSE_IN_FRAME, t_ns, schemas.pose_in_frame_json, frame_id, pose)
+        def plain() -> tuple[tuple[Any, ...], bool]:
+            values, ok = plain_transform(pose)
+            return (frame_id, values), ok
+
+        self._log_encoded(
+            topic, schemas.POSE_IN_FRAME, t_ns, schemas.pose_in_frame_json, "pose", plain, frame_id, pose
+        )
 
     def wrench(self, topic: str, t_ns: int, frame_id: str, wrench: Any) -> None:
         """wrench: 6-vector [f; tau] in the axes of frame_id."""
-        self._log_encoded(topic, schemas.WRENCH, t_ns, schemas.wrench_json, frame_id, wrench)
+
+        def plain() -> tuple[tuple[Any, ...], bool]:
+            f = schemas.floats(wrench)[:6]
+            return (frame_id, f), finite(f)
+
+        self._log_encoded(topic, schemas.WRENCH, t_ns, schemas.wrench_json, "wrench", plain, frame_id, wrench)
 
     def joints(
         self, topic: str, t_ns: int, names: Sequence[str], position: Any, velocity: Any = (), effort: Any = ()
     ) -> None:
+        def plain() -> tuple[tuple[Any, ...], bool]:
+            q, qd, tau = schemas.floats(position), schemas.floats(velocity), schemas.floats(effort)
+            return (tuple(names), q, qd, tau), finite(q, qd, tau)
+
         self._log_encoded(
-            topic, schemas.JOINT_STATE, t_ns, schemas.joint_state_json, names, position, velocity, effort
+            topic,
+            schemas.JOINT_STATE,
+            t_ns,
+            schemas.joint_state_json,
+            "joints",
+            plain,
+            names,
+            position,
+            velocity,
+            effort,
         )
 
     def scalars(self, topic: str, t_ns: int, values: Mapping[str, Any]) -> None:
@@ -203,7 +297,11 @@ class RunLog:
         unknown = values.keys() - self._scalar_fields[topic]
         if unknown:
             raise KeyError(f"channel {topic!r} has no fields {sorted(unknown)}")
-        self._log(topic, t_ns, schemas.scalars_json(t_ns, values))
+        if self._worker is not None:  # NaN and inf are written as null: nothing to check
+            self._worker.message("scalars", topic, int(t_ns), ({k: float(v) for k, v in values.items()},))
+            self.counts[topic] += 1
+        else:
+            self._log(topic, t_ns, schemas.scalars_json(t_ns, values))
 
     def timing(self, summaries: Sequence[Any], topic: str = "/engine/timing") -> None:
         """Engine timing windows (hil.engine.ComponentTiming), one hil.ComponentTiming message each, at the
@@ -228,14 +326,18 @@ class RunLog:
     # --- file-only records ---------------------------------------------------------------------------------
     def metadata(self, name: str, values: Mapping[str, Any]) -> None:
         """A metadata record (string key -> string value; other values are JSON-encoded)."""
-        if self._writer is not None:
-            record = {str(k): v if isinstance(v, str) else json.dumps(v) for k, v in values.items()}
+        record = {str(k): v if isinstance(v, str) else json.dumps(v) for k, v in values.items()}
+        if self._worker is not None:
+            self._worker.metadata(name, record)
+        elif self._writer is not None:
             self._writer.write_metadata(name, record)
 
     def attach(
         self, name: str, data: bytes, media_type: str = "application/octet-stream", t_ns: int = 0
     ) -> None:
-        if self._writer is not None:
+        if self._worker is not None:
+            self._worker.attach(t_ns, time.time_ns(), name, media_type, data)
+        elif self._writer is not None:
             self._writer.attach(
                 log_time=t_ns, create_time=time.time_ns(), name=name, media_type=media_type, data=data
             )

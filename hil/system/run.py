@@ -288,7 +288,8 @@ def _run_scenario(
     safety_stop: str | None = None
     start = time.perf_counter()
     log_ctx = (
-        RunLog(log_path, live=live, live_port=scenario.log.live_port, overwrite=True)
+        # a file-only log is encoded and written by a second process (hil.log.background): the same file
+        RunLog(log_path, live=live, live_port=scenario.log.live_port, overwrite=True, background=not live)
         if (log_path is not None or live)
         else None
     )
