@@ -5,28 +5,29 @@ text of ~18,000 messages (~320,000 float reprs, ~27,000 quaternions) and the SDK
 uses one core and holds the GIL, so a thread cannot take that work; a process can. ``RunLog(path,
 background=True)`` keeps everything that checks a message in the loop (its channel, schema, frame tree, field
 names, NaN/inf: the same errors at the same call) and ships the message's numbers as Python floats, batched
-and pickled, through a pipe to ``python -m hil.log.background``. There the same encoders of hil.log.schemas
+and pickled, through a pipe to a child process (forked on Linux, as the engine's process workers: it starts
+with every module imported). There the same encoders of hil.log.schemas
 make the same JSON text, and the same foxglove-sdk writer (same channels in the same order, same options)
 writes the file: the log is the one the in-process writer gives, message for message.
 
-A pump thread in the parent writes the pipe (it blocks in ``write``, outside the GIL), so the loop never
+A pump thread in the parent writes the pipe (it blocks in ``send``, outside the GIL), so the loop never
 waits for the worker and a Ctrl-C, which Python delivers to the main thread, never cuts a batch in half. The
-worker runs in its own session (a terminal's Ctrl-C does not reach it) and finalises the file when the
-parent closes the pipe: at the end of the run, on an exception, on Ctrl-C, or when the parent dies.
+worker ignores SIGINT and finalises the file at the parent's end-of-log message (``RunLog.close``: at the
+end of the run, on an exception, on Ctrl-C) or when the pipe closes (the parent died).
 """
 
 from __future__ import annotations
 
+import marshal
 import math
-import os
-import pickle
+import multiprocessing
 import queue
 import signal
-import subprocess
 import sys
-import tempfile
 import threading
-from collections.abc import Sequence
+import traceback
+from collections.abc import Iterator, Mapping, Sequence
+from multiprocessing.connection import Connection
 from pathlib import Path
 from typing import Any
 
@@ -37,7 +38,6 @@ from hil.log import schemas
 
 BATCH_RECORDS = 512  # records per pickled batch: ~30 batches a second in the main job, each ~40 kB
 CLOSE_TIMEOUT_S = 300.0  # the worker's backlog on a loaded machine; then it is killed
-_PACKAGE_ROOT = str(Path(__file__).resolve().parents[2])  # the directory holding the hil package
 
 Record = tuple[str, Any, Any, Any]  # (operation, topic or name, t_ns, arguments)
 
@@ -87,35 +87,51 @@ def encode(kind: str, t_ns: int, args: tuple[Any, ...]) -> str:
     raise ValueError(f"kind: no encoder {kind!r}")
 
 
+def default_start_method() -> str:
+    """fork on Linux (the child starts with every module imported: no second interpreter start-up), else
+    spawn (the engine's process workers choose the same way, hil.engine.worker)."""
+    return "fork" if sys.platform.startswith("linux") else "spawn"
+
+
+def available() -> bool:
+    """Whether this process may start the worker (a daemonic process, e.g. a Dask worker of a campaign, may
+    not have children: there the log is written in-process, the same file)."""
+    return not multiprocessing.current_process().daemon
+
+
 class BackgroundWriter:
     """The parent's end: starts the worker, batches records, and a pump thread feeds them to the pipe."""
 
     def __init__(
         self,
         path: Path,
-        channels: Sequence[tuple[str, dict[str, Any], dict[str, str]]],
+        channels: Sequence[tuple[str, dict[str, Any], Mapping[str, str]]],
         compression: str,
         chunk_size: int,
         overwrite: bool,
+        start_method: str | None = None,
     ) -> None:
         if path.exists() and not overwrite:
             raise FileExistsError(f"cannot create log {path}: the file exists")
-        env = dict(os.environ)
-        env["PYTHONPATH"] = os.pathsep.join(p for p in (_PACKAGE_ROOT, env.get("PYTHONPATH")) if p)
-        self._stderr = tempfile.TemporaryFile()
-        self._proc = subprocess.Popen(
-            [sys.executable, "-m", "hil.log.background"],
-            stdin=subprocess.PIPE,
-            stdout=subprocess.DEVNULL,
-            stderr=self._stderr,
-            env=env,
-            start_new_session=True,  # a terminal's Ctrl-C goes to the run, which then closes the log
+        for stream in (sys.stdout, sys.stderr):  # a forked child would flush a copy of what they buffer
+            if stream is not None:
+                stream.flush()
+        ctx = multiprocessing.get_context(start_method or default_start_method())
+        batches_out, self._batches_in = ctx.Pipe(duplex=False)
+        self._status, status_out = ctx.Pipe(duplex=False)
+        self._process = ctx.Process(
+            target=_serve, args=(batches_out, status_out), name="hil-log-writer", daemon=True
         )
-        self._batches: queue.SimpleQueue[bytes | None] = queue.SimpleQueue()
+        self._process.start()
+        batches_out.close()
+        status_out.close()
+        self._queue: queue.SimpleQueue[bytes | None] = queue.SimpleQueue()
         self._pump_error: BaseException | None = None
         self._pump = threading.Thread(target=self._feed, name="hil-log-pump", daemon=True)
         self._pump.start()
-        self._batch: list[Record] = [("open", str(path), None, (list(channels), compression, chunk_size))]
+        self._batch: list[Record] = [
+            ("open", str(path), None, ([(t, s, dict(m)) for t, s, m in channels], compression, chunk_size))
+        ]
         self.flush()
         self._closed = False
 
@@ -133,65 +149,80 @@ class BackgroundWriter:
     def flush(self) -> None:
         if self._batch:
             batch, self._batch = self._batch, []
-            self._batches.put(pickle.dumps(batch, protocol=pickle.HIGHEST_PROTOCOL))
+            self._queue.put(marshal.dumps(batch))
 
     def _feed(self) -> None:
-        stdin = self._proc.stdin
-        assert stdin is not None
         try:
-            while (data := self._batches.get()) is not None:
-                stdin.write(len(data).to_bytes(8, "little"))
-                stdin.write(data)
-                stdin.flush()
-        except BaseException as exc:  # the worker died (BrokenPipeError): close() reports its stderr
+            while (data := self._queue.get()) is not None:
+                self._batches_in.send_bytes(data)
+            self._batches_in.send_bytes(b"")  # the end: finalise the file
+        except BaseException as exc:  # the worker died (BrokenPipeError): close() says so
             self._pump_error = exc
         finally:
-            try:
-                stdin.close()
-            except OSError:
-                pass
+            self._batches_in.close()
 
     def close(self) -> None:
         """Send what is left, let the worker finalise the file, and wait for it. Idempotent; raises
-        RuntimeError (with the worker's stderr) if the worker failed."""
+        RuntimeError (with the worker's traceback) if the worker failed."""
         if self._closed:
             return
         self._closed = True
         self.flush()
-        self._batches.put(None)
+        self._queue.put(None)
         self._pump.join()
-        try:
-            code = self._proc.wait(timeout=CLOSE_TIMEOUT_S)
-        except subprocess.TimeoutExpired:
-            self._proc.kill()
-            code = self._proc.wait()
-        self._stderr.seek(0)
-        err = self._stderr.read().decode(errors="replace").strip()
-        self._stderr.close()
-        if code != 0 or self._pump_error is not None:
-            raise RuntimeError(f"the log writer process failed (exit code {code}): {err or self._pump_error}")
+        status: str | None = None
+        if self._status.poll(CLOSE_TIMEOUT_S):
+            try:
+                status = self._status.recv()
+            except EOFError:
+                pass
+        self._process.join(CLOSE_TIMEOUT_S if status is not None else 5.0)
+        if self._process.is_alive():
+            self._process.kill()
+            self._process.join()
+        code = self._process.exitcode
+        self._process.close()
+        self._status.close()
+        if status != "ok" or self._pump_error is not None:
+            raise RuntimeError(
+                f"the log writer process failed (exit code {code}): {status or self._pump_error}"
+            )
 
 
 # --- the worker's side -------------------------------------------------------------------------------------
-def _read_batches(stream: Any) -> Any:
-    """The pickled batches of ``stream`` until it ends (a cut batch ends it too)."""
-    while len(head := stream.read(8)) == 8:
-        size = int.from_bytes(head, "little")
-        data = stream.read(size)
-        if len(data) < size:
+def _serve(batches: Connection, status: Connection) -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the run's: it closes the log
+    try:
+        serve(batches)
+    except BaseException:
+        status.send(traceback.format_exc())
+    else:
+        status.send("ok")
+    finally:
+        status.close()
+        batches.close()
+
+
+def _batches(conn: Connection) -> Iterator[list[Record]]:
+    """The pickled batches of ``conn`` until the empty message (or the parent's end of the pipe closes)."""
+    while True:
+        try:
+            data = conn.recv_bytes()
+        except EOFError:
             return
-        yield pickle.loads(data)
+        if not data:
+            return
+        yield marshal.loads(data)
 
 
-def serve(stream: Any) -> None:
-    """Write the file the records of ``stream`` describe; finalise it when the stream ends or a record
-    fails."""
+def serve(conn: Connection) -> None:
+    """Write the file the records of ``conn`` describe; finalise it at their end, or when a record fails."""
     from hil.log.writer import open_channels, open_mcap_file  # the in-process log's own file set-up
 
     channels: dict[str, Any] = {}
     writer: Any = None
     try:
-        for batch in _read_batches(stream):
+        for batch in _batches(conn):
             for op, topic, t_ns, args in batch:
                 if op == "open":
                     specs, compression, chunk_size = args
@@ -211,12 +242,3 @@ def serve(stream: Any) -> None:
             writer.close()
         for channel in channels.values():
             channel.close()
-
-
-def main() -> None:
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides when the log ends
-    serve(sys.stdin.buffer)
-
-
-if __name__ == "__main__":
-    main()

@@ -28,6 +28,7 @@ from foxglove.mcap import MCAPCompression, MCAPWriteOptions
 from hil.frames import Pose
 from hil.log import schemas
 from hil.log.background import BackgroundWriter, finite, plain_transform
+from hil.log.background import available as background_available
 from hil.log.channels import FRAME_PARENT, HIL_CHANNELS, ChannelSpec, channel_table
 from hil.log.json_text import NonFiniteError
 
@@ -135,7 +136,7 @@ class RunLog:
         """Create the channels and start the sinks."""
         specs = [(topic, spec.schema, spec.metadata) for topic, spec in self.specs.items()]
         self.counts = dict.fromkeys(self.specs, 0)
-        if self.background:
+        if self.background and background_available():  # else in-process: the same file
             assert self.path is not None
             self.path.parent.mkdir(parents=True, exist_ok=True)
             self._worker = BackgroundWriter(
