@@ -54,13 +54,35 @@ def finite(*rows: Sequence[float]) -> bool:
     return all(math.isfinite(v) for row in rows for v in row)
 
 
-def plain_transform(pose: schemas.Transform) -> tuple[Any, bool]:
-    """A Transform as pickle-cheap Python floats and whether they are finite: a Pose as ``(position,
-    rotation rows)``, a homogeneous matrix's rows as they are."""
+def _plain(pose: schemas.Transform) -> tuple[Any, float]:
+    """A Transform as pickle-cheap Python floats, and the sum of its numbers (finite iff they are, unless
+    finite numbers overflow: ``finite`` then checks them one by one): a Pose as ``(position, rotation
+    rows)``, a homogeneous matrix's rows as they are."""
     if isinstance(pose, Pose):
         p, R = schemas.floats(pose.position)[:3], pose.rotation.tolist()
-        return (p, R), finite(p, R[0], R[1], R[2])
-    return pose, finite(pose[0], pose[1], pose[2])
+        return (p, R), sum(p) + sum(R[0]) + sum(R[1]) + sum(R[2])
+    return pose, sum(pose[0]) + sum(pose[1]) + sum(pose[2])
+
+
+def _rows(plain: Any) -> tuple[Sequence[float], ...]:
+    return (plain[0], *plain[1]) if isinstance(plain, tuple) else (plain[0], plain[1], plain[2])
+
+
+def plain_transform(pose: schemas.Transform) -> tuple[Any, bool]:
+    """A Transform as Python floats (see ``_plain``) and whether they are finite."""
+    values, total = _plain(pose)
+    return values, total - total == 0.0 or finite(*_rows(values))
+
+
+def plain_edges(edges: Sequence[tuple[str, str, schemas.Transform]]) -> tuple[list[Any], bool]:
+    """A frame tree's (parent, child, Transform) edges as Python floats and whether they are all finite
+    (one total for the tree)."""
+    out, total = [], 0.0
+    for parent, child, pose in edges:
+        values, subtotal = _plain(pose)
+        out.append((parent, child, values))
+        total += subtotal
+    return out, total - total == 0.0 or finite(*(row for _, _, values in out for row in _rows(values)))
 
 
 def _restore_transform(plain: Any) -> schemas.Transform:

@@ -27,7 +27,7 @@ from foxglove.mcap import MCAPCompression, MCAPWriteOptions
 
 from hil.frames import Pose
 from hil.log import schemas
-from hil.log.background import BackgroundWriter, finite, plain_transform
+from hil.log.background import BackgroundWriter, finite, plain_edges, plain_transform
 from hil.log.background import available as background_available
 from hil.log.channels import FRAME_PARENT, HIL_CHANNELS, ChannelSpec, channel_table
 from hil.log.json_text import NonFiniteError
@@ -241,12 +241,8 @@ class RunLog:
                 raise ValueError(f"frame {child!r} has parent {expected!r} in the frame tree, not {parent!r}")
 
         def plain() -> tuple[tuple[Any, ...], bool]:
-            out, ok = [], True
-            for parent, child, pose in edges:
-                values, finite_pose = plain_transform(pose)
-                out.append((parent, child, values))
-                ok = ok and finite_pose
-            return (out,), ok
+            values, ok = plain_edges(edges)
+            return (values,), ok
 
         self._log_encoded(
             topic, schemas.FRAME_TRANSFORMS, t_ns, schemas.frame_transforms_json, "tf", plain, edges

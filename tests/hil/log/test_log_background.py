@@ -159,6 +159,8 @@ def test_background_checks_at_the_call(tmp_path):
         rotation[1, 2] = np.nan
         with pytest.raises(ValueError, match="/tf: NaN"):
             log.transforms(0, [("world", "vehicle", Pose(np.zeros(3), rotation))])
+        with pytest.raises(ValueError, match="/tf: NaN"):  # an edge as a matrix's rows
+            log.transforms(0, [("world", "vehicle", [[1.0, 0, 0, np.nan], [0, 1.0, 0, 0], [0, 0, 1.0, 0]])])
         log.pose("/tcp/pose", 0, "world", Pose())
         assert log.counts["/tcp/pose"] == 1 and log.counts["/tf"] == 0
     assert log_info(tmp_path / "x.mcap")["message_count"] == 1
