@@ -21,10 +21,12 @@ from __future__ import annotations
 import marshal
 import math
 import multiprocessing
+import os
 import queue
 import signal
 import sys
 import threading
+import time
 import traceback
 from collections.abc import Iterator, Mapping, Sequence
 from multiprocessing.connection import Connection
@@ -37,6 +39,9 @@ from hil.frames import Pose
 from hil.log import schemas
 
 BATCH_RECORDS = 512  # records per pickled batch: ~30 batches a second in the main job, each ~40 kB
+# the worker yields to the loop where the cores are busy (it catches up at the end); on an idle core it
+# runs at once
+WORKER_NICENESS = 5
 CLOSE_TIMEOUT_S = 300.0  # the worker's backlog on a loaded machine; then it is killed
 
 Record = tuple[str, Any, Any, Any]  # (operation, topic or name, t_ns, arguments)
@@ -156,6 +161,7 @@ class BackgroundWriter:
         ]
         self.flush()
         self._closed = False
+        self.worker_cpu_s: float | None = None
 
     def message(self, kind: str, topic: str, t_ns: int, args: tuple[Any, ...]) -> None:
         self._batch.append((kind, topic, t_ns, args))
@@ -192,7 +198,7 @@ class BackgroundWriter:
         self.flush()
         self._queue.put(None)
         self._pump.join()
-        status: str | None = None
+        status: Any = None
         if self._status.poll(CLOSE_TIMEOUT_S):
             try:
                 status = self._status.recv()
@@ -205,21 +211,24 @@ class BackgroundWriter:
         code = self._process.exitcode
         self._process.close()
         self._status.close()
-        if status != "ok" or self._pump_error is not None:
+        if not isinstance(status, tuple) or self._pump_error is not None:
             raise RuntimeError(
                 f"the log writer process failed (exit code {code}): {status or self._pump_error}"
             )
+        self.worker_cpu_s = float(status[1])  # ("ok", the worker's CPU time)
 
 
 # --- the worker's side -------------------------------------------------------------------------------------
 def _serve(batches: Connection, status: Connection) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the run's: it closes the log
+    if WORKER_NICENESS and hasattr(os, "nice"):
+        os.nice(WORKER_NICENESS)
     try:
         serve(batches)
     except BaseException:
         status.send(traceback.format_exc())
     else:
-        status.send("ok")
+        status.send(("ok", time.process_time()))  # a forked child's CPU time starts at zero
     finally:
         status.close()
         batches.close()

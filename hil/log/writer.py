@@ -119,6 +119,7 @@ class RunLog:
         self._channels: dict[str, foxglove.Channel] = {}
         self._writer: Any = None
         self._worker: BackgroundWriter | None = None
+        self.writer_cpu_s: float | None = None  # the background writer's CPU time, once closed
         self._server: Any = None
         self.counts: dict[str, int] = {}
 
@@ -159,6 +160,7 @@ class RunLog:
         if self._worker is not None:
             worker, self._worker = self._worker, None
             worker.close()
+            self.writer_cpu_s = worker.worker_cpu_s
         if self._writer is not None:
             writer, self._writer = self._writer, None
             writer.close()

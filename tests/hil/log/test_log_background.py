@@ -164,6 +164,7 @@ def test_background_checks_at_the_call(tmp_path):
         log.pose("/tcp/pose", 0, "world", Pose())
         assert log.counts["/tcp/pose"] == 1 and log.counts["/tf"] == 0
     assert log_info(tmp_path / "x.mcap")["message_count"] == 1
+    assert log.writer_cpu_s is not None and log.writer_cpu_s > 0.0  # the child's own CPU time
     with pytest.raises(FileExistsError):
         RunLog(tmp_path / "x.mcap", background=True).open()
     with pytest.raises(ValueError, match="background"):
