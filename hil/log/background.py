@@ -18,10 +18,10 @@ end of the run, on an exception, on Ctrl-C) or when the pipe closes (the parent 
 
 from __future__ import annotations
 
-import marshal
 import math
 import multiprocessing
 import os
+import pickle
 import queue
 import signal
 import sys
@@ -38,7 +38,7 @@ import numpy as np
 from hil.frames import Pose
 from hil.log import schemas
 
-BATCH_RECORDS = 512  # records per pickled batch: ~30 batches a second in the main job, each ~40 kB
+BATCH_RECORDS = 512  # records per batch: ~3 batches a second of sim time in the main job, ~60 kB each
 # the worker yields to the loop where the cores are busy (it catches up at the end); on an idle core it
 # runs at once
 WORKER_NICENESS = 5
@@ -60,9 +60,9 @@ def finite(*rows: Sequence[float]) -> bool:
 
 
 def _plain(pose: schemas.Transform) -> tuple[Any, float]:
-    """A Transform as pickle-cheap Python floats, and the sum of its numbers (finite iff they are, unless
-    finite numbers overflow: ``finite`` then checks them one by one): a Pose as ``(position, rotation
-    rows)``, a homogeneous matrix's rows as they are."""
+    """A Transform as Python floats (cheap to pickle) and the sum of its numbers (finite iff they are,
+    unless finite numbers overflow: ``finite`` then checks them one by one): a Pose as ``(position,
+    rotation rows)``, a homogeneous matrix's rows as they are."""
     if isinstance(pose, Pose):
         p, R = schemas.floats(pose.position)[:3], pose.rotation.tolist()
         return (p, R), sum(p) + sum(R[0]) + sum(R[1]) + sum(R[2])
@@ -177,7 +177,8 @@ class BackgroundWriter:
     def flush(self) -> None:
         if self._batch:
             batch, self._batch = self._batch, []
-            self._queue.put(marshal.dumps(batch))
+            # pickle, not marshal: marshal writes any buffer (a numpy string or scalar) as bytes, silently
+            self._queue.put(pickle.dumps(batch, protocol=pickle.HIGHEST_PROTOCOL))
 
     def _feed(self) -> None:
         try:
@@ -235,7 +236,7 @@ def _serve(batches: Connection, status: Connection) -> None:
 
 
 def _batches(conn: Connection) -> Iterator[list[Record]]:
-    """The pickled batches of ``conn`` until the empty message (or the parent's end of the pipe closes)."""
+    """The batches of ``conn`` until the empty message (or the parent's end of the pipe closes)."""
     while True:
         try:
             data = conn.recv_bytes()
@@ -243,7 +244,7 @@ def _batches(conn: Connection) -> Iterator[list[Record]]:
             return
         if not data:
             return
-        yield marshal.loads(data)
+        yield pickle.loads(data)
 
 
 def serve(conn: Connection) -> None:

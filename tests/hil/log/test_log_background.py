@@ -68,6 +68,8 @@ def write_sample(path, background_writer: bool) -> None:
             log.pose("/tcp/pose", t, "world", pose)
             log.wrench("/ft/wrench", t, "ft_sensor", np.arange(6.0) / 7 + k)
             log.joints("/arm/joints", t, ["j1", "j2"], np.array([0.1, k / 3]), [0.0, 1e-300], [])
+            # numpy strings as names: they cross the pipe as numpy strings (pickled)
+            log.joints("/arm/command", t, np.array(["j1", "j2"]), [k, 0.5], [], [])
             log.scalars("/control/error", t, {"x": np.float64(1e-3 * k), "z": float("nan"), "norm": k})
             log.scalars("/planner/index", t, {"o": 1.5, "o_total": 0.0, "sigma_min": np.float32(0.25)})
         log.event(2_400 * MS, "contact: |f| = 2.3 N > 2 N", "warning")
@@ -78,7 +80,7 @@ def test_background_file_equals_in_process_file(tmp_path):
     write_sample(tmp_path / "inproc.mcap", background_writer=False)
     write_sample(tmp_path / "bg.mcap", background_writer=True)
     inproc, bg = read_log(tmp_path / "inproc.mcap"), read_log(tmp_path / "bg.mcap")
-    assert len(inproc["messages"]) == 300 * 6 + 1  # six messages a step, one event
+    assert len(inproc["messages"]) == 300 * 7 + 1  # seven messages a step, one event
     # the same bytes; the attachment's create_time (the wall clock at attach) is not compared
     assert bg == inproc
 
