@@ -38,16 +38,18 @@ import numpy as np
 from hil.frames import Pose
 from hil.log import schemas
 
-BATCH_RECORDS = 512  # records per batch: ~3 batches a second of sim time in the main job, ~60 kB each
+BATCH_ATOMS = 16384  # atoms per batch: ~90 kB pickled, ~30 batches in the main job's 12 s
 # the worker yields to the loop where the cores are busy (it catches up at the end); on an idle core it
 # runs at once
 WORKER_NICENESS = 5
 CLOSE_TIMEOUT_S = 300.0  # the worker's backlog on a loaded machine; then it is killed
 
-Record = tuple[str, Any, Any, Any]  # (operation, topic or name, t_ns, arguments)
 
-
-# --- the parent's side: numbers out of numpy, checked ------------------------------------------------------
+# --- the parent's side: numbers out of numpy, checked, flat -------------------------------------------------
+# A batch is one flat list of atoms (str, int, float, ...): per message its kind, topic, t_ns, the number n of
+# atoms that follow, and those n atoms. Floats and strings are not tracked by the cyclic garbage collector,
+# so a batch held for ~500 messages is one tracked object; a list or tuple per message (held until the
+# batch is sent) would trigger a collection every ~700 of them (~200 a run, ~0.14 s).
 def finite(*rows: Sequence[float]) -> bool:
     """Whether every number of ``rows`` (sequences of Python floats) is finite: one C ``sum`` per row, and
     an element-wise check only when the total is not finite (an overflowing sum of finite numbers passes)."""
@@ -59,58 +61,74 @@ def finite(*rows: Sequence[float]) -> bool:
     return all(math.isfinite(v) for row in rows for v in row)
 
 
-def _plain(pose: schemas.Transform) -> tuple[Any, float]:
-    """A Transform as Python floats (cheap to pickle) and the sum of its numbers (finite iff they are,
-    unless finite numbers overflow: ``finite`` then checks them one by one): a Pose as ``(position,
-    rotation rows)``, a homogeneous matrix's rows as they are."""
+def flat_transform(pose: schemas.Transform, out: list[Any]) -> float:
+    """Append a Transform's atoms to ``out`` and return the sum of its numbers (finite iff they are, but
+    for an overflow): ``"P"``, position (3), rotation rows (9) for a Pose; ``"M"`` and the first three rows
+    (4 numbers each) of a homogeneous matrix's rows."""
     if isinstance(pose, Pose):
         p, R = schemas.floats(pose.position)[:3], pose.rotation.tolist()
-        return (p, R), sum(p) + sum(R[0]) + sum(R[1]) + sum(R[2])
-    return pose, sum(pose[0]) + sum(pose[1]) + sum(pose[2])
+        out += ("P", *p, *R[0], *R[1], *R[2])
+        return sum(p) + sum(R[0]) + sum(R[1]) + sum(R[2])
+    r0, r1, r2 = pose[0][:4], pose[1][:4], pose[2][:4]
+    out += ("M", *r0, *r1, *r2)
+    return sum(r0) + sum(r1) + sum(r2)
 
 
-def _rows(plain: Any) -> tuple[Sequence[float], ...]:
-    return (plain[0], *plain[1]) if isinstance(plain, tuple) else (plain[0], plain[1], plain[2])
-
-
-def plain_transform(pose: schemas.Transform) -> tuple[Any, bool]:
-    """A Transform as Python floats (see ``_plain``) and whether they are finite."""
-    values, total = _plain(pose)
-    return values, total - total == 0.0 or finite(*_rows(values))
-
-
-def plain_edges(edges: Sequence[tuple[str, str, schemas.Transform]]) -> tuple[list[Any], bool]:
-    """A frame tree's (parent, child, Transform) edges as Python floats and whether they are all finite
-    (one total for the tree)."""
-    out, total = [], 0.0
+def flat_edges(edges: Sequence[tuple[str, str, schemas.Transform]]) -> tuple[list[Any], bool]:
+    """A frame tree's (parent, child, Transform) edges as atoms (their count, then parent, child and the
+    transform's atoms per edge) and whether their numbers are all finite (one total for the tree)."""
+    out: list[Any] = [len(edges)]
+    total = 0.0
     for parent, child, pose in edges:
-        values, subtotal = _plain(pose)
-        out.append((parent, child, values))
-        total += subtotal
-    return out, total - total == 0.0 or finite(*(row for _, _, values in out for row in _rows(values)))
+        out += (parent, child)
+        total += flat_transform(pose, out)
+    return out, total - total == 0.0 or finite([v for v in out if isinstance(v, float)])
 
 
-def _restore_transform(plain: Any) -> schemas.Transform:
-    if isinstance(plain, tuple):
-        return Pose(np.array(plain[0]), np.array(plain[1]))
-    return plain
+def flat_pose(frame_id: str, pose: schemas.Transform) -> tuple[list[Any], bool]:
+    out: list[Any] = [frame_id]
+    total = flat_transform(pose, out)
+    return out, total - total == 0.0 or finite(out[2:])
 
 
-def encode(kind: str, t_ns: int, args: tuple[Any, ...]) -> str:
+def _transform(atoms: Sequence[Any], i: int) -> tuple[schemas.Transform, int]:
+    """The Transform whose atoms start at ``atoms[i]``, and the index after them."""
+    v = atoms[i + 1 : i + 13]
+    if atoms[i] == "P":  # the Pose rebuilt from its floats: the same bits
+        return Pose(np.array(v[:3]), np.array([v[3:6], v[6:9], v[9:12]])), i + 13
+    return [v[0:4], v[4:8], v[8:12]], i + 13
+
+
+def _sequences(atoms: Sequence[Any], count: int) -> list[Sequence[Any]]:
+    """``count`` length-prefixed sequences from ``atoms``."""
+    out, i = [], 0
+    for _ in range(count):
+        n = atoms[i]
+        out.append(atoms[i + 1 : i + 1 + n])
+        i += 1 + n
+    return out
+
+
+def encode(kind: str, t_ns: int, atoms: Sequence[Any]) -> str:
     """The JSON text of one shipped message: the encoder of hil.log.schemas the in-process log calls, on the
-    same values (a Pose rebuilt from its floats: the same bits)."""
+    same values."""
     if kind == "tf":
-        return schemas.frame_transforms_json(t_ns, [(p, c, _restore_transform(x)) for p, c, x in args[0]])
+        edges, i = [], 1
+        for _ in range(atoms[0]):
+            pose, j = _transform(atoms, i + 2)
+            edges.append((atoms[i], atoms[i + 1], pose))
+            i = j
+        return schemas.frame_transforms_json(t_ns, edges)
     if kind == "pose":
-        return schemas.pose_in_frame_json(t_ns, args[0], _restore_transform(args[1]))
+        return schemas.pose_in_frame_json(t_ns, atoms[0], _transform(atoms, 1)[0])
     if kind == "wrench":
-        return schemas.wrench_json(t_ns, *args)
+        return schemas.wrench_json(t_ns, atoms[0], atoms[1:])
     if kind == "joints":
-        return schemas.joint_state_json(t_ns, *args)
+        return schemas.joint_state_json(t_ns, *_sequences(atoms, 4))
     if kind == "scalars":
-        return schemas.scalars_json(t_ns, args[0])
+        return schemas.scalars_json(t_ns, dict(zip(atoms[0::2], atoms[1::2], strict=True)))
     if kind == "text":
-        return str(args[0])
+        return str(atoms[0])
     raise ValueError(f"kind: no encoder {kind!r}")
 
 
@@ -156,23 +174,25 @@ class BackgroundWriter:
         self._pump_error: BaseException | None = None
         self._pump = threading.Thread(target=self._feed, name="hil-log-pump", daemon=True)
         self._pump.start()
-        self._batch: list[Record] = [
-            ("open", str(path), None, ([(t, s, dict(m)) for t, s, m in channels], compression, chunk_size))
-        ]
+        specs = [(t, s, dict(m)) for t, s, m in channels]
+        self._batch: list[Any] = ["open", str(path), 0, 3, specs, compression, chunk_size]
         self.flush()
         self._closed = False
         self.worker_cpu_s: float | None = None
 
-    def message(self, kind: str, topic: str, t_ns: int, args: tuple[Any, ...]) -> None:
-        self._batch.append((kind, topic, t_ns, args))
-        if len(self._batch) >= BATCH_RECORDS:
+    def message(self, kind: str, topic: str, t_ns: int, atoms: Sequence[Any]) -> None:
+        """One message: its kind (an ``encode`` branch), topic, time and atoms."""
+        batch = self._batch
+        batch += (kind, topic, t_ns, len(atoms))
+        batch += atoms
+        if len(batch) >= BATCH_ATOMS:
             self.flush()
 
     def metadata(self, name: str, record: dict[str, str]) -> None:
-        self._batch.append(("metadata", name, None, record))
+        self._batch += ("metadata", name, 0, 1, record)
 
     def attach(self, t_ns: int, create_time_ns: int, name: str, media_type: str, data: bytes) -> None:
-        self._batch.append(("attach", name, t_ns, (create_time_ns, media_type, data)))
+        self._batch += ("attach", name, t_ns, 3, create_time_ns, media_type, data)
 
     def flush(self) -> None:
         if self._batch:
@@ -235,7 +255,7 @@ def _serve(batches: Connection, status: Connection) -> None:
         batches.close()
 
 
-def _batches(conn: Connection) -> Iterator[list[Record]]:
+def _batches(conn: Connection) -> Iterator[list[Any]]:
     """The batches of ``conn`` until the empty message (or the parent's end of the pipe closes)."""
     while True:
         try:
@@ -255,13 +275,17 @@ def serve(conn: Connection) -> None:
     writer: Any = None
     try:
         for batch in _batches(conn):
-            for op, topic, t_ns, args in batch:
+            i = 0
+            while i < len(batch):
+                op, topic, t_ns, n = batch[i : i + 4]
+                args = batch[i + 4 : i + 4 + n]
+                i += 4 + n
                 if op == "open":
                     specs, compression, chunk_size = args
                     context, channels = open_channels(specs)
                     writer = open_mcap_file(Path(topic), context, compression, chunk_size, overwrite=True)
                 elif op == "metadata":
-                    writer.write_metadata(topic, args)
+                    writer.write_metadata(topic, args[0])
                 elif op == "attach":
                     create_time, media_type, data = args
                     writer.attach(

@@ -12,6 +12,7 @@ second process (hil.log.background): the same file, and the simulation loop's co
 
 from __future__ import annotations
 
+import functools
 import importlib.metadata
 import json
 import platform
@@ -27,7 +28,7 @@ from foxglove.mcap import MCAPCompression, MCAPWriteOptions
 
 from hil.frames import Pose
 from hil.log import schemas
-from hil.log.background import BackgroundWriter, finite, plain_edges, plain_transform
+from hil.log.background import BackgroundWriter, finite, flat_edges, flat_pose
 from hil.log.background import available as background_available
 from hil.log.channels import FRAME_PARENT, HIL_CHANNELS, ChannelSpec, channel_table
 from hil.log.json_text import NonFiniteError
@@ -189,7 +190,7 @@ class RunLog:
         if topic not in self.specs:
             raise KeyError(f"no channel {topic!r} in this log (have: {', '.join(self.specs)})")
         if self._worker is not None:
-            self._worker.message("text", topic, int(t_ns), (text,))
+            self._worker.message("text", topic, int(t_ns), [text])
         else:
             self._channels[topic].log(text.encode(), log_time=int(t_ns))
         self.counts[topic] += 1
@@ -201,19 +202,19 @@ class RunLog:
         t_ns: int,
         encode: Callable[..., str],
         kind: str,
-        plain: Callable[[], tuple[tuple[Any, ...], bool]],
+        flat: Callable[[], tuple[list[Any], bool]],
         *args: Any,
     ) -> None:
         """Log the JSON text ``encode(t_ns, *args)`` (a hil.log.schemas ``*_json`` encoder of ``schema``).
 
-        In the background: ``plain()`` gives ``args`` as Python floats and whether they are finite, and the
-        worker calls the same encoder (hil.log.background.encode, ``kind``)."""
+        In the background: ``flat()`` gives ``args`` as atoms (hil.log.background) and whether their numbers
+        are finite, and the worker calls the same encoder on them (hil.log.background.encode, ``kind``)."""
         self._check_schema(topic, schema)
         if self._worker is not None:
-            values, ok = plain()
+            atoms, ok = flat()
             if not ok:
                 raise ValueError(f"{topic}: NaN or inf in a message at t = {t_ns} ns")
-            self._worker.message(kind, topic, int(t_ns), values)
+            self._worker.message(kind, topic, int(t_ns), atoms)
             self.counts[topic] += 1
             return
         try:
@@ -242,38 +243,44 @@ class RunLog:
             if expected is not None and expected != parent:
                 raise ValueError(f"frame {child!r} has parent {expected!r} in the frame tree, not {parent!r}")
 
-        def plain() -> tuple[tuple[Any, ...], bool]:
-            values, ok = plain_edges(edges)
-            return (values,), ok
-
         self._log_encoded(
-            topic, schemas.FRAME_TRANSFORMS, t_ns, schemas.frame_transforms_json, "tf", plain, edges
+            topic,
+            schemas.FRAME_TRANSFORMS,
+            t_ns,
+            schemas.frame_transforms_json,
+            "tf",
+            functools.partial(flat_edges, edges),
+            edges,
         )
 
     def pose(self, topic: str, t_ns: int, frame_id: str, pose: Pose) -> None:
-        def plain() -> tuple[tuple[Any, ...], bool]:
-            values, ok = plain_transform(pose)
-            return (frame_id, values), ok
-
         self._log_encoded(
-            topic, schemas.POSE_IN_FRAME, t_ns, schemas.pose_in_frame_json, "pose", plain, frame_id, pose
+            topic,
+            schemas.POSE_IN_FRAME,
+            t_ns,
+            schemas.pose_in_frame_json,
+            "pose",
+            functools.partial(flat_pose, frame_id, pose),
+            frame_id,
+            pose,
         )
 
     def wrench(self, topic: str, t_ns: int, frame_id: str, wrench: Any) -> None:
         """wrench: 6-vector [f; tau] in the axes of frame_id."""
 
-        def plain() -> tuple[tuple[Any, ...], bool]:
+        def flat() -> tuple[list[Any], bool]:
             f = schemas.floats(wrench)[:6]
-            return (frame_id, f), finite(f)
+            return [frame_id, *f], finite(f)
 
-        self._log_encoded(topic, schemas.WRENCH, t_ns, schemas.wrench_json, "wrench", plain, frame_id, wrench)
+        self._log_encoded(topic, schemas.WRENCH, t_ns, schemas.wrench_json, "wrench", flat, frame_id, wrench)
 
     def joints(
         self, topic: str, t_ns: int, names: Sequence[str], position: Any, velocity: Any = (), effort: Any = ()
     ) -> None:
-        def plain() -> tuple[tuple[Any, ...], bool]:
+        def flat() -> tuple[list[Any], bool]:
             q, qd, tau = schemas.floats(position), schemas.floats(velocity), schemas.floats(effort)
-            return (tuple(names), q, qd, tau), finite(q, qd, tau)
+            atoms = [len(names), *names, len(q), *q, len(qd), *qd, len(tau), *tau]
+            return atoms, finite(q, qd, tau)
 
         self._log_encoded(
             topic,
@@ -281,7 +288,7 @@ class RunLog:
             t_ns,
             schemas.joint_state_json,
             "joints",
-            plain,
+            flat,
             names,
             position,
             velocity,
@@ -297,7 +304,8 @@ class RunLog:
         if unknown:
             raise KeyError(f"channel {topic!r} has no fields {sorted(unknown)}")
         if self._worker is not None:  # NaN and inf are written as null: nothing to check
-            self._worker.message("scalars", topic, int(t_ns), ({k: float(v) for k, v in values.items()},))
+            atoms = [a for k, v in values.items() for a in (k, float(v))]
+            self._worker.message("scalars", topic, int(t_ns), atoms)
             self.counts[topic] += 1
         else:
             self._log(topic, t_ns, schemas.scalars_json(t_ns, values))
