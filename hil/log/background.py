@@ -28,7 +28,7 @@ import sys
 import threading
 import time
 import traceback
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from multiprocessing.connection import Connection
 from pathlib import Path
 from typing import Any
@@ -42,6 +42,7 @@ BATCH_ATOMS = 16384  # atoms per batch: ~90 kB pickled, ~30 batches in the main 
 # the worker yields to the loop where the cores are busy (it catches up at the end); on an idle core it
 # runs at once
 WORKER_NICENESS = 5
+OPEN_TIMEOUT_S = 60.0
 CLOSE_TIMEOUT_S = 300.0  # the worker's backlog on a loaded machine; then it is killed
 
 
@@ -179,6 +180,21 @@ class BackgroundWriter:
         self.flush()
         self._closed = False
         self.worker_cpu_s: float | None = None
+        # the file is created before the run starts, as in-process: an error here, not after the run
+        opened: Any = self._status.recv() if self._status.poll(OPEN_TIMEOUT_S) else None
+        if opened != "opened":
+            self._closed = True
+            self._queue.put(None)
+            self._pump.join()
+            self._process.join(5.0)
+            if self._process.is_alive():
+                self._process.kill()
+                self._process.join()
+            self._process.close()
+            self._status.close()
+            if isinstance(opened, BaseException):
+                raise opened
+            raise RuntimeError(f"the log writer process did not open {path}: {opened}")
 
     def message(self, kind: str, topic: str, t_ns: int, atoms: Sequence[Any]) -> None:
         """One message: its kind (an ``encode`` branch), topic, time and atoms."""
@@ -244,10 +260,21 @@ def _serve(batches: Connection, status: Connection) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the run's: it closes the log
     if WORKER_NICENESS and hasattr(os, "nice"):
         os.nice(WORKER_NICENESS)
+    opened = False
+
+    def on_open() -> None:
+        nonlocal opened
+        opened = True
+        status.send("opened")
+
     try:
-        serve(batches)
-    except BaseException:
-        status.send(traceback.format_exc())
+        serve(batches, on_open)
+    except BaseException as exc:
+        # before the file is open: the exception itself (RunLog.open raises it); later: its traceback
+        try:
+            status.send(traceback.format_exc() if opened else exc)
+        except Exception:  # an exception that does not pickle
+            status.send(traceback.format_exc())
     else:
         status.send(("ok", time.process_time()))  # a forked child's CPU time starts at zero
     finally:
@@ -267,8 +294,9 @@ def _batches(conn: Connection) -> Iterator[list[Any]]:
         yield pickle.loads(data)
 
 
-def serve(conn: Connection) -> None:
-    """Write the file the records of ``conn`` describe; finalise it at their end, or when a record fails."""
+def serve(conn: Connection, on_open: Callable[[], None] = lambda: None) -> None:
+    """Write the file the records of ``conn`` describe (``on_open()`` once it is created); finalise it at
+    their end, or when a record fails."""
     from hil.log.writer import open_channels, open_mcap_file  # the in-process log's own file set-up
 
     channels: dict[str, Any] = {}
@@ -284,6 +312,7 @@ def serve(conn: Connection) -> None:
                     specs, compression, chunk_size = args
                     context, channels = open_channels(specs)
                     writer = open_mcap_file(Path(topic), context, compression, chunk_size, overwrite=True)
+                    on_open()
                 elif op == "metadata":
                     writer.write_metadata(topic, args[0])
                 elif op == "attach":

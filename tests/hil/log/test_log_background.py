@@ -201,3 +201,11 @@ def test_in_process_where_a_child_is_not_allowed(tmp_path, monkeypatch):
         assert log._worker is None
         log.pose("/tcp/pose", 0, "world", Pose())
     assert log_info(tmp_path / "x.mcap")["message_count"] == 1
+
+
+def test_a_file_the_worker_cannot_create_fails_at_open(tmp_path):
+    # a directory where the file should be: the SDK refuses it (in-process: FileExistsError from open too)
+    with pytest.raises(FileExistsError, match="cannot create log"):
+        RunLog(tmp_path, overwrite=True).open()
+    with pytest.raises(FileExistsError, match="cannot create log"):
+        RunLog(tmp_path, overwrite=True, background=True).open()
