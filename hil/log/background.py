@@ -1,19 +1,20 @@
 """The run log's MCAP file written by a second process: the simulation loop hands it plain numbers.
 
-A logged 12 s run spends as much CPU on its log as on the simulation, and most of that is Python: the JSON
-text of ~18,000 messages (~320,000 float reprs, ~27,000 quaternions) and the SDK's ``Channel.log``. The loop
-uses one core and holds the GIL, so a thread cannot take that work; a process can. ``RunLog(path,
-background=True)`` keeps everything that checks a message in the loop (its channel, schema, frame tree, field
-names, NaN/inf: the same errors at the same call) and ships the message's numbers as Python floats, batched
-and pickled, through a pipe to a child process (forked on Linux, as the engine's process workers: it starts
-with every module imported). There the same encoders of hil.log.schemas
-make the same JSON text, and the same foxglove-sdk writer (same channels in the same order, same options)
-writes the file: the log is the one the in-process writer gives, message for message.
+A logged 12 s run spent as much CPU on its log as on the simulation, most of it Python: the JSON text of
+~18,000 messages (~320,000 float reprs, ~27,000 quaternions) and the SDK's ``Channel.log``. The loop uses
+one core and holds the GIL, so a thread cannot take that work; a process can. ``RunLog(path,
+background=True)`` keeps everything that checks a message in the loop (its channel, schema, frame tree,
+field names, NaN/inf: the same errors at the same call) and ships the message's numbers as Python floats,
+batched and pickled, through a pipe to a child process (forked on Linux, as the engine's process workers:
+it starts with every module imported, and ignores SIGINT). There the same encoders of hil.log.schemas make
+the same JSON text and the same foxglove-sdk writer (same channels in the same order, same options) writes
+the file: the log is the one the in-process writer gives, message for message.
 
-A pump thread in the parent writes the pipe (it blocks in ``send``, outside the GIL), so the loop never
-waits for the worker and a Ctrl-C, which Python delivers to the main thread, never cuts a batch in half. The
-worker ignores SIGINT and finalises the file at the parent's end-of-log message (``RunLog.close``: at the
-end of the run, on an exception, on Ctrl-C) or when the pipe closes (the parent died).
+A pump thread in the parent writes the pipe (it blocks in ``send_bytes`` outside the GIL), so the loop never
+waits for the worker, and a Ctrl-C, which Python delivers to the main thread, never cuts a batch in half.
+The child creates the file before the run starts (an error is raised by ``RunLog.open``) and finalises it at
+the parent's end-of-log message (``RunLog.close``: at the end of the run, on an exception, on Ctrl-C) or
+when the pipe closes (the parent died); ``close`` raises if the child failed, with its traceback.
 """
 
 from __future__ import annotations
@@ -38,7 +39,7 @@ import numpy as np
 from hil.frames import Pose
 from hil.log import schemas
 
-BATCH_ATOMS = 16384  # atoms per batch: ~90 kB pickled, ~30 batches in the main job's 12 s
+BATCH_ATOMS = 16384  # atoms per batch: the main job sends 39 batches (615 000 atoms, 4.3 MB pickled)
 # the worker yields to the loop where the cores are busy (it catches up at the end); on an idle core it
 # runs at once
 WORKER_NICENESS = 5
