@@ -93,6 +93,19 @@ def flat_pose(frame_id: str, pose: schemas.Transform) -> tuple[list[Any], bool]:
     return out, total - total == 0.0 or finite(out[2:])
 
 
+def flat_wrench(frame_id: str, wrench: Any) -> tuple[list[Any], bool]:
+    f = schemas.floats(wrench)[:6]
+    return [frame_id, *f], finite(f)
+
+
+def flat_joints(
+    names: Sequence[str], position: Any, velocity: Any = (), effort: Any = ()
+) -> tuple[list[Any], bool]:
+    """Names, positions, velocities, efforts: each its length, then its atoms."""
+    q, qd, tau = schemas.floats(position), schemas.floats(velocity), schemas.floats(effort)
+    return [len(names), *names, len(q), *q, len(qd), *qd, len(tau), *tau], finite(q, qd, tau)
+
+
 def _transform(atoms: Sequence[Any], i: int) -> tuple[schemas.Transform, int]:
     """The Transform whose atoms start at ``atoms[i]``, and the index after them."""
     v = atoms[i + 1 : i + 13]

@@ -12,7 +12,6 @@ second process (hil.log.background): the same file, and the simulation loop's co
 
 from __future__ import annotations
 
-import functools
 import importlib.metadata
 import json
 import platform
@@ -28,7 +27,7 @@ from foxglove.mcap import MCAPCompression, MCAPWriteOptions
 
 from hil.frames import Pose
 from hil.log import schemas
-from hil.log.background import BackgroundWriter, finite, flat_edges, flat_pose
+from hil.log.background import BackgroundWriter, flat_edges, flat_joints, flat_pose, flat_wrench
 from hil.log.background import available as background_available
 from hil.log.channels import FRAME_PARENT, HIL_CHANNELS, ChannelSpec, channel_table
 from hil.log.json_text import NonFiniteError
@@ -76,6 +75,15 @@ def open_mcap_file(
         raise FileExistsError(f"cannot create log {path}: {exc}") from None
 
 
+# kind -> (the in-process JSON encoder, its arguments as atoms for the background writer)
+_ENCODERS: dict[str, tuple[Callable[..., str], Callable[..., tuple[list[Any], bool]]]] = {
+    "tf": (schemas.frame_transforms_json, flat_edges),
+    "pose": (schemas.pose_in_frame_json, flat_pose),
+    "wrench": (schemas.wrench_json, flat_wrench),
+    "joints": (schemas.joint_state_json, flat_joints),
+}
+
+
 class RunLog:
     """Context manager writing one run. ``path=None`` with ``live=True`` serves without a file.
 
@@ -104,6 +112,7 @@ class RunLog:
             raise ValueError(f"compression must be 'zstd' or 'lz4', got {compression!r}")
         self.path = Path(path) if path is not None else None
         self.specs = channel_table(channels)
+        self._schema_names = {topic: spec.schema_name for topic, spec in self.specs.items()}
         self._scalar_fields = {
             topic: frozenset(spec.schema["properties"]) - {"timestamp"}
             for topic, spec in self.specs.items()
@@ -195,23 +204,16 @@ class RunLog:
             self._channels[topic].log(text.encode(), log_time=int(t_ns))
         self.counts[topic] += 1
 
-    def _log_encoded(
-        self,
-        topic: str,
-        schema: dict[str, Any],
-        t_ns: int,
-        encode: Callable[..., str],
-        kind: str,
-        flat: Callable[[], tuple[list[Any], bool]],
-        *args: Any,
-    ) -> None:
-        """Log the JSON text ``encode(t_ns, *args)`` (a hil.log.schemas ``*_json`` encoder of ``schema``).
+    def _log_encoded(self, topic: str, schema: dict[str, Any], t_ns: int, kind: str, *args: Any) -> None:
+        """Log the JSON text ``encode(t_ns, *args)``, ``encode`` being the hil.log.schemas ``*_json`` encoder
+        of ``kind`` (a message of ``schema``).
 
-        In the background: ``flat()`` gives ``args`` as atoms (hil.log.background) and whether their numbers
-        are finite, and the worker calls the same encoder on them (hil.log.background.encode, ``kind``)."""
+        In the background: ``flat(*args)`` (hil.log.background) gives the atoms of ``args`` and whether their
+        numbers are finite, and the worker calls the same encoder on them (hil.log.background.encode)."""
         self._check_schema(topic, schema)
+        encode, flat = _ENCODERS[kind]
         if self._worker is not None:
-            atoms, ok = flat()
+            atoms, ok = flat(*args)
             if not ok:
                 raise ValueError(f"{topic}: NaN or inf in a message at t = {t_ns} ns")
             self._worker.message(kind, topic, int(t_ns), atoms)
@@ -224,11 +226,11 @@ class RunLog:
         self._log(topic, t_ns, text)
 
     def _check_schema(self, topic: str, schema: dict[str, Any]) -> None:
-        spec = self.specs.get(topic)
-        if spec is None:
-            raise KeyError(f"no channel {topic!r} in this log (have: {', '.join(self.specs)})")
-        if spec.schema_name != schema["title"]:
-            raise TypeError(f"channel {topic!r} carries {spec.schema_name}, not {schema['title']}")
+        name = self._schema_names.get(topic)
+        if name != schema["title"]:
+            if name is None:
+                raise KeyError(f"no channel {topic!r} in this log (have: {', '.join(self.specs)})")
+            raise TypeError(f"channel {topic!r} carries {name}, not {schema['title']}")
 
     def transforms(
         self, t_ns: int, edges: Sequence[tuple[str, str, schemas.Transform]], topic: str = "/tf"
@@ -242,58 +244,19 @@ class RunLog:
             expected = FRAME_PARENT.get(child)
             if expected is not None and expected != parent:
                 raise ValueError(f"frame {child!r} has parent {expected!r} in the frame tree, not {parent!r}")
-
-        self._log_encoded(
-            topic,
-            schemas.FRAME_TRANSFORMS,
-            t_ns,
-            schemas.frame_transforms_json,
-            "tf",
-            functools.partial(flat_edges, edges),
-            edges,
-        )
+        self._log_encoded(topic, schemas.FRAME_TRANSFORMS, t_ns, "tf", edges)
 
     def pose(self, topic: str, t_ns: int, frame_id: str, pose: Pose) -> None:
-        self._log_encoded(
-            topic,
-            schemas.POSE_IN_FRAME,
-            t_ns,
-            schemas.pose_in_frame_json,
-            "pose",
-            functools.partial(flat_pose, frame_id, pose),
-            frame_id,
-            pose,
-        )
+        self._log_encoded(topic, schemas.POSE_IN_FRAME, t_ns, "pose", frame_id, pose)
 
     def wrench(self, topic: str, t_ns: int, frame_id: str, wrench: Any) -> None:
         """wrench: 6-vector [f; tau] in the axes of frame_id."""
-
-        def flat() -> tuple[list[Any], bool]:
-            f = schemas.floats(wrench)[:6]
-            return [frame_id, *f], finite(f)
-
-        self._log_encoded(topic, schemas.WRENCH, t_ns, schemas.wrench_json, "wrench", flat, frame_id, wrench)
+        self._log_encoded(topic, schemas.WRENCH, t_ns, "wrench", frame_id, wrench)
 
     def joints(
         self, topic: str, t_ns: int, names: Sequence[str], position: Any, velocity: Any = (), effort: Any = ()
     ) -> None:
-        def flat() -> tuple[list[Any], bool]:
-            q, qd, tau = schemas.floats(position), schemas.floats(velocity), schemas.floats(effort)
-            atoms = [len(names), *names, len(q), *q, len(qd), *qd, len(tau), *tau]
-            return atoms, finite(q, qd, tau)
-
-        self._log_encoded(
-            topic,
-            schemas.JOINT_STATE,
-            t_ns,
-            schemas.joint_state_json,
-            "joints",
-            flat,
-            names,
-            position,
-            velocity,
-            effort,
-        )
+        self._log_encoded(topic, schemas.JOINT_STATE, t_ns, "joints", names, position, velocity, effort)
 
     def scalars(self, topic: str, t_ns: int, values: Mapping[str, Any]) -> None:
         """Named numbers on a hil.Scalars channel; names must be the channel's fields."""
