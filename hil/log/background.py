@@ -68,11 +68,17 @@ def flat_transform(pose: schemas.Transform, out: list[Any]) -> float:
     for an overflow): ``"P"``, position (3), rotation rows (9) for a Pose; ``"M"`` and the first three rows
     (4 numbers each) of a homogeneous matrix's rows."""
     if isinstance(pose, Pose):
-        p, R = schemas.floats(pose.position)[:3], pose.rotation.tolist()
-        out += ("P", *p, *R[0], *R[1], *R[2])
-        return sum(p) + sum(R[0]) + sum(R[1]) + sum(R[2])
+        p = schemas.floats(pose.position)[:3]
+        R = np.asarray(pose.rotation).ravel().tolist()  # row-major: the rows, one after the other
+        out.append("P")
+        out += p
+        out += R
+        return sum(p) + sum(R)
     r0, r1, r2 = pose[0][:4], pose[1][:4], pose[2][:4]
-    out += ("M", *r0, *r1, *r2)
+    out.append("M")
+    out += r0
+    out += r1
+    out += r2
     return sum(r0) + sum(r1) + sum(r2)
 
 
