@@ -1,0 +1,349 @@
+"""The run log's MCAP file written by a second process: the simulation loop hands it plain numbers.
+
+A logged 12 s run spent as much CPU on its log as on the simulation, most of it Python: the JSON text of
+~18,000 messages (~320,000 float reprs, ~27,000 quaternions) and the SDK's ``Channel.log``. The loop uses
+one core and holds the GIL, so a thread cannot take that work; a process can. ``RunLog(path,
+background=True)`` keeps everything that checks a message in the loop (its channel, schema, frame tree,
+field names, NaN/inf: the same errors at the same call) and ships the message's numbers as Python floats,
+batched and pickled, through a pipe to a child process (forked on Linux, as the engine's process workers:
+it starts with every module imported, and ignores SIGINT). There the same encoders of hil.log.schemas make
+the same JSON text and the same foxglove-sdk writer (same channels in the same order, same options) writes
+the file: the log is the one the in-process writer gives, message for message.
+
+A pump thread in the parent writes the pipe (it blocks in ``send_bytes`` outside the GIL), so the loop never
+waits for the worker, and a Ctrl-C, which Python delivers to the main thread, never cuts a batch in half.
+The child creates the file before the run starts (an error is raised by ``RunLog.open``) and finalises it at
+the parent's end-of-log message (``RunLog.close``: at the end of the run, on an exception, on Ctrl-C) or
+when the pipe closes (the parent died); ``close`` raises if the child failed, with its traceback.
+"""
+
+from __future__ import annotations
+
+import math
+import multiprocessing
+import os
+import pickle
+import queue
+import signal
+import sys
+import threading
+import time
+import traceback
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from multiprocessing.connection import Connection
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from hil.frames import Pose
+from hil.log import schemas
+
+BATCH_ATOMS = 16384  # atoms per batch: the main job sends 39 batches (615 000 atoms, 4.3 MB pickled)
+# the worker yields to the loop where the cores are busy (it catches up at the end); on an idle core it
+# runs at once
+WORKER_NICENESS = 5
+OPEN_TIMEOUT_S = 60.0
+CLOSE_TIMEOUT_S = 300.0  # the worker's backlog on a loaded machine; then it is killed
+
+
+# --- the parent's side: numbers out of numpy, checked, flat -------------------------------------------------
+# A batch is one flat list of atoms (str, int, float, ...): per message its kind, topic, t_ns, the number n of
+# atoms that follow, and those n atoms. Floats and strings are not tracked by the cyclic garbage collector,
+# so a batch held for ~500 messages is one tracked object; a list or tuple per message (held until the
+# batch is sent) would trigger a collection every ~700 of them (~200 a run, ~0.14 s).
+def finite(*rows: Sequence[float]) -> bool:
+    """Whether every number of ``rows`` (sequences of Python floats) is finite: one C ``sum`` per row, and
+    an element-wise check only when the total is not finite (an overflowing sum of finite numbers passes)."""
+    total = 0.0
+    for row in rows:
+        total += sum(row)
+    if total - total == 0.0:
+        return True
+    return all(math.isfinite(v) for row in rows for v in row)
+
+
+def flat_transform(pose: schemas.Transform, out: list[Any]) -> float:
+    """Append a Transform's atoms to ``out`` and return the sum of its numbers (finite iff they are, but
+    for an overflow): ``"P"``, position (3), rotation rows (9) for a Pose; ``"M"`` and the first three rows
+    (4 numbers each) of a homogeneous matrix's rows."""
+    if isinstance(pose, Pose):
+        p = schemas.floats(pose.position)[:3]
+        R = np.asarray(pose.rotation).ravel().tolist()  # row-major: the rows, one after the other
+        out.append("P")
+        out += p
+        out += R
+        return sum(p) + sum(R)
+    r0, r1, r2 = pose[0][:4], pose[1][:4], pose[2][:4]
+    out.append("M")
+    out += r0
+    out += r1
+    out += r2
+    return sum(r0) + sum(r1) + sum(r2)
+
+
+def flat_edges(edges: Sequence[tuple[str, str, schemas.Transform]]) -> tuple[list[Any], bool]:
+    """A frame tree's (parent, child, Transform) edges as atoms (their count, then parent, child and the
+    transform's atoms per edge) and whether their numbers are all finite (one total for the tree)."""
+    out: list[Any] = [len(edges)]
+    total = 0.0
+    for parent, child, pose in edges:
+        out += (parent, child)
+        total += flat_transform(pose, out)
+    return out, total - total == 0.0 or finite([v for v in out if isinstance(v, float)])
+
+
+def flat_pose(frame_id: str, pose: schemas.Transform) -> tuple[list[Any], bool]:
+    out: list[Any] = [frame_id]
+    total = flat_transform(pose, out)
+    return out, total - total == 0.0 or finite(out[2:])
+
+
+def flat_wrench(frame_id: str, wrench: Any) -> tuple[list[Any], bool]:
+    f = schemas.floats(wrench)[:6]
+    return [frame_id, *f], finite(f)
+
+
+def flat_joints(
+    names: Sequence[str], position: Any, velocity: Any = (), effort: Any = ()
+) -> tuple[list[Any], bool]:
+    """Names, positions, velocities, efforts: each its length, then its atoms."""
+    q, qd, tau = schemas.floats(position), schemas.floats(velocity), schemas.floats(effort)
+    return [len(names), *names, len(q), *q, len(qd), *qd, len(tau), *tau], finite(q, qd, tau)
+
+
+def _transform(atoms: Sequence[Any], i: int) -> tuple[schemas.Transform, int]:
+    """The Transform whose atoms start at ``atoms[i]``, and the index after them."""
+    v = atoms[i + 1 : i + 13]
+    if atoms[i] == "P":  # the Pose rebuilt from its floats: the same bits
+        return Pose(np.array(v[:3]), np.array([v[3:6], v[6:9], v[9:12]])), i + 13
+    return [v[0:4], v[4:8], v[8:12]], i + 13
+
+
+def _sequences(atoms: Sequence[Any], count: int) -> list[Sequence[Any]]:
+    """``count`` length-prefixed sequences from ``atoms``."""
+    out, i = [], 0
+    for _ in range(count):
+        n = atoms[i]
+        out.append(atoms[i + 1 : i + 1 + n])
+        i += 1 + n
+    return out
+
+
+def encode(kind: str, t_ns: int, atoms: Sequence[Any]) -> str:
+    """The JSON text of one shipped message: the encoder of hil.log.schemas the in-process log calls, on the
+    same values."""
+    if kind == "tf":
+        edges, i = [], 1
+        for _ in range(atoms[0]):
+            pose, j = _transform(atoms, i + 2)
+            edges.append((atoms[i], atoms[i + 1], pose))
+            i = j
+        return schemas.frame_transforms_json(t_ns, edges)
+    if kind == "pose":
+        return schemas.pose_in_frame_json(t_ns, atoms[0], _transform(atoms, 1)[0])
+    if kind == "wrench":
+        return schemas.wrench_json(t_ns, atoms[0], atoms[1:])
+    if kind == "joints":
+        return schemas.joint_state_json(t_ns, *_sequences(atoms, 4))
+    if kind == "scalars":
+        return schemas.scalars_json(t_ns, dict(zip(atoms[0::2], atoms[1::2], strict=True)))
+    if kind == "text":
+        return str(atoms[0])
+    raise ValueError(f"kind: no encoder {kind!r}")
+
+
+def default_start_method() -> str:
+    """fork on Linux (the child starts with every module imported: no second interpreter start-up), else
+    spawn (the engine's process workers choose the same way, hil.engine.worker)."""
+    return "fork" if sys.platform.startswith("linux") else "spawn"
+
+
+def available() -> bool:
+    """Whether this process may start the worker (a daemonic process, e.g. a Dask worker of a campaign, may
+    not have children: there the log is written in-process, the same file)."""
+    return not multiprocessing.current_process().daemon
+
+
+class BackgroundWriter:
+    """The parent's end: starts the worker, batches records, and a pump thread feeds them to the pipe."""
+
+    def __init__(
+        self,
+        path: Path,
+        channels: Sequence[tuple[str, dict[str, Any], Mapping[str, str]]],
+        compression: str,
+        chunk_size: int,
+        overwrite: bool,
+        start_method: str | None = None,
+    ) -> None:
+        if path.exists() and not overwrite:
+            raise FileExistsError(f"cannot create log {path}: the file exists")
+        for stream in (sys.stdout, sys.stderr):  # a forked child would flush a copy of what they buffer
+            if stream is not None:
+                stream.flush()
+        ctx = multiprocessing.get_context(start_method or default_start_method())
+        batches_out, self._batches_in = ctx.Pipe(duplex=False)
+        self._status, status_out = ctx.Pipe(duplex=False)
+        self._process = ctx.Process(
+            target=_serve, args=(batches_out, status_out), name="hil-log-writer", daemon=True
+        )
+        self._process.start()
+        batches_out.close()
+        status_out.close()
+        self._queue: queue.SimpleQueue[bytes | None] = queue.SimpleQueue()
+        self._pump_error: BaseException | None = None
+        self._pump = threading.Thread(target=self._feed, name="hil-log-pump", daemon=True)
+        self._pump.start()
+        specs = [(t, s, dict(m)) for t, s, m in channels]
+        self._batch: list[Any] = ["open", str(path), 0, 3, specs, compression, chunk_size]
+        self.flush()
+        self._closed = False
+        self.worker_cpu_s: float | None = None
+        # the file is created before the run starts, as in-process: an error here, not after the run
+        opened: Any = self._status.recv() if self._status.poll(OPEN_TIMEOUT_S) else None
+        if opened != "opened":
+            self._closed = True
+            self._queue.put(None)
+            self._pump.join()
+            self._process.join(5.0)
+            if self._process.is_alive():
+                self._process.kill()
+                self._process.join()
+            self._process.close()
+            self._status.close()
+            if isinstance(opened, BaseException):
+                raise opened
+            raise RuntimeError(f"the log writer process did not open {path}: {opened}")
+
+    def message(self, kind: str, topic: str, t_ns: int, atoms: Sequence[Any]) -> None:
+        """One message: its kind (an ``encode`` branch), topic, time and atoms."""
+        batch = self._batch
+        batch += (kind, topic, t_ns, len(atoms))
+        batch += atoms
+        if len(batch) >= BATCH_ATOMS:
+            self.flush()
+
+    def metadata(self, name: str, record: dict[str, str]) -> None:
+        self._batch += ("metadata", name, 0, 1, record)
+
+    def attach(self, t_ns: int, create_time_ns: int, name: str, media_type: str, data: bytes) -> None:
+        self._batch += ("attach", name, t_ns, 3, create_time_ns, media_type, data)
+
+    def flush(self) -> None:
+        if self._batch:
+            batch, self._batch = self._batch, []
+            # pickle, not marshal: marshal writes any buffer (a numpy string or scalar) as bytes, silently
+            self._queue.put(pickle.dumps(batch, protocol=pickle.HIGHEST_PROTOCOL))
+
+    def _feed(self) -> None:
+        try:
+            while (data := self._queue.get()) is not None:
+                self._batches_in.send_bytes(data)
+            self._batches_in.send_bytes(b"")  # the end: finalise the file
+        except BaseException as exc:  # the worker died (BrokenPipeError): close() says so
+            self._pump_error = exc
+        finally:
+            self._batches_in.close()
+
+    def close(self) -> None:
+        """Send what is left, let the worker finalise the file, and wait for it. Idempotent; raises
+        RuntimeError (with the worker's traceback) if the worker failed."""
+        if self._closed:
+            return
+        self._closed = True
+        self.flush()
+        self._queue.put(None)
+        self._pump.join()
+        status: Any = None
+        if self._status.poll(CLOSE_TIMEOUT_S):
+            try:
+                status = self._status.recv()
+            except EOFError:
+                pass
+        self._process.join(CLOSE_TIMEOUT_S if status is not None else 5.0)
+        if self._process.is_alive():
+            self._process.kill()
+            self._process.join()
+        code = self._process.exitcode
+        self._process.close()
+        self._status.close()
+        if not isinstance(status, tuple) or self._pump_error is not None:
+            raise RuntimeError(
+                f"the log writer process failed (exit code {code}): {status or self._pump_error}"
+            )
+        self.worker_cpu_s = float(status[1])  # ("ok", the worker's CPU time)
+
+
+# --- the worker's side -------------------------------------------------------------------------------------
+def _serve(batches: Connection, status: Connection) -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the run's: it closes the log
+    if WORKER_NICENESS and hasattr(os, "nice"):
+        os.nice(WORKER_NICENESS)
+    opened = False
+
+    def on_open() -> None:
+        nonlocal opened
+        opened = True
+        status.send("opened")
+
+    try:
+        serve(batches, on_open)
+    except BaseException as exc:
+        # before the file is open: the exception itself (RunLog.open raises it); later: its traceback
+        try:
+            status.send(traceback.format_exc() if opened else exc)
+        except Exception:  # an exception that does not pickle
+            status.send(traceback.format_exc())
+    else:
+        status.send(("ok", time.process_time()))  # a forked child's CPU time starts at zero
+    finally:
+        status.close()
+        batches.close()
+
+
+def _batches(conn: Connection) -> Iterator[list[Any]]:
+    """The batches of ``conn`` until the empty message (or the parent's end of the pipe closes)."""
+    while True:
+        try:
+            data = conn.recv_bytes()
+        except EOFError:
+            return
+        if not data:
+            return
+        yield pickle.loads(data)
+
+
+def serve(conn: Connection, on_open: Callable[[], None] = lambda: None) -> None:
+    """Write the file the records of ``conn`` describe (``on_open()`` once it is created); finalise it at
+    their end, or when a record fails."""
+    from hil.log.writer import open_channels, open_mcap_file  # the in-process log's own file set-up
+
+    channels: dict[str, Any] = {}
+    writer: Any = None
+    try:
+        for batch in _batches(conn):
+            i = 0
+            while i < len(batch):
+                op, topic, t_ns, n = batch[i : i + 4]
+                args = batch[i + 4 : i + 4 + n]
+                i += 4 + n
+                if op == "open":
+                    specs, compression, chunk_size = args
+                    context, channels = open_channels(specs)
+                    writer = open_mcap_file(Path(topic), context, compression, chunk_size, overwrite=True)
+                    on_open()
+                elif op == "metadata":
+                    writer.write_metadata(topic, args[0])
+                elif op == "attach":
+                    create_time, media_type, data = args
+                    writer.attach(
+                        log_time=t_ns, create_time=create_time, name=topic, media_type=media_type, data=data
+                    )
+                else:
+                    channels[topic].log(encode(op, t_ns, args).encode(), log_time=t_ns)
+    finally:
+        if writer is not None:
+            writer.close()
+        for channel in channels.values():
+            channel.close()
