@@ -25,6 +25,7 @@ component and the step's time (a process worker's traceback is chained as the ca
 from __future__ import annotations
 
 import multiprocessing
+import os
 import signal
 import sys
 import time
@@ -43,6 +44,21 @@ def default_start_method() -> str:
     docs/engine.md for the measured start costs), else spawn (Windows has no fork; on macOS it is unsafe
     with the system frameworks, and Python's own default there is spawn)."""
     return "fork" if sys.platform.startswith("linux") else "spawn"
+
+
+ORPHAN_POLL_S = 0.5
+"""How often a waiting child checks that the process that started it is still there (s)."""
+
+
+def wait_for_message(conn: Connection, parent_pid: int) -> bool:
+    """Block until ``conn`` has a message or its other end closed (True), or the process ``parent_pid``
+    that started this child is gone (False). A forked child inherits copies of its parent's pipe ends, and
+    so do its siblings, so the parent's death (a SIGKILL) does not always close the pipe: without this
+    check the child would wait for ever, an orphan."""
+    while not conn.poll(ORPHAN_POLL_S):
+        if os.getppid() != parent_pid:
+            return False
+    return True
 
 
 def _timed(work: Work) -> tuple[Any, int]:
@@ -135,10 +151,13 @@ class RemoteTraceback(Exception):
         return f"\n{self.text}"
 
 
-def _serve(conn: Connection) -> None:
-    """The child's loop: receive a work, run it, send back (ok, value or exception, duration, traceback)."""
+def _serve(conn: Connection, parent_pid: int) -> None:
+    """The child's loop: receive a work, run it, send back (ok, value or exception, duration, traceback);
+    ends when the loop says so, closes its end, or dies."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the loop's: it ends this process
     while True:
+        if not wait_for_message(conn, parent_pid):  # the loop's process died (e.g. SIGKILL)
+            return
         try:
             work = conn.recv()
         except EOFError:  # the loop went away
@@ -176,7 +195,9 @@ class ProcessWorker:
                 stream.flush()
         ctx = multiprocessing.get_context(self.start_method)
         parent, child = ctx.Pipe()
-        process = ctx.Process(target=_serve, args=(child,), name=f"hil-worker-{self.name}", daemon=True)
+        process = ctx.Process(
+            target=_serve, args=(child, os.getpid()), name=f"hil-worker-{self.name}", daemon=True
+        )
         process.start()
         child.close()
         self._process, self._conn = process, parent

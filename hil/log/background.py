@@ -36,6 +36,7 @@ from typing import Any
 
 import numpy as np
 
+from hil.engine.worker import default_start_method, wait_for_message
 from hil.frames import Pose
 from hil.log import schemas
 
@@ -153,12 +154,6 @@ def encode(kind: str, t_ns: int, atoms: Sequence[Any]) -> str:
     raise ValueError(f"kind: no encoder {kind!r}")
 
 
-def default_start_method() -> str:
-    """fork on Linux (the child starts with every module imported: no second interpreter start-up), else
-    spawn (the engine's process workers choose the same way, hil.engine.worker)."""
-    return "fork" if sys.platform.startswith("linux") else "spawn"
-
-
 def available() -> bool:
     """Whether this process may start the worker (a daemonic process, e.g. a Dask worker of a campaign, may
     not have children: there the log is written in-process, the same file)."""
@@ -186,7 +181,7 @@ class BackgroundWriter:
         batches_out, self._batches_in = ctx.Pipe(duplex=False)
         self._status, status_out = ctx.Pipe(duplex=False)
         self._process = ctx.Process(
-            target=_serve, args=(batches_out, status_out), name="hil-log-writer", daemon=True
+            target=_serve, args=(batches_out, status_out, os.getpid()), name="hil-log-writer", daemon=True
         )
         self._process.start()
         batches_out.close()
@@ -276,7 +271,7 @@ class BackgroundWriter:
 
 
 # --- the worker's side -------------------------------------------------------------------------------------
-def _serve(batches: Connection, status: Connection) -> None:
+def _serve(batches: Connection, status: Connection, parent_pid: int) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the run's: it closes the log
     if WORKER_NICENESS and hasattr(os, "nice"):
         os.nice(WORKER_NICENESS)
@@ -288,7 +283,7 @@ def _serve(batches: Connection, status: Connection) -> None:
         status.send("opened")
 
     try:
-        serve(batches, on_open)
+        serve(batches, on_open, parent_pid)
     except BaseException as exc:
         # before the file is open: the exception itself (RunLog.open raises it); later: its traceback
         try:
@@ -302,9 +297,12 @@ def _serve(batches: Connection, status: Connection) -> None:
         batches.close()
 
 
-def _batches(conn: Connection) -> Iterator[list[Any]]:
-    """The batches of ``conn`` until the empty message (or the parent's end of the pipe closes)."""
+def _batches(conn: Connection, parent_pid: int | None = None) -> Iterator[list[Any]]:
+    """The batches of ``conn`` until the empty message, the parent's end of the pipe closes, or the process
+    ``parent_pid`` (None: not watched) is gone (a SIGKILLed run: the file is finalised with what came)."""
     while True:
+        if parent_pid is not None and not wait_for_message(conn, parent_pid):
+            return
         try:
             data = conn.recv_bytes()
         except EOFError:
@@ -314,15 +312,17 @@ def _batches(conn: Connection) -> Iterator[list[Any]]:
         yield pickle.loads(data)
 
 
-def serve(conn: Connection, on_open: Callable[[], None] = lambda: None) -> None:
+def serve(
+    conn: Connection, on_open: Callable[[], None] = lambda: None, parent_pid: int | None = None
+) -> None:
     """Write the file the records of ``conn`` describe (``on_open()`` once it is created); finalise it at
-    their end, or when a record fails."""
+    their end, when a record fails, or when the process ``parent_pid`` (None: not watched) dies."""
     from hil.log.writer import open_channels, open_mcap_file  # the in-process log's own file set-up
 
     channels: dict[str, Any] = {}
     writer: Any = None
     try:
-        for batch in _batches(conn):
+        for batch in _batches(conn, parent_pid):
             i = 0
             while i < len(batch):
                 op, topic, t_ns, n = batch[i : i + 4]

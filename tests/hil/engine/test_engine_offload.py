@@ -10,12 +10,16 @@ import functools
 import multiprocessing
 import os
 import pickle
+import signal
+import subprocess
+import sys
 import time
 
 import numpy as np
 import pytest
 
 from hil.engine import NS_PER_S, Component, FunctionComponent, RealTime, Scheduler, System
+from tests.processes import process_exited
 
 MS = 1_000_000
 KINDS = ["inline", "thread", "process"]
@@ -291,3 +295,28 @@ def test_a_process_worker_in_time_is_no_overrun_and_gives_the_fast_values():
     paced = Scheduler(s).run(150 * MS, pacer=RealTime())
     assert probe.seen == fast_seen and dict(probe.seen)[108 * MS] == ("slept", 8 * MS)
     assert paced.overruns["opt"] == 0 and paced.offload_wait_s["opt"] == 0.0
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc; the worker forks on Linux")
+def test_a_process_worker_exits_when_its_loop_is_sigkilled():
+    """The loop's process killed with SIGKILL cannot close its worker: the forked worker notices that its
+    parent is gone (its pipe need not close: forked processes hold copies of its ends) and exits within
+    hil.engine.worker.ORPHAN_POLL_S instead of waiting for ever."""
+    script = (
+        "import time\n"
+        "from hil.engine.worker import ProcessWorker\n"
+        "w = ProcessWorker('orphan-test')\n"
+        "w.start()\n"
+        "print(w._process.pid, flush=True)\n"
+        "time.sleep(60)\n"
+    )
+    proc = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True)
+    try:
+        child = int(proc.stdout.readline())
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=10)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(timeout=10)
+    assert process_exited(child, within_s=5.0), "the worker outlived the SIGKILLed loop"

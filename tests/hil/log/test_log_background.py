@@ -3,6 +3,10 @@ writer gives (read back with the mcap library, record by record), checked at the
 exit path."""
 
 import json
+import signal
+import subprocess
+import sys
+import time
 
 import numpy as np
 import pytest
@@ -14,6 +18,7 @@ import hil.system.run as system_run
 from hil.frames import Pose
 from hil.log import RunLog, log_info
 from hil.scenario import load_scenario
+from tests.processes import process_exited
 
 MS = 1_000_000
 # wall-clock figures of a timing window: they differ between any two runs (everything else must not)
@@ -209,3 +214,35 @@ def test_a_file_the_worker_cannot_create_fails_at_open(tmp_path):
         RunLog(tmp_path, overwrite=True).open()
     with pytest.raises(FileExistsError, match="cannot create log"):
         RunLog(tmp_path, overwrite=True, background=True).open()
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc; the writer forks on Linux")
+def test_the_writer_finalises_and_exits_when_the_run_is_sigkilled(tmp_path):
+    """A run killed with SIGKILL cannot close its log: the forked writer notices that its parent is gone
+    (the pipe need not close: forked processes hold copies of its ends), finalises the file with what it
+    received and exits instead of waiting for ever (it did: an orphan per SIGKILLed run)."""
+    path = tmp_path / "killed.mcap"
+    script = (
+        "import sys, time\n"
+        "from hil.log import RunLog\n"
+        f"log = RunLog({str(path)!r}, background=True)\n"
+        "log.open()\n"
+        "for k in range(50):\n"
+        "    log.scalars('/control/error', k * 8_000_000, {'x': 0.001 * k})\n"
+        "log._worker.flush()\n"
+        "print(log._worker._process.pid, flush=True)\n"
+        "time.sleep(60)\n"
+    )
+    proc = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True)
+    try:
+        child = int(proc.stdout.readline())
+        time.sleep(0.3)  # the batch reaches the writer
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=10)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(timeout=10)
+    assert process_exited(child, within_s=5.0), "the log writer outlived the SIGKILLed run"
+    info = log_info(path)
+    assert {c["topic"]: c["count"] for c in info["channels"]}["/control/error"] == 50
