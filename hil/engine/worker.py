@@ -15,8 +15,10 @@ until its delivery). All three give the same value for the same work; they diffe
   picklable (module-level functions and plain data, e.g. ``functools.partial(f, config)``). Ctrl-C is
   the loop's (the child ignores SIGINT); ``close`` ends the child (SIGTERM while a step is in flight,
   SIGKILL if it does not go) and joins it: no process outlives the run. A daemonic process (a Dask
-  worker of a campaign) may not have children: there the work runs in a ThreadWorker instead (the same
-  values; campaign runs are parallel across processes already).
+  worker of a campaign) may not have children: there the work runs inline, in the loop (the same values).
+  Not in a thread: such a process is one of a pool already sized to the cores, where a thread only
+  contends for them (measured: `hil bench campaign`'s 1-worker baseline ran faster by the PSO thread's
+  overlap while the 2-worker wall time stayed 10.4 s, i.e. the pool's speed-up fell from 1.81x to 1.65x).
 
 An exception raised by the work is raised again by ``result()`` in the loop, with a note naming the
 component and the step's time (a process worker's traceback is chained as the cause).
@@ -256,14 +258,14 @@ Worker = InlineWorker | ThreadWorker | ProcessWorker
 
 
 def make_worker(name: str, offload: str, inline: bool, start_method: str | None = None) -> Worker:
-    """The worker of an offloaded component: ``offload`` "thread" or "process" (a thread in a daemonic
-    process, which may not have children); ``inline``: run it in the loop instead (the synchronous
-    reference)."""
+    """The worker of an offloaded component: ``offload`` "thread" or "process" (inline in a daemonic
+    process, which may not have children and is one of a pool sized to the cores: module doc);
+    ``inline``: run it in the loop instead (the synchronous reference)."""
     if inline:
         return InlineWorker(name)
     if offload == "process":
         if multiprocessing.current_process().daemon:
-            return ThreadWorker(name)  # a daemonic process (a Dask worker) may not have children
+            return InlineWorker(name)  # a daemonic process (a Dask worker) may not have children
         return ProcessWorker(name, start_method)
     if offload == "thread":
         return ThreadWorker(name)

@@ -13,6 +13,7 @@ import pickle
 import signal
 import subprocess
 import sys
+import threading
 import time
 
 import numpy as np
@@ -50,6 +51,11 @@ def seeded_search(t_ns: int, inputs: dict) -> dict:
     rng = np.random.default_rng(inputs["contact"])
     x = rng.standard_normal((200, 3))
     return {"y": (float(np.linalg.norm(x @ x.T)), os.getpid())}
+
+
+def where_search(t_ns: int, inputs: dict) -> dict:
+    """Whether the work runs in the loop's (main) thread."""
+    return {"y": threading.current_thread() is threading.main_thread()}
 
 
 def failing_search(t_ns: int, inputs: dict) -> dict:
@@ -263,21 +269,24 @@ def test_offload_declarations_are_checked():
 def _run_in_daemon(queue: multiprocessing.Queue) -> None:
     """In a daemonic process (as a Dask worker is): the process-offloaded component still runs."""
     s, probe = offload_system(seeded_search, "process")
+    s_where, probe_where = offload_system(where_search, "process")
     Scheduler(s).run(50 * MS)
+    Scheduler(s_where).run(50 * MS)
     value, pid = dict(probe.seen)[28 * MS]
-    queue.put((value, pid == os.getpid()))
+    in_main_thread = dict(probe_where.seen)[28 * MS]
+    queue.put((value, pid == os.getpid(), in_main_thread))
 
 
-def test_in_a_daemonic_process_a_process_worker_falls_back_to_a_thread():
+def test_in_a_daemonic_process_a_process_worker_runs_inline():
     """A daemonic process may not have children (multiprocessing forbids it; Dask workers are daemonic):
-    the work runs in a thread of that process, with the same value."""
+    the work runs in that process, in the loop, with the same value."""
     ctx = multiprocessing.get_context("fork")
     queue = ctx.Queue()
     daemon = ctx.Process(target=_run_in_daemon, args=(queue,), daemon=True)
     daemon.start()
-    value, same_process = queue.get(timeout=60)
+    value, same_process, in_main_thread = queue.get(timeout=60)
     daemon.join(60)
-    assert daemon.exitcode == 0 and same_process
+    assert daemon.exitcode == 0 and same_process and in_main_thread  # inline: in the loop's own thread
     assert value == seeded_search(8 * MS, {"contact": 8 * MS})["y"][0]
 
 
