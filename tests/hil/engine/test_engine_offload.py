@@ -10,8 +10,6 @@ import functools
 import multiprocessing
 import os
 import pickle
-import signal
-import subprocess
 import sys
 import threading
 import time
@@ -20,7 +18,7 @@ import numpy as np
 import pytest
 
 from hil.engine import NS_PER_S, Component, FunctionComponent, RealTime, Scheduler, System
-from tests.processes import process_exited
+from tests.processes import process_exited, sigkill_after_first_line
 
 MS = 1_000_000
 KINDS = ["inline", "thread", "process"]
@@ -319,13 +317,5 @@ def test_a_process_worker_exits_when_its_loop_is_sigkilled():
         "print(w._process.pid, flush=True)\n"
         "time.sleep(60)\n"
     )
-    proc = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True)
-    try:
-        child = int(proc.stdout.readline())
-        proc.send_signal(signal.SIGKILL)
-        proc.wait(timeout=10)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait(timeout=10)
+    child = sigkill_after_first_line(script)
     assert process_exited(child, within_s=5.0), "the worker outlived the SIGKILLed loop"

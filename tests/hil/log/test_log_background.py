@@ -3,10 +3,7 @@ writer gives (read back with the mcap library, record by record), checked at the
 exit path."""
 
 import json
-import signal
-import subprocess
 import sys
-import time
 
 import numpy as np
 import pytest
@@ -18,7 +15,7 @@ import hil.system.run as system_run
 from hil.frames import Pose
 from hil.log import RunLog, log_info
 from hil.scenario import load_scenario
-from tests.processes import process_exited
+from tests.processes import process_exited, sigkill_after_first_line
 
 MS = 1_000_000
 # wall-clock figures of a timing window: they differ between any two runs (everything else must not)
@@ -148,8 +145,10 @@ def test_background_log_finalised_on_keyboard_interrupt_and_exception(tmp_path):
         assert not info["truncated"] and info["message_count"] == 2
 
 
-def test_background_checks_at_the_call(tmp_path):
-    with RunLog(tmp_path / "x.mcap", background=True) as log:
+@pytest.mark.parametrize("background_writer", [False, True], ids=["in-process", "background"])
+def test_checks_at_the_call(tmp_path, background_writer):
+    """Both writers check a message when it is given (the background one before it crosses the pipe)."""
+    with RunLog(tmp_path / "x.mcap", background=background_writer) as log:
         with pytest.raises(ValueError, match="frame 'platform' has parent 'vehicle'"):
             log.transforms(0, [("world", "platform", Pose())])
         with pytest.raises(TypeError, match="carries foxglove.PoseInFrame"):
@@ -171,7 +170,8 @@ def test_background_checks_at_the_call(tmp_path):
         log.pose("/tcp/pose", 0, "world", Pose())
         assert log.counts["/tcp/pose"] == 1 and log.counts["/tf"] == 0
     assert log_info(tmp_path / "x.mcap")["message_count"] == 1
-    assert log.writer_cpu_s is not None and log.writer_cpu_s > 0.0  # the child's own CPU time
+    if background_writer:
+        assert log.writer_cpu_s is not None and log.writer_cpu_s > 0.0  # the child's own CPU time
     with pytest.raises(FileExistsError):
         RunLog(tmp_path / "x.mcap", background=True).open()
     with pytest.raises(ValueError, match="background"):
@@ -233,16 +233,7 @@ def test_the_writer_finalises_and_exits_when_the_run_is_sigkilled(tmp_path):
         "print(log._worker._process.pid, flush=True)\n"
         "time.sleep(60)\n"
     )
-    proc = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True)
-    try:
-        child = int(proc.stdout.readline())
-        time.sleep(0.3)  # the batch reaches the writer
-        proc.send_signal(signal.SIGKILL)
-        proc.wait(timeout=10)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait(timeout=10)
+    child = sigkill_after_first_line(script, settle_s=0.3)  # the batch reaches the writer
     assert process_exited(child, within_s=5.0), "the log writer outlived the SIGKILLed run"
     info = log_info(path)
     assert {c["topic"]: c["count"] for c in info["channels"]}["/control/error"] == 50

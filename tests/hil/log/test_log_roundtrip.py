@@ -146,16 +146,9 @@ def test_finalised_on_keyboard_interrupt_and_exception(tmp_path):
 
 
 def test_frame_tree_and_bad_messages(tmp_path):
+    # the bad messages themselves: test_log_background.test_checks_at_the_call, for both writers
     with RunLog(tmp_path / "x.mcap") as log:
-        with pytest.raises(ValueError, match="frame 'platform' has parent 'vehicle'"):
-            log.transforms(0, [("world", "platform", Pose())])
         log.transforms(0, [("world", "my_marker", Pose())])  # frames outside the tree are free
-        with pytest.raises(TypeError, match="carries foxglove.PoseInFrame"):
-            log.wrench("/tcp/pose", 0, "tcp", np.zeros(6))
-        with pytest.raises(KeyError, match="no fields"):
-            log.scalars("/control/error", 0, {"w": 1.0})
-        with pytest.raises(ValueError, match="/tcp/pose: NaN"):
-            log.pose("/tcp/pose", 0, "world", Pose(np.array([np.nan, 0, 0])))
     assert FRAME_PARENT["tool0"] == "wrist_3_link" and FRAME_PARENT["arm_base"] == "platform"
     with pytest.raises(FileExistsError):
         RunLog(tmp_path / "x.mcap").open()
