@@ -9,7 +9,7 @@ visible at t (zero-order hold): a sample produced at t' on a connection with del
 t' + d on (strictly after t' for a zero-delay feedback connection). Before any sample, an input holds its
 declared initial value, or the source output's initial value when the input's is None.
 
-Batched advance (as fast as possible only): a component declared ``batchable`` whose outputs feed only
+Batched advance (in both modes): a component declared ``batchable`` whose outputs feed only
 zero-delay connections into ports that are not triggers of event components and not inputs of other
 batchable components is advanced, between two instants where anything else happens, over all its ticks
 before the next one in one ``advance`` call, as long as no new sample becomes visible on its inputs there.
@@ -181,8 +181,11 @@ class _Run:
         ]
         self.wait_ns = [0] * n  # wall time the loop waited for each worker at delivery
         self.timing = TimingRecorder([c.name for c in order], self.realtime, timing_period_ns)
-        # batched advance only as fast as possible: paced, every tick keeps its own wall-clock deadline
-        self.batched = [] if self.realtime else [i for i, c in enumerate(order) if c.name in batched]
+        # batched advance in both modes: a batched component's ticks between its readers' instants are read
+        # by nobody, so they have no wall-clock deadline of their own; paced, a span is computed right
+        # after the instant before it (the time the loop would otherwise sleep), its readers' instants keep
+        # their deadlines
+        self.batched = [i for i, c in enumerate(order) if c.name in batched]
         periodic = [i for i in range(n) if self.next_tick[i] is not None]
         self.unbatched_ticks = [i for i in periodic if i not in self.batched]
         self.end_ns = end_ns

@@ -129,9 +129,12 @@ def test_delayed_arrival_ends_a_span_before_the_tick_that_sees_it():
     ]
 
 
-def test_real_time_steps_every_tick():
+def test_real_time_batches_too_with_the_same_values():
+    """Paced by the wall clock the batched plant is advanced in spans as well (its inner ticks have no
+    reader, hence no deadline), with exactly the values of stepping every tick, and every tick counted."""
     batched, per_tick = run_both(plant_loop, 60 * MS, pacer=RealTime(rtf=4.0))
-    assert [c[2] for c in batched["calls"]] == [1] * 60
+    assert sum(c[2] for c in batched["calls"]) == 60
+    assert len(batched["calls"]) < 60 and any(c[2] > 1 for c in batched["calls"])
     assert batched["x"] == per_tick["x"]
 
 
