@@ -25,12 +25,13 @@ def test_quick_run_reports_both_ways_and_identical_metrics():
     # components at the arm rate (125 Hz), the camera 30, three at the vehicle rate (33 Hz: k = 0..32), the
     # planner once
     assert result["engine_us_per_instant"]["steps"] == 1000 + 7 * 125 + 30 + 3 * 33 + 1
-    # paced: one instant per distinct tick time of the 1000, 125, 33 and 30 Hz components in [8, 508) ms
+    # paced: one instant per distinct tick time of the 125, 33 and 30 Hz components in [8, 508) ms (the
+    # 1 kHz world is batched between them in real time too: its inner ticks are no instants)
     ticks = set()
-    for hz in (1000, 125, 33, 30):
+    for hz in (125, 33, 30):
         rate = Rate(hz)
         ticks |= {rate.time_ns(k) for k in range(rate.ticks_before(8 * MS), rate.ticks_before(508 * MS))}
     for kind in ("thread", "process"):
         (run,) = result["realtime"][kind]
-        assert run["search"]["instants"] == len(ticks) == 525
+        assert run["search"]["instants"] == len(ticks) == 91
     assert multiprocessing.active_children() == []
