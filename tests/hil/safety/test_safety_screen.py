@@ -12,31 +12,15 @@ from hil.frames import Pose
 from hil.safety.limits import SafetyLimits
 from hil.safety.supervisor import SafetySupervisor
 from rig.stewart.geometry import DEFAULT_GEOMETRY
+from tests.safety_signals import nominal_tick
 
 MS = 1_000_000
 HOME_LEGS = DEFAULT_GEOMETRY.home_leg_lengths()
 
 
 def nominal() -> dict:
-    """A healthy tick of every numeric signal (joints mid-range, home platform, small wrench)."""
-    return {
-        "wrench": np.array([0.5, -0.2, 1.5, 0.01, 0.02, 0.0]),
-        "wrench_ft": np.array([1.0, 2.0, 3.0, 0.1, 0.1, 0.1]),
-        "q": np.array([0.0, -1.57, 1.2, -1.2, -1.57, 0.0]),
-        "qd": np.full(6, 0.1),
-        "tau": np.array([0.0, -10.0, 5.0, 1.0, 0.1, 0.0]),
-        "q_cmd": np.array([0.0, -1.57, 1.2, -1.2, -1.57, 0.0]),
-        "qd_cmd": np.full(6, 0.1),
-        "tcp_speed": 0.05,
-        "base_motion": np.zeros(6),
-        "platform_pose": DEFAULT_GEOMETRY.home_pose(),
-        "platform_legs": HOME_LEGS.copy(),
-        "platform_legs_cmd": HOME_LEGS.copy(),
-        "vehicle_position": np.zeros(3),
-        "controller_fault": None,
-        "fmu_error": None,
-        "vehicle_fault": None,
-    }
+    """A healthy tick of every numeric signal, the joints moving at 0.1 rad/s."""
+    return nominal_tick(joint_speed=0.1)
 
 
 def unscreened() -> SafetySupervisor:

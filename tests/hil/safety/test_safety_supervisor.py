@@ -20,32 +20,16 @@ from hil.safety.supervisor import (
     SafetySupervisorComponent,
 )
 from rig.stewart.geometry import DEFAULT_GEOMETRY
+from tests.safety_signals import nominal_tick
 
 MS = 1_000_000
 TICK = 8 * MS  # 125 Hz
 HOME_LEGS = DEFAULT_GEOMETRY.home_leg_lengths()  # 0.3429 m each (docs/rig.md)
 
 
-def nominal():
-    """A healthy tick: every signal well inside its limit."""
-    return {
-        "wrench": np.array([0.5, -0.2, 1.5, 0.01, 0.02, 0.0]),
-        "wrench_ft": np.array([1.0, 2.0, 3.0, 0.1, 0.1, 0.1]),
-        "q": np.array([0.0, -1.57, 1.2, -1.2, -1.57, 0.0]),
-        "qd": np.zeros(6),
-        "tau": np.array([0.0, -10.0, 5.0, 1.0, 0.1, 0.0]),
-        "q_cmd": np.array([0.0, -1.57, 1.2, -1.2, -1.57, 0.0]),
-        "qd_cmd": np.zeros(6),
-        "tcp_speed": 0.05,
-        "base_motion": np.zeros(6),
-        "platform_pose": DEFAULT_GEOMETRY.home_pose(),
-        "platform_legs": HOME_LEGS.copy(),
-        "platform_legs_cmd": HOME_LEGS.copy(),
-        "vehicle_position": np.zeros(3),
-        "controller_fault": None,
-        "fmu_error": None,
-        "vehicle_fault": None,
-    }
+def nominal() -> dict:
+    """A healthy tick: every signal well inside its limit, the joints at rest."""
+    return nominal_tick()
 
 
 def with_(name, index, value):
