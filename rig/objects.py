@@ -167,12 +167,6 @@ class _HingedBody:
         """The hinge axis in world axes."""
         return np.array(self._grasp_motion()[21:24])
 
-    def grasp_twist_floats(self) -> tuple[vec3.V3, vec3.V3]:
-        """(v, w) of the grasp frame in world axes as floats (w = rate a, v = w x r; world_core.c
-        `grasp_twist`)."""
-        m = self._grasp_motion()
-        return tuple(m[12:15]), tuple(m[15:18])  # type: ignore[return-value]
-
     def grasp_twist(self) -> np.ndarray:
         """[v; w] of the grasp frame in world axes (v = w x r)."""
         return np.array(self._grasp_motion()[12:18])
