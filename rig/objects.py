@@ -370,24 +370,6 @@ class GraspCoupling:
         )
         return CouplingWrench(on_object=np.array(out[0:3] + out[9:12]), on_tcp=-np.array(out[0:6]))
 
-    def wrench_floats(
-        self,
-        p_tcp: vec3.V3,
-        R_tcp: vec3.M3,
-        v_tcp: vec3.V3,
-        w_tcp: vec3.V3,
-        p_grasp: vec3.V3,
-        R_grasp: vec3.M3,
-        v_grasp: vec3.V3,
-        w_grasp: vec3.V3,
-    ) -> tuple[vec3.V3, vec3.V3, vec3.V3]:
-        """The spring-damper law on floats (world_core.c `grasp_wrench`): (f, tau) the grasp's wrench on the
-        tcp's side *reversed* (the wrench on the object at the attachment point a), and the lever grasp
-        point -> a (world axes). The wrench on the object at its grasp point is [f; tau + lever x f]; on the
-        tcp, -[f; tau]."""
-        out = self._core.wrench([*p_tcp, *R_tcp, *v_tcp, *w_tcp], [*p_grasp, *R_grasp, *v_grasp, *w_grasp])
-        return tuple(out[0:3]), tuple(out[3:6]), tuple(out[6:9])  # type: ignore[return-value]
-
 
 @dataclass
 class ContactDetector:

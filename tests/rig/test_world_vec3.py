@@ -98,9 +98,9 @@ def test_rotation_vector_at_an_exact_half_turn() -> None:
         np.testing.assert_allclose(pin.exp3(got), R, atol=1e-15)
 
 
-def test_grasp_wrench_floats_equal_pose_form() -> None:
-    """GraspCoupling.wrench (Poses) and the world's wrench_floats give the same wrench, checked against the
-    spring-damper law written out with numpy (f = k dp + d dv, tau = k_rot log(R_t R_a^T) + d_rot dw)."""
+def test_grasp_wrench_equals_the_law_written_out() -> None:
+    """GraspCoupling.wrench (Poses; world_core.c's grasp_wrench, the law the world's sub-step runs) against
+    the spring-damper law written out with numpy (f = k dp + d dv, tau = k_rot log(R_t R_a^T) + d_rot dw)."""
     rest = Pose(RNG.normal(size=3) * 0.01, _rotation(RNG.normal(size=3) * 0.1))
     g = GraspCoupling(rest=rest)
     tcp = Pose(RNG.normal(size=3), _rotation(RNG.normal(size=3)))
