@@ -10,6 +10,7 @@ import pickle
 
 import numpy as np
 import pytest
+from pinocchio import exp3 as pin_exp3
 
 from rig import vec3
 from rig.native import FK_CONVERGED, FK_NOT_CONVERGED, FK_SINGULAR, StewartKinematics
@@ -123,3 +124,41 @@ def test_invalid_anchors_raise_and_a_geometry_pickles_without_its_core():
     legs = inverse_kinematics(G, pose_from_displacement(G, [0.01, 0, 0, 0, 0, 0.02])).tolist()
     start = vec3.pose_floats(G.home_pose())
     assert forward_kinematics_floats(copy, legs, *start) == forward_kinematics_floats(G, legs, *start)
+
+
+class _SingularOnce:
+    """The core's kinematics, reporting an exactly singular Jacobian (no step taken) at its first call."""
+
+    def __init__(self, core: StewartKinematics) -> None:
+        self.core, self.calls, self.starts = core, 0, []
+
+    def forward_kinematics(self, lengths, p, R, tol, max_iterations):
+        self.calls += 1
+        self.starts.append((np.array(p), np.array(R).reshape(3, 3)))
+        if self.calls == 1:
+            return FK_SINGULAR, 0, float("inf"), [*p, *R]
+        return self.core.forward_kinematics(lengths, p, R, tol, max_iterations)
+
+
+def test_a_singular_step_is_taken_by_least_squares_and_the_core_goes_on(monkeypatch):
+    """forward_kinematics_floats' fallback: where the core stops at a singular Jacobian, one numpy
+    least-squares step is taken from that pose and the core resumes; the pose reached is the one the legs
+    came from (to the tolerance), as without the singularity."""
+    p_true, R_true = _poses(1, seed=8)[0]
+    legs = inverse_kinematics(G, vec3.pose(p_true, R_true)).tolist()
+    stub = _SingularOnce(G.native_kinematics())
+    monkeypatch.setattr(type(G), "native_kinematics", lambda self: stub)
+    p0, R0 = vec3.pose_floats(G.home_pose())
+    p, R = forward_kinematics_floats(G, legs, p0, R0)
+    assert stub.calls >= 2  # the fallback ran, then the core again
+    # the core resumed from home plus the least-squares step, computed here with numpy from the legs' geometry
+    P, B, Rh, ph = G.platform_anchors, G.base_anchors, np.array(R0).reshape(3, 3), np.array(p0)
+    arms = P @ Rh.T
+    vectors = ph + arms - B
+    current = np.linalg.norm(vectors, axis=1)
+    n = vectors / current[:, None]
+    step = np.linalg.lstsq(np.hstack([n, np.cross(arms, n)]), np.array(legs) - current, rcond=None)[0]
+    np.testing.assert_allclose(stub.starts[1][0], ph + step[:3], atol=1e-14)
+    np.testing.assert_allclose(stub.starts[1][1], pin_exp3(step[3:]) @ Rh, atol=1e-14)
+    np.testing.assert_allclose(p, p_true, atol=1e-11)
+    np.testing.assert_allclose(R, R_true, atol=1e-11)
