@@ -6,10 +6,8 @@ from filterpy.common import Q_continuous_white_noise
 
 from hil.estimation.kalman import BaseMotionFilter, BaseMotionFilterParams
 from hil.frames import Pose
-from rig.camera import CameraRig, FastCamera, MeasurementDelayLine, RenderedCamera
-
-TICK_NS = 8_000_000  # 125 Hz
-FRAME_NS = round(1e9 / 30)
+from rig.camera import CameraRig, FastCamera, RenderedCamera
+from tests.camera_filter import FRAME_NS, TICK_NS, filtered_ticks
 
 
 def paper_disturbance(t: float) -> np.ndarray:
@@ -150,19 +148,11 @@ def test_filter_beats_the_held_delayed_camera_on_the_paper_disturbance(camera_ty
     camera = camera_type(truth, rig, seed=7)
     R = FastCamera(truth, rig).measurement_covariance()
     kf = BaseMotionFilter(BaseMotionFilterParams(measurement_covariance=R))
-    line = MeasurementDelayLine()
     held = np.zeros(3)
     errors_kf, errors_held = [], []
-    frame = 0
-    for k in range(1, round(duration_s * 125) + 1):
-        t = k * TICK_NS
-        while frame * FRAME_NS <= t:
-            line.push(camera.capture(frame * FRAME_NS))
-            frame += 1
-        for m in line.pop_due(t):
-            kf.update(m.t_capture_ns, m.displacement_vector())
-            held = m.displacement_vector()[:3]
-        estimate = kf.predict(t)
+    for t, estimate, fused in filtered_ticks(camera, kf, duration_s):
+        if fused:
+            held = fused[-1].displacement_vector()[:3]
         if t >= 500_000_000:  # after the start-up transient
             truth = paper_disturbance(t * 1e-9)
             errors_kf.append(estimate.position[:3] - truth)

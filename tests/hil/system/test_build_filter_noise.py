@@ -9,11 +9,10 @@ from hil.frames import Pose
 from hil.planning.tasks import TASK_POINT
 from hil.scenario.loader import load_scenario
 from hil.system.build import base_motion_process_noise, task_side_camera_rig
-from rig.camera import FastCamera, MeasurementDelayLine
+from rig.camera import FastCamera
 from rig.camera.frames import displacement_in_frame
 from rig.world import DEFAULT_ARM_MOUNT, NOMINAL_PLATFORM_POSE
-
-TICK_NS = 8_000_000  # 125 Hz
+from tests.camera_filter import filtered_ticks
 
 
 def stabilised(point: np.ndarray, platform_displacement: np.ndarray) -> np.ndarray:
@@ -38,16 +37,8 @@ def chain_rms(q: float, seconds: float = 12.0, seed: int = 11) -> float:
         BaseMotionFilterParams(accel_psd_linear=q, measurement_covariance=camera.measurement_covariance())
     )
     kf.reset(0, np.r_[disturbance.offset(0.0), 0.0, 0.0, 0.0])
-    line = MeasurementDelayLine()
-    frame_ns, frame, errors = round(1e9 / 30), 1, []
-    for k in range(1, round(seconds * 125) + 1):
-        t = k * TICK_NS
-        while frame * frame_ns <= t:
-            line.push(camera.capture(frame * frame_ns))
-            frame += 1
-        for m in line.pop_due(t):
-            kf.update(m.t_capture_ns, m.displacement_vector())
-        estimate = kf.predict(t)
+    errors = []
+    for t, estimate, _ in filtered_ticks(camera, kf, seconds, first_frame=1):
         if t >= 2_000_000_000:
             true_displacement = np.r_[disturbance.offset(t * 1e-9), 0.0, 0.0, 0.0]
             estimated = stabilised(TASK_POINT, estimate.position)
