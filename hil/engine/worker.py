@@ -48,6 +48,12 @@ def default_start_method() -> str:
     return "fork" if sys.platform.startswith("linux") else "spawn"
 
 
+def may_have_children() -> bool:
+    """Whether this process may start child processes: a daemonic one (a Dask worker of a campaign) may
+    not (multiprocessing forbids it); there process workers, and the log's writer, run in-process."""
+    return not multiprocessing.current_process().daemon
+
+
 ORPHAN_POLL_S = 0.5
 """How often a waiting child checks that the process that started it is still there (s)."""
 
@@ -264,7 +270,7 @@ def make_worker(name: str, offload: str, inline: bool, start_method: str | None 
     if inline:
         return InlineWorker(name)
     if offload == "process":
-        if multiprocessing.current_process().daemon:
+        if not may_have_children():
             return InlineWorker(name)  # a daemonic process (a Dask worker) may not have children
         return ProcessWorker(name, start_method)
     if offload == "thread":

@@ -36,7 +36,7 @@ from typing import Any
 
 import numpy as np
 
-from hil.engine.worker import default_start_method, wait_for_message
+from hil.engine.worker import default_start_method, may_have_children, wait_for_message
 from hil.frames import Pose
 from hil.log import schemas
 
@@ -155,9 +155,9 @@ def encode(kind: str, t_ns: int, atoms: Sequence[Any]) -> str:
 
 
 def available() -> bool:
-    """Whether this process may start the worker (a daemonic process, e.g. a Dask worker of a campaign, may
-    not have children: there the log is written in-process, the same file)."""
-    return not multiprocessing.current_process().daemon
+    """Whether this process may start the writer (`hil.engine.worker.may_have_children`: not in a daemonic
+    process, e.g. a Dask worker of a campaign; there the log is written in-process, the same file)."""
+    return may_have_children()
 
 
 class BackgroundWriter:
