@@ -450,8 +450,19 @@ def plot_summary(records: list[RunRecord], swept_keys: list[str], path: Path) ->
         metrics = [m for m in metrics if len({row.get(m) for row in metric_rows}) > 1]
     if not metrics:
         return None
-    fig, axes = plt.subplots(
-        len(metrics), len(swept_keys), figsize=(3.2 * len(swept_keys), 2.4 * len(metrics)), squeeze=False
+    rows, cols = len(metrics), len(swept_keys)
+    width, height = 3.2 * cols, 2.4 * rows
+    fig, axes = plt.subplots(rows, cols, figsize=(width, height), squeeze=False)
+    # Fixed margins in inches (room for the 7-8 pt tick labels and axis labels) instead of tight_layout,
+    # which draws the whole figure once more to measure it: half the plot's ~1 s, spent at the end of every
+    # campaign on the driver after the workers are done.
+    fig.subplots_adjust(
+        left=0.75 / width,
+        right=1.0 - 0.12 / width,
+        bottom=0.6 / height,
+        top=1.0 - 0.12 / height,
+        wspace=0.3,  # fractions of a panel's width / height: the neighbours' tick labels
+        hspace=0.3,
     )
     for j, key in enumerate(swept_keys):
         xs_raw = [_cell(r.point.get(key, r.overrides.get(key))) for r in done]
@@ -486,7 +497,6 @@ def plot_summary(records: list[RunRecord], swept_keys: list[str], path: Path) ->
             if j == 0:
                 ax.set_ylabel(metric, fontsize=8)
             ax.grid(True, alpha=0.3)
-    fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
