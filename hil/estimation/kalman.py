@@ -25,7 +25,7 @@ from __future__ import annotations
 import bisect
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from filterpy.kalman import KalmanFilter
@@ -117,12 +117,19 @@ class BaseMotionEstimate:
 @dataclass
 class _Posterior:
     """The state after fusing every accepted measurement captured at or before ``t_ns``; ``z`` is the
-    measurement fused at ``t_ns`` (None at the reset)."""
+    measurement fused at ``t_ns`` (None at the reset). ``position`` and ``velocity`` are x's two halves as
+    Python floats, made once here for the predictions at the arm's ticks."""
 
     t_ns: int
     x: np.ndarray
     P: np.ndarray
     z: np.ndarray | None
+    position: list[float] = field(init=False, repr=False)
+    velocity: list[float] = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        self.position = self.x[:N_AXES, 0].tolist()
+        self.velocity = self.x[N_AXES:, 0].tolist()
 
 
 class BaseMotionFilter:
@@ -185,12 +192,22 @@ class BaseMotionFilter:
     def predict(self, t_ns: int) -> BaseMotionEstimate:
         """The estimate at ``t_ns`` (an arm tick; not earlier than the filter's time), which becomes the
         filter's time."""
-        t_ns = int(t_ns)
-        if t_ns < self._t_ns:
-            raise ValueError(f"t_ns {t_ns} is before the filter's time {self._t_ns}")
-        self._t_ns = t_ns
-        self._prune()
+        self._advance(t_ns)
         return self.estimate
+
+    def predict_position(self, t_ns: int) -> list[float]:
+        """``predict(t_ns).position`` as 6 Python floats, without the estimate object: what the arm's tick
+        reads. The constant-velocity mean p + dt v in closed form, the same IEEE operations elementwise as
+        `estimate` (and as filterpy's F x, tested), so the same numbers."""
+        self._advance(t_ns)
+        newest = self._posteriors[-1]
+        dt_ns = self._t_ns - newest.t_ns
+        if dt_ns == 0:
+            return newest.position.copy()
+        dt = dt_ns * 1e-9
+        p, v = newest.position, newest.velocity
+        return [p[0] + dt * v[0], p[1] + dt * v[1], p[2] + dt * v[2], p[3] + dt * v[3], p[4] + dt * v[4],
+                p[5] + dt * v[5]]  # fmt: skip
 
     def update(self, t_capture_ns: int, displacement: np.ndarray) -> bool:
         """Fuse a displacement measurement (6: xyz m, rpy rad) captured at ``t_capture_ns``.
@@ -252,6 +269,16 @@ class BaseMotionFilter:
         )
 
     # --- internals -----------------------------------------------------------------------------------
+    def _advance(self, t_ns: int) -> None:
+        """Make ``t_ns`` (not earlier than the filter's time) the filter's time."""
+        t_ns = int(t_ns)
+        if t_ns < self._t_ns:
+            raise ValueError(f"t_ns {t_ns} is before the filter's time {self._t_ns}")
+        self._t_ns = t_ns
+        posteriors = self._posteriors
+        if len(posteriors) > 1 and posteriors[1].t_ns < t_ns - self._history_ns:
+            self._prune()
+
     def _predicted(self, state: _Posterior, dt_ns: int) -> tuple[np.ndarray, np.ndarray]:
         """(x, P) of ``state`` predicted over ``dt_ns`` >= 0 (filterpy's predict)."""
         kf = self._kf

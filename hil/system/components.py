@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import functools
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from fractions import Fraction
 from typing import Any
@@ -260,32 +260,53 @@ class EstimatorComponent(Component):
         )
         self.kf = kf
         self.arm_mount = arm_mount
-        self._R_f, self._p_f = vec3.mat(arm_mount.rotation), vec3.vec(arm_mount.position)
-        self._R_ft = vec3.mat(arm_mount.rotation.T)
+        # the mount's floats for _in_arm_base: F_R (row-major), F_R^T, F_p
+        R_f = arm_mount.rotation
+        self._mount = (*vec3.mat(R_f), *vec3.mat(R_f.T), *vec3.vec(arm_mount.position))
         self._last: TagMeasurement | None = None
         kf.reset(0, start)  # the platform's start displacement (measured before the run)
 
     def step(self, t_ns: int, inputs: dict[str, Any]) -> dict[str, Any]:
-        out: dict[str, Any] = {}
         m = inputs["measurement"]
         if m is not None and m is not self._last:
             self._last = m
             self.kf.update(m.t_capture_ns, m.displacement_vector())
-            out["tag"] = m
-        estimate = self.kf.predict(t_ns)
-        out["base_motion"] = self._in_arm_base(estimate.position)
-        return out
+            return {"tag": m, "base_motion": self._in_arm_base(self.kf.predict_position(t_ns))}
+        return {"base_motion": self._in_arm_base(self.kf.predict_position(t_ns))}
 
-    def _in_arm_base(self, d: Vec) -> Vec:
-        """rig.camera.frames.displacement_in_frame (F^-1 D F for the fixed mount F) with the closed-form rpy
-        conversions of rig.stewart.geometry, on floats: scipy's Rotation cost ~1 ms a tick here, numpy's
-        per-call cost on 3-vectors most of the rest (tested equal)."""
-        R_f, p_f, R_ft = self._R_f, self._p_f, self._R_ft
-        x, y, z, roll, pitch, yaw = d.tolist()
-        R_d = rpy_to_rows(roll, pitch, yaw)
-        R = vec3.mm(R_ft, vec3.mm(R_d, R_f))
-        p = vec3.mv(R_ft, vec3.sub(vec3.add(vec3.mv(R_d, p_f), (x, y, z)), p_f))
-        return np.array([*p, *rows_to_rpy(R)])
+    def _in_arm_base(self, d: Sequence[float]) -> Vec:
+        """rig.camera.frames.displacement_in_frame (F^-1 D F for the fixed mount F) of the displacement d (6:
+        xyz, rpy), on floats: scipy's Rotation cost ~1 ms a tick here, numpy's per-call cost on 3-vectors most
+        of the rest (tested equal).
+
+        R = F_R^T R_d F_R and p = F_R^T (R_d F_p + d_p - F_p), the products of rig.vec3.mm / mv written out
+        with their operations in their order (the same numbers), and of R only the five entries that
+        rig.stewart.geometry.rows_to_rpy reads off a rotation away from gimbal lock (all nine at it)."""
+        f0, f1, f2, f3, f4, f5, f6, f7, f8, t0, t1, t2, t3, t4, t5, t6, t7, t8, px, py, pz = self._mount
+        x, y, z, roll, pitch, yaw = d
+        r0, r1, r2, r3, r4, r5, r6, r7, r8 = rpy_to_rows(roll, pitch, yaw)
+        # M = R_d F_R (vec3.mm), column by column
+        m0, m3, m6 = r0 * f0 + r1 * f3 + r2 * f6, r3 * f0 + r4 * f3 + r5 * f6, r6 * f0 + r7 * f3 + r8 * f6
+        m1, m4, m7 = r0 * f1 + r1 * f4 + r2 * f7, r3 * f1 + r4 * f4 + r5 * f7, r6 * f1 + r7 * f4 + r8 * f7
+        m2, m5, m8 = r0 * f2 + r1 * f5 + r2 * f8, r3 * f2 + r4 * f5 + r5 * f8, r6 * f2 + r7 * f5 + r8 * f8
+        # v = R_d F_p + d_p - F_p (vec3.mv, add, sub); p = F_R^T v (vec3.mv)
+        vx = r0 * px + r1 * py + r2 * pz + x - px
+        vy = r3 * px + r4 * py + r5 * pz + y - py
+        vz = r6 * px + r7 * py + r8 * pz + z - pz
+        R0 = t0 * m0 + t1 * m3 + t2 * m6
+        R3 = t3 * m0 + t4 * m3 + t5 * m6
+        R6 = t6 * m0 + t7 * m3 + t8 * m6
+        R7 = t6 * m1 + t7 * m4 + t8 * m7
+        R8 = t6 * m2 + t7 * m5 + t8 * m8
+        cos_pitch = math.hypot(R0, R3)
+        if cos_pitch > 1e-12:  # rows_to_rpy, its regular branch
+            rpy = (math.atan2(R7, R8), math.atan2(-R6, cos_pitch), math.atan2(R3, R0))
+        else:  # gimbal lock: rows_to_rpy of the whole R
+            R1, R4 = t0 * m1 + t1 * m4 + t2 * m7, t3 * m1 + t4 * m4 + t5 * m7
+            rpy = rows_to_rpy((R0, R1, math.nan, R3, R4, math.nan, R6, R7, R8))  # R2, R5: not read
+        return np.array(
+            [t0 * vx + t1 * vy + t2 * vz, t3 * vx + t4 * vy + t5 * vz, t6 * vx + t7 * vy + t8 * vz, *rpy]
+        )
 
 
 class ArmControllerComponent(Component):
@@ -652,11 +673,12 @@ class MonitorSample:
     """One 125 Hz sample of the monitor: the contact point (tcp) and its reference in the world, their
     error (world axes, m), the directional index o (eq. (8)) and sigma_min at the current configuration.
 
-    ``o`` and ``sigma_min`` (NaN outside a trajectory) are computed from the sample's joint angles when first
-    read (a Jacobian, eq. (8) and an SVD: most of the monitor's tick, and only the log reads them at every
-    tick)."""
+    Made of what the monitor has at the tick (its Poses, the error's floats, the joint angles); the error
+    array is made when first read, and ``o`` and ``sigma_min`` (NaN outside a trajectory) are computed from
+    the sample's joint angles when first read (a Jacobian, eq. (8) and an SVD: most of the monitor's tick,
+    and only the log reads them at every tick)."""
 
-    __slots__ = ("t_ns", "vehicle", "tcp", "reference", "error", "_index", "_index_of")
+    __slots__ = ("t_ns", "vehicle", "tcp", "reference", "_error", "_index", "_index_of")
 
     def __init__(
         self,
@@ -664,12 +686,19 @@ class MonitorSample:
         vehicle: Pose,
         tcp: Pose,
         reference: Pose,
-        error: Vec,
+        error: Vec | tuple[float, float, float],
         index: tuple[float, float] | Callable[[], tuple[float, float]] = (math.nan, math.nan),
     ) -> None:
-        self.t_ns, self.vehicle, self.tcp, self.reference, self.error = t_ns, vehicle, tcp, reference, error
+        self.t_ns, self.vehicle, self.tcp, self.reference, self._error = t_ns, vehicle, tcp, reference, error
         self._index = index if isinstance(index, tuple) else None
         self._index_of = None if isinstance(index, tuple) else index
+
+    @property
+    def error(self) -> Vec:
+        """tcp - reference position (world axes, m)."""
+        if not isinstance(self._error, np.ndarray):
+            self._error = np.array(self._error)
+        return self._error
 
     def _values(self) -> tuple[float, float]:
         if self._index is None:
@@ -722,13 +751,14 @@ class MonitorComponent(Component):
         self.nominal_base = nominal_base_in_world
         self.weights = weights
         self.n_points = n_points
-        self.errors: list[Vec] = []
+        self.errors: list[tuple[float, float, float]] = []  # tcp - reference (world axes, m), one a tick
         self.wrenches: list[Vec] = []
         self.in_task: list[bool] = []
         self.o_points: list[float] = []
         self._next_point = 0
         self._task_reference: Pose | None = None
         self._reference: Pose | None = None
+        self._reference_position: list[float] | None = None  # of self._reference, as floats
 
     def _index(self, q: Vec) -> tuple[float, float]:
         if self.weights is None:
@@ -744,24 +774,38 @@ class MonitorComponent(Component):
         task_reference = inputs["reference"]
         if task_reference is not self._task_reference:  # a new sample (Poses are immutable: kept as is)
             self._task_reference = task_reference
-            self._reference = self.nominal_base @ task_reference
-        reference = self._reference
-        error = tcp.position - reference.position
+            self._reference = reference = self.nominal_base @ task_reference
+            self._reference_position = reference.position.tolist()
+        # the error on floats (numpy's subtraction's numbers, without its per-call cost): one 3-tuple a tick
+        x, y, z = tcp.position.tolist()
+        rx, ry, rz = self._reference_position
+        error = (x - rx, y - ry, z - rz)
         progress = float(inputs["progress"])
         self.errors.append(error)
-        self.wrenches.append(np.asarray(inputs["f_m"], dtype=float))
-        self.in_task.append(progress > 0.0)
-        index: tuple[float, float] | Callable[[], tuple[float, float]] = (math.nan, math.nan)
-        if self.weights is not None and progress > 0.0:
-            q = self.world.arm.q.copy()
-            index = functools.partial(self._index, q)  # computed where it is used (the log, the points)
-            last = self.n_points - 1
-            while self._next_point <= last and progress >= self._next_point / last - 1e-12:
-                if not isinstance(index, tuple):
-                    index = index()
-                self.o_points.append(index[0])
-                self._next_point += 1
-        return {"sample": MonitorSample(t_ns, inputs["vehicle_pose"], tcp, reference, error, index)}
+        self.wrenches.append(inputs["f_m"])  # a new array each controller tick, never written into
+        if progress > 0.0:
+            self.in_task.append(True)
+            if self.weights is not None:
+                sample = self._sample_in_trajectory(t_ns, inputs["vehicle_pose"], tcp, error, progress)
+                return {"sample": sample}
+        else:
+            self.in_task.append(False)
+        return {"sample": MonitorSample(t_ns, inputs["vehicle_pose"], tcp, self._reference, error)}
+
+    def _sample_in_trajectory(
+        self, t_ns: int, vehicle: Pose, tcp: Pose, error: tuple[float, float, float], progress: float
+    ) -> MonitorSample:
+        """The sample of a tick in the trajectory, with its index; o_i at the trajectory points reached."""
+        q = self.world.arm.q.copy()
+        index: tuple[float, float] | Callable[[], tuple[float, float]]
+        index = functools.partial(self._index, q)  # computed where it is used (the log, the points)
+        last = self.n_points - 1
+        while self._next_point <= last and progress >= self._next_point / last - 1e-12:
+            if not isinstance(index, tuple):
+                index = index()
+            self.o_points.append(index[0])
+            self._next_point += 1
+        return MonitorSample(t_ns, vehicle, tcp, self._reference, error, index)
 
     @property
     def o_total(self) -> float | None:
