@@ -15,7 +15,6 @@ integration (the integrator holds while any axis saturates).
 from __future__ import annotations
 
 import math
-import operator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -71,9 +70,10 @@ class StationKeepingController:
 
     def reset(self, setpoint: Pose) -> None:
         """Forget the integrators and the setpoint history; hold ``setpoint``."""
-        self._integral = [0.0] * 6
+        self._integral = (0.0,) * 6
         self._last_setpoint = setpoint
-        self._last_velocity = [0.0] * 6
+        self._last_position = setpoint.position.tolist()
+        self._last_velocity = (0.0,) * 6
         self._have_history = False
 
     def update(self, dt: float, state: VehicleState, setpoint: Pose | None) -> Vec:
@@ -82,7 +82,8 @@ class StationKeepingController:
         On Python floats (33 Hz, 6-vectors: numpy's per-call cost was most of the step), the law of the
         module docstring with the operations of its numpy form in their order, so the same numbers (tested
         against that form to the bit); the two rotation products stay numpy's (its 3x3 matrix product
-        rounds differently from a sum of products)."""
+        rounds differently from a sum of products). The 6-vectors are written out component by component:
+        a comprehension over six floats costs more than its arithmetic."""
         if not (dt > 0 and math.isfinite(dt)):
             raise ValueError(f"dt must be > 0 and finite, got {dt}")
         if setpoint is None:
@@ -91,37 +92,54 @@ class StationKeepingController:
         R_d = setpoint.rotation
         if not _finite(position_d + R_d.ravel().tolist()):
             raise ValueError("setpoint pose contains NaN or inf")
-        # reference velocity and acceleration from the setpoint sequence (world axes)
+        xd, yd, zd = position_d
+        # reference velocity v_d and acceleration a_d from the setpoint sequence (world axes)
         if self._have_history:
-            last = self._last_setpoint
-            turn = vec3.rotation_vector((R_d @ last.rotation.T).ravel().tolist())
-            velocity_d = [(a - b) / dt for a, b in zip(position_d, last.position.tolist(), strict=True)]
-            velocity_d += [w / dt for w in turn]
-            accel_d = [(v - u) / dt for v, u in zip(velocity_d, self._last_velocity, strict=True)]
+            lx, ly, lz = self._last_position
+            tx, ty, tz = vec3.rotation_vector((R_d @ self._last_setpoint.rotation.T).ravel().tolist())
+            velocity_d = ((xd - lx) / dt, (yd - ly) / dt, (zd - lz) / dt, tx / dt, ty / dt, tz / dt)
+            v0, v1, v2, v3, v4, v5 = velocity_d
+            u0, u1, u2, u3, u4, u5 = self._last_velocity
+            a0, a1, a2 = (v0 - u0) / dt, (v1 - u1) / dt, (v2 - u2) / dt
+            a3, a4, a5 = (v3 - u3) / dt, (v4 - u4) / dt, (v5 - u5) / dt
         else:
-            velocity_d, accel_d = [0.0] * 6, [0.0] * 6
-        self._last_setpoint, self._last_velocity, self._have_history = setpoint, velocity_d, True
+            velocity_d = (0.0,) * 6
+            v0 = v1 = v2 = v3 = v4 = v5 = a0 = a1 = a2 = a3 = a4 = a5 = 0.0
+        self._last_setpoint, self._last_position = setpoint, position_d
+        self._last_velocity, self._have_history = velocity_d, True
 
         R = state.pose.rotation
-        error = [a - b for a, b in zip(position_d, state.pose.position.tolist(), strict=True)]
-        error += vec3.rotation_vector((R_d @ R.T).ravel().tolist())
-        if not self.saturated:
-            self._integral = [i + e * dt for i, e in zip(self._integral, error, strict=True)]
+        x, y, z = state.pose.position.tolist()
+        e0, e1, e2 = xd - x, yd - y, zd - z
+        e3, e4, e5 = vec3.rotation_vector((R_d @ R.T).ravel().tolist())
+        i0, i1, i2, i3, i4, i5 = self._integral
+        if not self.saturated:  # conditional integration
+            i0, i1, i2 = i0 + e0 * dt, i1 + e1 * dt, i2 + e2 * dt
+            i3, i4, i5 = i3 + e3 * dt, i4 + e4 * dt, i5 + e5 * dt
+            self._integral = (i0, i1, i2, i3, i4, i5)
+        w0, w1, w2, w3, w4, w5 = state.twist.tolist()
         kp, kd, ki = self.kp, self.kd, self.ki
-        accel = [
-            a + kd * (v - w) + kp * e + ki * i
-            for a, v, w, e, i in zip(
-                accel_d, velocity_d, state.twist.tolist(), error, self._integral, strict=True
-            )
-        ]
+        # a_cmd = a_d + k_d (v_d - v) + k_p e + k_i int(e), then M_diag R^T a_cmd + R^T [0, 0, W - B]
         R_rows = R.ravel().tolist()
-        body_accel = [*vec3.mtv(R_rows, accel[:3]), *vec3.mtv(R_rows, accel[3:])]
-        wrench = [m * a for m, a in zip(self._inertia, body_accel, strict=True)]
-        weight = vec3.mtv(R_rows, (0.0, 0.0, self.net_weight))  # hold the net weight (world +z is up)
-        wrench[:3] = [f + w for f, w in zip(wrench[:3], weight, strict=True)]
-        clipped = [min(max(w, -c), c) for w, c in zip(wrench, self._limit, strict=True)]
-        self.saturated = any(map(operator.ne, clipped, wrench))  # NaN != NaN: a NaN counts as saturated
-        return np.array(clipped)
+        bx, by, bz = vec3.mtv(R_rows, (
+            a0 + kd * (v0 - w0) + kp * e0 + ki * i0,
+            a1 + kd * (v1 - w1) + kp * e1 + ki * i1,
+            a2 + kd * (v2 - w2) + kp * e2 + ki * i2,
+        ))  # fmt: skip
+        cx, cy, cz = vec3.mtv(R_rows, (
+            a3 + kd * (v3 - w3) + kp * e3 + ki * i3,
+            a4 + kd * (v4 - w4) + kp * e4 + ki * i4,
+            a5 + kd * (v5 - w5) + kp * e5 + ki * i5,
+        ))  # fmt: skip
+        gx, gy, gz = vec3.mtv(R_rows, (0.0, 0.0, self.net_weight))  # hold the net weight (world +z is up)
+        m0, m1, m2, m3, m4, m5 = self._inertia
+        f0, f1, f2, f3, f4, f5 = m0 * bx + gx, m1 * by + gy, m2 * bz + gz, m3 * cx, m4 * cy, m5 * cz
+        # per-axis saturation: min(max()) keeps a NaN, and NaN != NaN counts it as saturated
+        F, T = self._limit[0], self._limit[3]
+        c0, c1, c2 = min(max(f0, -F), F), min(max(f1, -F), F), min(max(f2, -F), F)
+        c3, c4, c5 = min(max(f3, -T), T), min(max(f4, -T), T), min(max(f5, -T), T)
+        self.saturated = c0 != f0 or c1 != f1 or c2 != f2 or c3 != f3 or c4 != f4 or c5 != f5
+        return np.array([c0, c1, c2, c3, c4, c5])
 
 
 def _finite(values: list[float]) -> bool:

@@ -40,6 +40,7 @@ import ctypes
 import itertools
 import logging
 import math
+import operator
 import os
 import shutil
 import tempfile
@@ -61,6 +62,7 @@ from fmpy.fmi2 import (
     fmi2CallbackFreeMemoryTYPE,
     fmi2CallbackFunctions,
     fmi2CallbackLoggerTYPE,
+    fmi2True,
 )
 from fmpy.fmi3 import FMU3Slave
 from fmpy.logging import addLoggerProxy
@@ -388,7 +390,7 @@ class FmuVehicle:
         self._instance_name = instance_name
         self._setup_io()
         self._time = 0.0
-        self._offset = np.zeros(3)
+        self._offset = [0.0, 0.0, 0.0]  # world position of the reset pose minus the FMU's own (no [initial])
         self._state: VehicleState | None = None
 
     # ---- public ----
@@ -464,10 +466,10 @@ class FmuVehicle:
                 f"its log: {self._log.text() or '(empty)'}"
             ) from e
         self._time = 0.0
-        self._offset = np.zeros(3)
+        self._offset = [0.0, 0.0, 0.0]
         state = self._read()
         if self.mapping.initial_position is None:
-            self._offset = pose.position - state.pose.position
+            self._offset = (pose.position - state.pose.position).tolist()
         if self.mapping.initial_orientation is None and not np.allclose(state.pose.rotation, pose.rotation,
                                                                          atol=1e-9):  # fmt: skip
             raise BadInputError(
@@ -498,7 +500,7 @@ class FmuVehicle:
         else:
             c = np.asarray(inputs.control_wrench, dtype=float).tolist()
             control = [t0 * c[0], t1 * c[1], t2 * c[2], t0 * c[3], t1 * c[4], t2 * c[5]]
-        if self.mapping.external_wrench is None:
+        if self._external_in_control:
             control = [a + b for a, b in zip(control, external, strict=True)]
         wrenches = control + external
         if self._world_wrench:  # the FMU wants world axes: FMU body -> FMU world is T R T
@@ -507,13 +509,16 @@ class FmuVehicle:
                 wrenches[k] = t0 * (R[0] * x + R[1] * y + R[2] * z)
                 wrenches[k + 1] = t1 * (R[3] * x + R[4] * y + R[5] * z)
                 wrenches[k + 2] = t2 * (R[6] * x + R[7] * y + R[8] * z)
-        values = [wrenches[i] for i in self._in_idx]
+        values = self._pick_inputs(wrenches)
         if not math.isfinite(sum(values)):
             self._raise_non_finite(inputs)
         self._in_c[:] = values
         self._write_inputs()
         try:
-            self._fmu.doStep(currentCommunicationPoint=self._time, communicationStepSize=dt)
+            if self._fmi3:
+                self._fmu.doStep(currentCommunicationPoint=self._time, communicationStepSize=dt)
+            else:  # FMPy's fmi2DoStep itself (its doStep passes these same arguments on)
+                self._fmu.fmi2DoStep(self._fmu.component, self._time, dt, fmi2True)
         except FMICallException as e:
             raise RuntimeError(
                 f"FMU {self.fmu_path.name}: doStep at t = {self._time:.6g} s failed; "
@@ -569,6 +574,10 @@ class FmuVehicle:
         self._body_velocity = m.velocity_frame == "body"
         self._R_world = _IDENTITY
         self._in_idx = self._in_idx.tolist()
+        # the mapped inputs' values out of the 12-vector, as a tuple (itemgetter of one index gives the item)
+        idx = tuple(self._in_idx)
+        self._pick_inputs = operator.itemgetter(*idx) if len(idx) > 1 else lambda w: tuple(w[i] for i in idx)
+        self._external_in_control = m.external_wrench is None  # no external inputs: added to the control
 
     def _write_inputs(self) -> None:
         n = len(self._in_c)
@@ -597,10 +606,13 @@ class FmuVehicle:
         else:
             R = _IDENTITY
         self._R_world = R
-        twist = []
+        px, py, pz = out[s_pos]
+        ox, oy, oz = self._offset
+        # position (3), R (9, row-major), twist (6) in one array; the state's arrays are views of it
+        state = [t0 * px + ox, t1 * py + oy, t2 * pz + oz, *R]
         for s in (s_lin, s_ang):
             if s.stop == s.start:
-                twist += [0.0, 0.0, 0.0]
+                state += (0.0, 0.0, 0.0)
                 continue
             x, y, z = out[s]
             x, y, z = t0 * x, t1 * y, t2 * z
@@ -610,11 +622,9 @@ class FmuVehicle:
                     R[3] * x + R[4] * y + R[5] * z,
                     R[6] * x + R[7] * y + R[8] * z,
                 )
-            twist += [x, y, z]
-        px, py, pz = out[s_pos]
-        o = self._offset
-        position = np.array([t0 * px + o[0], t1 * py + o[1], t2 * pz + o[2]])
-        return VehicleState(Pose(position, np.array(R).reshape(3, 3)), np.array(twist))
+            state += (x, y, z)
+        a = np.array(state)
+        return VehicleState(Pose(a[0:3], a[3:12].reshape(3, 3)), a[12:18])
 
     def _set(self, names: list[str], values: Any) -> None:
         vrs = [self._vr[n] for n in names]
