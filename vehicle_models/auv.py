@@ -75,6 +75,7 @@ class StationKeepingController:
         self._last_position = setpoint.position.tolist()
         self._last_velocity = (0.0,) * 6
         self._have_history = False
+        self._held_turn: vec3.V3 | None = None  # log(R_d R_d^T) of the setpoint held since the last step
 
     def update(self, dt: float, state: VehicleState, setpoint: Pose | None) -> Vec:
         """The control wrench [f; tau] (body axes x fwd, y left, z up) for the next ``dt`` seconds.
@@ -88,15 +89,25 @@ class StationKeepingController:
             raise ValueError(f"dt must be > 0 and finite, got {dt}")
         if setpoint is None:
             setpoint = self._last_setpoint
-        position_d = setpoint.position.tolist()
         R_d = setpoint.rotation
-        if not _finite(position_d + R_d.ravel().tolist()):
-            raise ValueError("setpoint pose contains NaN or inf")
+        held = self._have_history and setpoint is self._last_setpoint  # checked when it was new
+        if held:
+            position_d = self._last_position
+        else:
+            position_d = setpoint.position.tolist()
+            if not _finite(position_d + R_d.ravel().tolist()):
+                raise ValueError("setpoint pose contains NaN or inf")
+            self._held_turn = None
         xd, yd, zd = position_d
         # reference velocity v_d and acceleration a_d from the setpoint sequence (world axes)
         if self._have_history:
             lx, ly, lz = self._last_position
-            tx, ty, tz = vec3.rotation_vector((R_d @ self._last_setpoint.rotation.T).ravel().tolist())
+            if not held:
+                tx, ty, tz = vec3.rotation_vector((R_d @ self._last_setpoint.rotation.T).ravel().tolist())
+            else:  # log(R_d R_d^T) of a held setpoint (Poses are immutable): computed at its first repeat
+                if self._held_turn is None:
+                    self._held_turn = vec3.rotation_vector((R_d @ R_d.T).ravel().tolist())
+                tx, ty, tz = self._held_turn
             velocity_d = ((xd - lx) / dt, (yd - ly) / dt, (zd - lz) / dt, tx / dt, ty / dt, tz / dt)
             v0, v1, v2, v3, v4, v5 = velocity_d
             u0, u1, u2, u3, u4, u5 = self._last_velocity

@@ -147,3 +147,30 @@ def test_controller_equals_its_numpy_expressions_to_the_bit():
         assert ctrl.saturated == ref.saturated
         saturated += ctrl.saturated
     assert 0 < saturated < 300  # both branches of the conditional integration were taken
+
+
+def test_controller_with_held_setpoints_equals_its_numpy_expressions_to_the_bit():
+    # The path holds its setpoint object for many steps (the controller reuses what it computed from it at
+    # its first repeat) and now and then gives a new one; None holds the last. Against the numpy form,
+    # which recomputes everything from the same setpoint at every step.
+    from scipy.spatial.transform import Rotation
+
+    rng = np.random.default_rng(6)
+    inertia, params = (
+        np.array([800.0, 900.0, 1000.0, 300.0, 400.0, 500.0]),
+        StationKeepingParams(1.5, 3e3, 1.5e3),
+    )
+    ctrl, ref = StationKeepingController(inertia, 12.0, params), _NumpyStationKeeping(inertia, 12.0, params)
+    ctrl.reset(Pose())
+    setpoint = Pose()
+    for k in range(200):
+        if k % 17 == 0:  # a new setpoint object
+            setpoint = Pose(
+                rng.normal(0.0, 0.05, 3), Rotation.from_rotvec(rng.normal(0.0, 0.05, 3)).as_matrix()
+            )
+        pose = Pose(rng.normal(0.0, 0.05, 3), Rotation.from_rotvec(rng.normal(0.0, 0.05, 3)).as_matrix())
+        state = VehicleState(pose, rng.normal(0.0, 0.02, 6))
+        given = None if k % 17 == 5 else setpoint
+        out, expected = ctrl.update(DT, state, given), ref.update(DT, state, setpoint)
+        assert out.tolist() == expected.tolist()
+        assert ctrl.saturated == ref.saturated
