@@ -669,29 +669,54 @@ class TaskReferenceComponent(Component):
         return {"reference": self.poses(s), "progress": s}
 
 
+class _WorldReference:
+    """The task reference in the world, ``nominal_base @ task_reference``: its position at once (every tick's
+    error), as ``nominal_base.apply`` computes it (Pose composition's own position, the same numbers); the
+    Pose when first read (the log reads it, the metrics do not), once for all the samples that share it."""
+
+    __slots__ = ("nominal_base", "task_reference", "position", "_pose")
+
+    def __init__(self, nominal_base: Pose, task_reference: Pose) -> None:
+        self.nominal_base, self.task_reference = nominal_base, task_reference
+        self.position: list[float] = nominal_base.apply(task_reference.position).tolist()
+        self._pose: Pose | None = None
+
+    @property
+    def pose(self) -> Pose:
+        if self._pose is None:
+            self._pose = self.nominal_base @ self.task_reference
+        return self._pose
+
+
 class MonitorSample:
     """One 125 Hz sample of the monitor: the contact point (tcp) and its reference in the world, their
     error (world axes, m), the directional index o (eq. (8)) and sigma_min at the current configuration.
 
-    Made of what the monitor has at the tick (its Poses, the error's floats, the joint angles); the error
-    array is made when first read, and ``o`` and ``sigma_min`` (NaN outside a trajectory) are computed from
-    the sample's joint angles when first read (a Jacobian, eq. (8) and an SVD: most of the monitor's tick,
-    and only the log reads them at every tick)."""
+    Made of what the monitor has at the tick (the tcp Pose, the error's floats, the joint angles); the
+    reference Pose and the error array are made when first read, and ``o`` and ``sigma_min`` (NaN outside a
+    trajectory) are computed from the sample's joint angles when first read (a Jacobian, eq. (8) and an
+    SVD: most of the monitor's tick, and only the log reads them at every tick)."""
 
-    __slots__ = ("t_ns", "vehicle", "tcp", "reference", "_error", "_index", "_index_of")
+    __slots__ = ("t_ns", "vehicle", "tcp", "_reference", "_error", "_index", "_index_of")
 
     def __init__(
         self,
         t_ns: int,
         vehicle: Pose,
         tcp: Pose,
-        reference: Pose,
+        reference: Pose | _WorldReference,
         error: Vec | tuple[float, float, float],
         index: tuple[float, float] | Callable[[], tuple[float, float]] = (math.nan, math.nan),
     ) -> None:
-        self.t_ns, self.vehicle, self.tcp, self.reference, self._error = t_ns, vehicle, tcp, reference, error
+        self.t_ns, self.vehicle, self.tcp, self._reference, self._error = t_ns, vehicle, tcp, reference, error
         self._index = index if isinstance(index, tuple) else None
         self._index_of = None if isinstance(index, tuple) else index
+
+    @property
+    def reference(self) -> Pose:
+        """The contact point's reference in the world."""
+        reference = self._reference
+        return reference.pose if isinstance(reference, _WorldReference) else reference
 
     @property
     def error(self) -> Vec:
@@ -757,8 +782,7 @@ class MonitorComponent(Component):
         self.o_points: list[float] = []
         self._next_point = 0
         self._task_reference: Pose | None = None
-        self._reference: Pose | None = None
-        self._reference_position: list[float] | None = None  # of self._reference, as floats
+        self._reference: _WorldReference | None = None
 
     def _index(self, q: Vec) -> tuple[float, float]:
         if self.weights is None:
@@ -774,11 +798,10 @@ class MonitorComponent(Component):
         task_reference = inputs["reference"]
         if task_reference is not self._task_reference:  # a new sample (Poses are immutable: kept as is)
             self._task_reference = task_reference
-            self._reference = reference = self.nominal_base @ task_reference
-            self._reference_position = reference.position.tolist()
+            self._reference = _WorldReference(self.nominal_base, task_reference)
         # the error on floats (numpy's subtraction's numbers, without its per-call cost): one 3-tuple a tick
         x, y, z = tcp.position.tolist()
-        rx, ry, rz = self._reference_position
+        rx, ry, rz = self._reference.position
         error = (x - rx, y - ry, z - rz)
         progress = float(inputs["progress"])
         self.errors.append(error)
