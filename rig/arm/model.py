@@ -12,6 +12,7 @@ concern (the controllers reject NaN before they reach the model): a check here w
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -258,9 +259,12 @@ class ArmModel:
     def set_gravity(self, g_base: Vec) -> None:
         """Gravity acceleration vector in arm_base axes (m/s^2), e.g. for a base tilted on the platform."""
         g = np.asarray(g_base, dtype=float)
-        if g.shape != (3,) or not np.all(np.isfinite(g)):
+        # the sum is NaN when any entry is NaN or +-inf (cheaper than np.isfinite(...).all(): the platform
+        # moves g, so this runs at every vehicle step); the model's gravity is written in place (its angular
+        # part stays zero)
+        if g.shape != (3,) or not math.isfinite(sum(g.tolist())):
             raise ValueError(f"g_base must be a finite 3-vector, got {g_base}")
-        self.pin_model.gravity = pin.Motion(g, np.zeros(3))
+        self.pin_model.gravity.linear = g
 
     def rnea(self, q: Vec, qd: Vec, qdd: Vec, wrench_tcp: Vec | None = None) -> Vec:
         """Inverse dynamics tau = M qdd + C qd + g - J_tcp^T wrench_tcp.

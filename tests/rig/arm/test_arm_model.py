@@ -180,6 +180,20 @@ def test_gravity_is_gradient_of_potential_energy(arm):
             np.testing.assert_allclose(model.gravity(q), grad, atol=1e-6)
 
 
+def test_set_gravity_again_replaces_the_previous_vector():
+    # set_gravity writes the model's gravity in place: a second call must leave exactly what one call on a
+    # fresh model leaves (the same torques to the bit, no angular part)
+    g1, g2 = np.array([2.0, -1.0, -9.5]), np.array([-0.3, 0.7, -9.7])
+    moved, fresh = ArmModel.ur3(), ArmModel.ur3()
+    moved.set_gravity(g1)
+    moved.set_gravity(g2)
+    fresh.set_gravity(g2)
+    for q in Q_RANDOM[:3]:
+        np.testing.assert_array_equal(moved.gravity(q), fresh.gravity(q))
+    np.testing.assert_array_equal(moved.pin_model.gravity.linear, g2)
+    np.testing.assert_array_equal(moved.pin_model.gravity.angular, np.zeros(3))
+
+
 def test_static_base_wrench_is_weight_and_its_moment_plus_tcp_wrench(arm):
     w = np.array([4.0, -3.0, 10.0, 0.5, 0.2, -0.7])
     g_vec = np.array([0.0, 0.0, -G])
@@ -283,6 +297,10 @@ def test_bad_inputs_raise_naming_the_parameter(arm):
         arm.rnea(np.zeros(6), np.zeros(6), np.zeros(6), np.zeros(3))
     with pytest.raises(ValueError, match="g_base"):
         arm.set_gravity(np.array([0.0, np.nan, -9.81]))
+    with pytest.raises(ValueError, match="g_base"):  # +inf and -inf together: their sum is NaN, still refused
+        arm.set_gravity(np.array([np.inf, -np.inf, -9.81]))
+    with pytest.raises(ValueError, match="g_base"):
+        arm.set_gravity(np.array([0.0, 0.0, np.inf]))
     with pytest.raises(ValueError, match="mass"):
         ToolSpec(mass=-1.0, com=np.zeros(3))
     with pytest.raises(ValueError, match="com"):
