@@ -196,18 +196,20 @@ class FtSensorComponent(Component):
                 return {}
             wrench = self.sensor.raw_reading(t_ns / NS_PER_S)
         else:
-            if self.relay is not None:
-                self.relay.pump(t_ns)
+            relay = self.relay
+            if relay is not None:
+                relay.pump(t_ns)
             self.sensor.step(self._dt)  # the twin sends this tick's record (loopback: delivered by sendto)
-            if self.relay is not None:
-                self.relay.pump(t_ns)
+            if relay is not None:
+                relay.pump(t_ns)
             driver.poll()
-            if driver.received == self._received:  # nothing new (lost, or not there): hold the last reading
+            received = driver.received
+            if received == self._received:  # nothing new (lost, or not there): hold the last reading
                 return {}
-            self._received = driver.received
+            self._received = received
             latest = driver.latest
             assert latest is not None
-            wrench = latest.wrench.copy()
+            wrench = latest.wrench  # the driver's new array of this record (it never writes one it made)
         if self._value_faults:
             wrench = self._values.apply(t_ns, {"wrench_ft": wrench})["wrench_ft"]
         return {"wrench": wrench, "stamp": t_ns}

@@ -29,9 +29,9 @@ from rig.ft_sensor.rdt import (
     Calibration,
     RdtDecodeError,
     decode_calibration_response,
-    decode_record,
     encode_calibration_request,
     encode_request,
+    record_fields,
     sequence_delta,
 )
 
@@ -84,6 +84,7 @@ class NetFtDriver:
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
         self.sock.bind(("0.0.0.0" if host not in ("127.0.0.1", "localhost") else "127.0.0.1", 0))
         self.sock.setblocking(False)
+        self._buffer = bytearray(RECORD.size + 64)  # a longer datagram is cut there (and is no record)
         self._poller = select.poll() if hasattr(select, "poll") else None
         if self._poller is not None:
             self._poller.register(self.sock, select.POLLIN)
@@ -108,46 +109,61 @@ class NetFtDriver:
         """Software bias: the sensor subtracts its current reading from the following ones."""
         self._send(CMD_SET_SOFTWARE_BIAS)
 
-    def handle_datagram(self, data: bytes) -> None:
-        """Take one datagram; anything that is not a well-formed record is counted and dropped."""
+    def handle_datagram(self, data: bytes | bytearray, size: int | None = None) -> None:
+        """Take one datagram (the first ``size`` bytes of a receive buffer ``data``, default all of it);
+        anything that is not a well-formed record is counted and dropped."""
         try:
-            record = decode_record(data)
+            fields = record_fields(data, size)  # decode_record's fields, without the RdtRecord
         except RdtDecodeError:
             self.malformed += 1
             return
+        sequence = fields[0]
         latest = self._latest
-        if latest is not None:
-            delta = sequence_delta(record.rdt_sequence, latest.rdt_sequence)
-            if delta != 1:  # not the next record: a late, repeated or lost one
-                if delta <= 0:
-                    self.out_of_order += 1
-                    if record.rdt_sequence in self._missing:  # counted lost; it came late instead
-                        del self._missing[record.rdt_sequence]
-                        self.lost -= 1
-                    return
-                for missing in range(1, min(delta, MISSING_WINDOW + 1)):
-                    self._missing[(latest.rdt_sequence + missing) & 0xFFFFFFFF] = None
-                while len(self._missing) > MISSING_WINDOW:
-                    self._missing.pop(next(iter(self._missing)))
-                self.lost += delta - 1
+        if (
+            latest is not None
+            and sequence != (latest.rdt_sequence + 1) & 0xFFFFFFFF  # not the next record
+            and not self._out_of_sequence(sequence, latest.rdt_sequence)
+        ):
+            return
         self.received += 1
-        wrench = np.array(list(map(operator.mul, record.counts, self._scale)))
-        self._latest = FtSample(wrench, record.rdt_sequence, record.ft_sequence, record.status, self.clock())
+        wrench = np.array(list(map(operator.mul, fields[3:], self._scale)))
+        self._latest = FtSample(wrench, sequence, fields[1], fields[2], self.clock())
+
+    def _out_of_sequence(self, sequence: int, newest: int) -> bool:
+        """Book a record that is not the one after ``newest``: a late or repeated one (False: drop it) or
+        one after lost ones (True: take it)."""
+        delta = sequence_delta(sequence, newest)
+        if delta <= 0:
+            self.out_of_order += 1
+            if sequence in self._missing:  # counted lost; it came late instead
+                del self._missing[sequence]
+                self.lost -= 1
+            return False
+        for missing in range(1, min(delta, MISSING_WINDOW + 1)):
+            self._missing[(newest + missing) & 0xFFFFFFFF] = None
+        while len(self._missing) > MISSING_WINDOW:
+            self._missing.pop(next(iter(self._missing)))
+        self.lost += delta - 1
+        return True
 
     def poll(self, max_datagrams: int = MAX_DATAGRAMS_PER_READ) -> int:
         """Take every datagram waiting (at most ``max_datagrams``, no blocking); returns how many."""
         taken = 0
+        sock, buffer, poller = self.sock, self._buffer, self._poller
         for _ in range(max_datagrams):  # bounded in reads, ICMP errors included
-            if self._poller is not None and not self._poller.poll(0):
-                break  # nothing waiting (a poll(2) costs a third of a failing recv)
+            # The first read asks the socket itself (a non-blocking recv_into answers "nothing waiting" as
+            # poll(2) would); after a datagram, poll(2) asks whether another waits: it costs a third of a
+            # failing recv (the raised BlockingIOError).
+            if taken and poller is not None and not poller.poll(0):
+                break
             try:
-                data = self.sock.recv(RECORD.size + 64)
+                size = sock.recv_into(buffer)
             except (BlockingIOError, InterruptedError):
                 break
             except ConnectionRefusedError:  # an ICMP error from an earlier send; not a record
                 continue
             taken += 1
-            self.handle_datagram(data)
+            self.handle_datagram(buffer, size)
         return taken
 
     def wait_for_new(self, timeout_s: float | None = None) -> FtSample:

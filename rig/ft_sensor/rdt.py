@@ -16,6 +16,7 @@ from __future__ import annotations
 import functools
 import operator
 import struct
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -109,11 +110,16 @@ class Calibration:
         values = wrench if isinstance(wrench, list) else np.asarray(wrench, dtype=float).tolist()
         if len(values) != 6:
             raise ValueError(f"wrench must have 6 entries, got {len(values)}")
-        counts = [
-            INT32_MAX if q >= INT32_MAX else INT32_MIN if q <= INT32_MIN else round(q)
-            for q in map(operator.truediv, values, self.si_per_count_floats)
-        ]
-        return tuple(counts)  # type: ignore[return-value]
+        return tuple(_counts(values, self.si_per_count_floats))  # type: ignore[return-value]
+
+
+def _counts(values: Iterable[float], si_per_count: Sequence[float]) -> list[int]:
+    """Counts of values in SI units: divided by the SI per count, rounded half to even, saturated to int32
+    (Calibration.to_counts's rule, and RecordPacker's). ValueError for a NaN (round's)."""
+    return [
+        INT32_MAX if q >= INT32_MAX else INT32_MIN if q <= INT32_MIN else round(q)
+        for q in map(operator.truediv, values, si_per_count)
+    ]
 
 
 def encode_request(command: int, sample_count: int = 0) -> bytes:
@@ -139,11 +145,44 @@ def encode_record(record: RdtRecord) -> bytes:
     return RECORD.pack(record.rdt_sequence, record.ft_sequence, record.status, *record.counts)
 
 
-def decode_record(data: bytes) -> RdtRecord:
-    if len(data) != RECORD.size:
-        raise RdtDecodeError(f"RDT record of {len(data)} bytes, expected {RECORD.size}")
-    fields = RECORD.unpack(data)
+class RecordPacker:
+    """The sensor side of the record path on one preallocated buffer: a wrench less the software bias, to
+    counts by ``calibration`` (:meth:`Calibration.to_counts`'s rule) and packed as :func:`encode_record`
+    packs them, without the RdtRecord, the counts tuple and the bytes object made per record.
+
+    :meth:`pack` overwrites and returns :attr:`buffer`: copy it (``bytes(...)``) to keep a record."""
+
+    def __init__(self, calibration: Calibration) -> None:
+        self.calibration = calibration
+        self.buffer = bytearray(RECORD.size)
+        self._si_per_count = calibration.si_per_count_floats
+        self._pack_into = RECORD.pack_into
+
+    def pack(
+        self, rdt_sequence: int, ft_sequence: int, status: int, wrench: Iterable[float], tare: Iterable[float]
+    ) -> bytearray:
+        """The record of ``wrench - tare`` (6 each, N and N m). ValueError for a NaN."""
+        counts = _counts(map(operator.sub, wrench, tare), self._si_per_count)
+        if len(counts) != 6:
+            raise ValueError(f"wrench must have 6 entries, got {len(counts)}")
+        self._pack_into(self.buffer, 0, rdt_sequence, ft_sequence, status, *counts)
+        return self.buffer
+
+
+def decode_record(data: bytes | bytearray, size: int | None = None) -> RdtRecord:
+    """The record in ``data``; ``size``: the datagram's length when ``data`` is a larger receive buffer
+    (``socket.recv_into``), by default ``len(data)``."""
+    fields = record_fields(data, size)
     return RdtRecord(fields[0], fields[1], fields[2], fields[3:])  # type: ignore[arg-type]
+
+
+def record_fields(data: bytes | bytearray, size: int | None = None) -> tuple[int, ...]:
+    """:func:`decode_record`'s 9 fields as they are on the wire (rdt_sequence, ft_sequence, status, then the
+    six counts), without the RdtRecord: the driver's per-record path."""
+    size = len(data) if size is None else size
+    if size != RECORD.size or len(data) < size:
+        raise RdtDecodeError(f"RDT record of {size} bytes, expected {RECORD.size}")
+    return RECORD.unpack_from(data)
 
 
 def encode_calibration_request() -> bytes:

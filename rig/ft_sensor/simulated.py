@@ -12,8 +12,8 @@ records due in ``dt`` of sensor time without threads (reproducible co-simulation
 
 from __future__ import annotations
 
+import functools
 import math
-import operator
 import select
 import socket
 import threading
@@ -31,10 +31,9 @@ from rig.ft_sensor.rdt import (
     CMD_STOP_STREAMING,
     Calibration,
     RdtDecodeError,
-    RdtRecord,
+    RecordPacker,
     decode_request,
     encode_calibration_response,
-    encode_record,
     is_calibration_request,
 )
 
@@ -47,7 +46,7 @@ DEFAULT_BIAS = np.array([1.5, -0.8, 3.2, 0.05, -0.03, 0.02])  # a plausible unlo
 #: Records whose noise is drawn at once: the generator fills a block in order, so the numbers are those of
 #: one draw of 6 per record (the same stream), at a fraction of numpy's per-call cost.
 NOISE_BLOCK_RECORDS = 256
-_FLOAT64 = np.dtype(np.float64)
+_FLOAT64 = np.dtype(np.float64)  # numpy's one native float64 dtype (others take the checked path)
 
 
 def _vector6(name: str, value: Iterable[float] | float) -> NDArray[np.float64]:
@@ -64,9 +63,16 @@ class _ReadinessCheck:
     def __init__(self, udp: socket.socket, tcp: socket.socket) -> None:
         self.udp, self.tcp = udp, tcp
         self._poll = select.poll() if hasattr(select, "poll") else None
+        #: Anything waiting on either (truthy)? The step's question, asked every record: poll(2) called
+        #: straight from C where there is poll; the answer of __call__ (which is asked next) otherwise.
+        self.any: Callable[[], object] = self._any_selected
         if self._poll is not None:
             self._poll.register(udp, select.POLLIN)
             self._poll.register(tcp, select.POLLIN)
+            self.any = functools.partial(self._poll.poll, 0)
+
+    def _any_selected(self) -> bool:
+        return any(self())
 
     def __call__(self) -> tuple[bool, bool]:
         if self._poll is None:
@@ -109,10 +115,11 @@ class SimulatedNetFt:
             raise ValueError("noise_std must be >= 0")
         self._bias = tuple(self.bias_offset.tolist())
         self._drift = tuple(self.drift_per_s.tolist())
-        self._noise_std = tuple(self.noise_std.tolist())
+        self._noise_std_array = self.noise_std.copy()  # as at construction (noise_std may be rebound)
         self.calibration = calibration
+        self._packer = RecordPacker(calibration)
         self.rng = np.random.default_rng(seed)
-        self._noise: list[float] = []  # standard normals drawn ahead from rng, 6 per record
+        self._noise: list[float] = []  # noise drawn ahead from rng (standard normals x noise_std), 6 a record
         self._noise_at = 0
         self._noise_rng = self.rng  # the generator they were drawn from
         self.drop_sequences = frozenset(drop_sequences)
@@ -156,7 +163,7 @@ class SimulatedNetFt:
         # raw_reading on floats (a record per tick: numpy's per-call cost on 6-vectors was most of it), the
         # same operations in the same order as the numpy expression, so the same numbers
         load = self.wrench_source(t)
-        if type(load) is np.ndarray and load.dtype == _FLOAT64 and load.shape == (6,):
+        if type(load) is np.ndarray and load.dtype is _FLOAT64 and load.shape == (6,):
             values = load.tolist()
             # a sum is finite if every term is (an overflow of finite terms is told apart by the full test)
             if not math.isfinite(sum(values)) and not all(map(math.isfinite, values)):
@@ -165,14 +172,19 @@ class SimulatedNetFt:
             values = _vector6("wrench_source(t)", load).tolist()
         at = self._noise_at
         if at == len(self._noise) or self._noise_rng is not self.rng:  # used up, or a new generator set
-            self._noise, at = self.rng.standard_normal(6 * NOISE_BLOCK_RECORDS).tolist(), 0
-            self._noise_rng = self.rng
+            self._noise, at = self._draw_noise(), 0
         self._noise_at = at + 6
-        noise = self._noise[at : at + 6]
         return [
-            w + b + d * t + n * s
-            for w, b, d, n, s in zip(values, self._bias, self._drift, noise, self._noise_std, strict=True)
+            w + b + d * t + e
+            for w, b, d, e in zip(values, self._bias, self._drift, self._noise[at : at + 6], strict=True)
         ]
+
+    def _draw_noise(self) -> list[float]:
+        """The noise of the next NOISE_BLOCK_RECORDS records, 6 a record: standard normals from ``rng`` (the
+        stream of one draw of 6 per record) times noise_std, each product numpy's IEEE one, as in Python."""
+        self._noise_rng = self.rng
+        normals = self.rng.standard_normal((NOISE_BLOCK_RECORDS, 6))
+        return (normals * self._noise_std_array).ravel().tolist()
 
     def handle_request(self, data: bytes, sender: tuple[str, int]) -> None:
         try:
@@ -236,10 +248,11 @@ class SimulatedNetFt:
         target = self._client
         if target is None:
             return
-        self._rdt_sequence = (self._rdt_sequence + 1) & 0xFFFFFFFF
-        sequence = self._rdt_sequence
-        counts = self.calibration.to_counts(list(map(operator.sub, raw, self._tare)))
-        packet = encode_record(RdtRecord(sequence, self._ft_sequence, status, counts))
+        self._rdt_sequence = sequence = (self._rdt_sequence + 1) & 0xFFFFFFFF
+        packer = self._packer
+        if packer.calibration is not self.calibration:  # a calibration set since
+            packer = self._packer = RecordPacker(self.calibration)
+        packet = packer.pack(sequence, self._ft_sequence, status, raw, self._tare)  # encode_record's bytes
         if self._remaining is not None:
             self._remaining -= 1
             if self._remaining <= 0:
@@ -247,14 +260,14 @@ class SimulatedNetFt:
         if sequence in self.drop_sequences:
             return
         if sequence in self.delay_sequences:
-            self._held = packet
+            self._held = bytes(packet)  # the packer's buffer is overwritten by the next record
             return
         self._send(packet, target)
         if self._held is not None:
             self._send(self._held, target)
             self._held = None
 
-    def _send(self, packet: bytes, target: tuple[str, int] | None) -> None:
+    def _send(self, packet: bytes | bytearray, target: tuple[str, int] | None) -> None:
         if target is None:
             return
         try:
@@ -265,13 +278,14 @@ class SimulatedNetFt:
 
     def step(self, dt: float) -> int:
         """Handle pending requests, then emit the records sampled in [t, t + dt) of sensor time."""
-        if not math.isfinite(dt) or dt <= 0.0:
+        if not 0.0 < dt < math.inf:  # NaN fails both
             raise ValueError(f"dt must be a positive finite number, got {dt!r}")
         with self._lock:
-            self._serve_requests()
-            self.time_ns += round(dt * 1e9)
+            if self._readable.any():
+                self._serve_requests()
+            self.time_ns = time_ns = self.time_ns + round(dt * 1e9)
             emitted = 0
-            while (t_ns := round(self._next_record * 1e9 / self.rate_hz)) < self.time_ns:
+            while (t_ns := round(self._next_record * 1e9 / self.rate_hz)) < time_ns:
                 self._emit_record(t_ns * 1e-9)
                 self._next_record += 1
                 emitted += 1
