@@ -14,7 +14,6 @@ RdtDecodeError (a ValueError) on anything malformed, never another exception typ
 from __future__ import annotations
 
 import functools
-import operator
 import struct
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
@@ -46,6 +45,8 @@ TORQUE_UNITS = {1: 0.1129848290276167, 2: 1.3558179483314004, 3: 1.0, 4: 0.001, 
 FORCE_N, TORQUE_NM = 2, 3
 
 INT32_MIN, INT32_MAX = -(2**31), 2**31 - 1
+_INT32_MIN_FLOAT, _INT32_MAX_FLOAT = float(INT32_MIN), float(INT32_MAX)
+_NO_TARE = (0.0,) * 6  # x - 0.0 is x for every float, -0.0 and NaN included
 
 
 class RdtDecodeError(ValueError):
@@ -110,15 +111,22 @@ class Calibration:
         values = wrench if isinstance(wrench, list) else np.asarray(wrench, dtype=float).tolist()
         if len(values) != 6:
             raise ValueError(f"wrench must have 6 entries, got {len(values)}")
-        return tuple(_counts(values, self.si_per_count_floats))  # type: ignore[return-value]
+        return tuple(_counts(values, _NO_TARE, self.si_per_count_floats))  # type: ignore[return-value]
 
 
-def _counts(values: Iterable[float], si_per_count: Sequence[float]) -> list[int]:
-    """Counts of values in SI units: divided by the SI per count, rounded half to even, saturated to int32
-    (Calibration.to_counts's rule, and RecordPacker's). ValueError for a NaN (round's)."""
+def _counts(values: Iterable[float], tare: Iterable[float], si_per_count: Sequence[float]) -> list[int]:
+    """Counts of ``values - tare`` in SI units: divided by the SI per count, rounded half to even, saturated
+    to int32 (Calibration.to_counts's rule, with a zero tare, and RecordPacker's). ValueError for a NaN."""
+    # The arithmetic in the comprehension (the interpreter's float operations, not operator's functions
+    # called per element), the bounds compared as floats (exact: both are), float.__round__ called as a
+    # method: a float compared with an int, and the builtin round() (which looks the method up), cost 2-3x.
     return [
-        INT32_MAX if q >= INT32_MAX else INT32_MIN if q <= INT32_MIN else round(q)
-        for q in map(operator.truediv, values, si_per_count)
+        INT32_MAX
+        if (q := (v - z) / c) >= _INT32_MAX_FLOAT
+        else INT32_MIN
+        if q <= _INT32_MIN_FLOAT
+        else q.__round__()
+        for v, z, c in zip(values, tare, si_per_count)  # noqa: B905 - zip's keyword alone costs ~a fifth
     ]
 
 
@@ -162,7 +170,7 @@ class RecordPacker:
         self, rdt_sequence: int, ft_sequence: int, status: int, wrench: Iterable[float], tare: Iterable[float]
     ) -> bytearray:
         """The record of ``wrench - tare`` (6 each, N and N m). ValueError for a NaN."""
-        counts = _counts(map(operator.sub, wrench, tare), self._si_per_count)
+        counts = _counts(wrench, tare, self._si_per_count)
         if len(counts) != 6:
             raise ValueError(f"wrench must have 6 entries, got {len(counts)}")
         self._pack_into(self.buffer, 0, rdt_sequence, ft_sequence, status, *counts)

@@ -137,6 +137,7 @@ class SimulatedNetFt:
         self.calibration_port = self.tcp.getsockname()[1]
         self.time_ns = 0  # sensor time; record k is sampled at round(k * 1e9 / rate_hz) ns
         self._next_record = 0
+        self._next_record_ns = 0  # when record _next_record is sampled: round(_next_record * 1e9 / rate_hz)
         self._rdt_sequence = 0
         self._ft_sequence = 0
         self._tare = [0.0] * 6
@@ -176,7 +177,8 @@ class SimulatedNetFt:
         self._noise_at = at + 6
         return [
             w + b + d * t + e
-            for w, b, d, e in zip(values, self._bias, self._drift, self._noise[at : at + 6], strict=True)
+            # 6 each (values checked above); zip's keyword alone would cost ~a fifth of the comprehension
+            for w, b, d, e in zip(values, self._bias, self._drift, self._noise[at : at + 6])  # noqa: B905
         ]
 
     def _draw_noise(self) -> list[float]:
@@ -283,11 +285,12 @@ class SimulatedNetFt:
         with self._lock:
             if self._readable.any():
                 self._serve_requests()
-            self.time_ns = time_ns = self.time_ns + round(dt * 1e9)
+            self.time_ns = time_ns = self.time_ns + (dt * 1e9).__round__()  # round(), without its look-up
             emitted = 0
-            while (t_ns := round(self._next_record * 1e9 / self.rate_hz)) < time_ns:
+            while (t_ns := self._next_record_ns) < time_ns:
                 self._emit_record(t_ns * 1e-9)
                 self._next_record += 1
+                self._next_record_ns = (self._next_record * 1e9 / self.rate_hz).__round__()
                 emitted += 1
             return emitted
 
