@@ -15,9 +15,7 @@ import numpy as np
 
 from hil.frames import Pose
 from rig import vec3
-from rig.camera.frames import R_CAMERA_OPTICAL, CameraIntrinsics, TagSpec, texture_in_optical
-
-_OPTICAL_FROM_CAMERA = vec3.mat(R_CAMERA_OPTICAL.T)
+from rig.camera.frames import CameraIntrinsics, TagSpec, texture_in_optical
 
 #: Texels per tag cell in the master texture (the warp samples it with bilinear interpolation).
 TEXELS_PER_CELL = 16
@@ -105,16 +103,17 @@ class TagRenderer:
 
     def visible_floats(self, p: vec3.V3, R: vec3.M3, margin_px: float = 2.0) -> bool:
         """:meth:`visible` of camera -> tag (p, R) as floats (3-tuple, row-major 9-tuple)."""
-        R_oc = _OPTICAL_FROM_CAMERA
-        R_o, p_o = vec3.mm(R_oc, R), vec3.mv(R_oc, p)  # the tag in the optical frame
         k = self.intrinsics
         low_u, low_v = margin_px, margin_px
         high_u, high_v = k.width - 1 - margin_px, k.height - 1 - margin_px
         h = 0.5 * self.tag.size * 10.0 / 8.0  # TagSpec.outline's corners (+-h, +-h, 0)
+        R0, R1, _, R3, R4, _, R6, R7, _ = R
         for cx, cy in ((-h, -h), (h, -h), (h, h), (-h, h)):
-            x = R_o[0] * cx + R_o[1] * cy + p_o[0]
-            y = R_o[3] * cx + R_o[4] * cy + p_o[1]
-            z = R_o[6] * cx + R_o[7] * cy + p_o[2]
+            # The corner in the optical frame, (-y, -z, x) of the camera frame (R_CAMERA_OPTICAL): a signed
+            # permutation, so the negations are exact and these are the numbers of R_oc (R c + p).
+            x = -(R3 * cx + R4 * cy + p[1])
+            y = -(R6 * cx + R7 * cy + p[2])
+            z = R0 * cx + R1 * cy + p[0]
             if not z > 0.05:
                 return False
             u, v = k.fx * x / z + k.cx, k.fy * y / z + k.cy

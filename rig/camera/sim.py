@@ -83,8 +83,12 @@ class FastCamera:
                 raise ValueError(f"{name} must be finite and >= 0 (scalar or 3), got {getattr(self, name)!r}")
             setattr(self, name, value)
         self._rng = np.random.default_rng(self.seed)
-        self._noise: list[float] = []  # standard normals drawn ahead from _rng, 6 per frame
+        # the noise of a frame is 0 + std * z (numpy's normal(0, std)) for the frame's 6 standard normals z:
+        # rotation_std's three first, then position_std's, with the standard deviations of construction
+        self._noise_std = np.concatenate([self.rotation_std, self.position_std])
+        self._noise: list[float] = []  # noise drawn ahead from _rng, 6 per frame
         self._noise_at = 0
+        self._latency_ns = round(self.latency_s * 1e9)
         self._fov = TagRenderer(self.rig.intrinsics, self.rig.tag)  # only its visibility test is used
 
     def capture(self, t_ns: int) -> TagMeasurement | None:
@@ -95,25 +99,28 @@ class FastCamera:
         p, R = rig.tag_in_camera_floats(vec3.vec(platform.position), vec3.mat(platform.rotation))
         if not self._fov.visible_floats(p, R):
             return None
-        z = self._standard_normals()
-        (r0, r1, r2), (p0, p1, p2) = self.rotation_std.tolist(), self.position_std.tolist()
-        # as numpy's normal(0, std): 0 + std * z, the rotation's three first
-        noise = vec3.exp3((0.0 + r0 * z[0], 0.0 + r1 * z[1], 0.0 + r2 * z[2]))  # a rotation vector
-        p = vec3.add(p, (0.0 + p0 * z[3], 0.0 + p1 * z[4], 0.0 + p2 * z[5]))
-        R = vec3.mm(noise, R)
+        noise = self._frame_noise()
+        R = vec3.mm(vec3.exp3(noise[:3]), R)  # the rotation vector's turn, left-multiplying the truth
+        p = vec3.add(p, noise[3:])
+        displacement_p, displacement_R = rig.platform_displacement_floats(p, R)
+        tag_in_camera, displacement = _poses(p, R, displacement_p, displacement_R)
+        t_capture_ns = int(t_ns)
         return TagMeasurement(
-            t_capture_ns=int(t_ns),
-            t_available_ns=int(t_ns) + round(self.latency_s * 1e9),
+            t_capture_ns=t_capture_ns,
+            t_available_ns=t_capture_ns + self._latency_ns,
             tag_id=rig.tag.tag_id,
-            tag_in_camera=vec3.pose(p, R),
-            displacement=vec3.pose(*rig.platform_displacement_floats(p, R)),
+            tag_in_camera=tag_in_camera,
+            displacement=displacement,
         )
 
-    def _standard_normals(self) -> list[float]:
-        """The frame's 6 standard normals from the generator's stream (drawn ahead in blocks)."""
+    def _frame_noise(self) -> list[float]:
+        """The frame's noise (rotation vector, then position offset) from the generator's stream, drawn
+        ahead in blocks: standard normals in the order of one draw of 6 per frame, 0 + std * z in numpy
+        (IEEE products and sums, the numbers of Python's floats)."""
         at = self._noise_at
         if at == len(self._noise):
-            self._noise, at = self._rng.standard_normal(6 * NOISE_BLOCK_FRAMES).tolist(), 0
+            normals = self._rng.standard_normal((NOISE_BLOCK_FRAMES, 6))
+            self._noise, at = (0.0 + normals * self._noise_std).ravel().tolist(), 0
         self._noise_at = at + 6
         return self._noise[at : at + 6]
 
@@ -123,6 +130,12 @@ class FastCamera:
 
     def close(self) -> None:
         """Nothing to release."""
+
+
+def _poses(p: vec3.V3, R: vec3.M3, q: vec3.V3, Q: vec3.M3) -> tuple[Pose, Pose]:
+    """The Poses (p, R) and (q, Q) of floats, their arrays views of one (rig.vec3.pose's, one array made)."""
+    values = np.array((*p, *R, *q, *Q))
+    return Pose(values[0:3], values[3:12].reshape(3, 3)), Pose(values[12:15], values[15:24].reshape(3, 3))
 
 
 @dataclass
