@@ -282,7 +282,9 @@ class SimulatedNetFt:
         """Handle pending requests, then emit the records sampled in [t, t + dt) of sensor time."""
         if not 0.0 < dt < math.inf:  # NaN fails both
             raise ValueError(f"dt must be a positive finite number, got {dt!r}")
-        with self._lock:
+        lock = self._lock
+        lock.acquire()  # as `with`, at half its cost (no bound __enter__/__exit__ made per call)
+        try:
             if self._readable.any():
                 self._serve_requests()
             self.time_ns = time_ns = self.time_ns + (dt * 1e9).__round__()  # round(), without its look-up
@@ -293,6 +295,8 @@ class SimulatedNetFt:
                 self._next_record_ns = (self._next_record * 1e9 / self.rate_hz).__round__()
                 emitted += 1
             return emitted
+        finally:
+            lock.release()
 
     def start(self) -> None:
         """Serve in a thread, in real time, until :meth:`close`."""
