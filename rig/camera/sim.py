@@ -86,7 +86,7 @@ class FastCamera:
         # the noise of a frame is 0 + std * z (numpy's normal(0, std)) for the frame's 6 standard normals z:
         # rotation_std's three first, then position_std's, with the standard deviations of construction
         self._noise_std = np.concatenate([self.rotation_std, self.position_std])
-        self._noise: list[float] = []  # noise drawn ahead from _rng, 6 per frame
+        self._noise: list[list[list[float]]] = []  # frames' noise drawn ahead from _rng
         self._noise_at = 0
         self._latency_ns = round(self.latency_s * 1e9)
         self._fov = TagRenderer(self.rig.intrinsics, self.rig.tag)  # only its visibility test is used
@@ -99,9 +99,9 @@ class FastCamera:
         p, R = rig.tag_in_camera_floats(vec3.vec(platform.position), vec3.mat(platform.rotation))
         if not self._fov.visible_floats(p, R):
             return None
-        noise = self._frame_noise()
-        R = vec3.mm(vec3.exp3(noise[:3]), R)  # the rotation vector's turn, left-multiplying the truth
-        p = vec3.add(p, noise[3:])
+        turn, shift = self._frame_noise()
+        R = vec3.mm(vec3.exp3(turn), R)  # the rotation vector's turn, left-multiplying the truth
+        p = vec3.add(p, shift)
         displacement_p, displacement_R = rig.platform_displacement_floats(p, R)
         tag_in_camera, displacement = _poses(p, R, displacement_p, displacement_R)
         t_capture_ns = int(t_ns)
@@ -113,16 +113,17 @@ class FastCamera:
             displacement=displacement,
         )
 
-    def _frame_noise(self) -> list[float]:
+    def _frame_noise(self) -> list[list[float]]:
         """The frame's noise (rotation vector, then position offset) from the generator's stream, drawn
         ahead in blocks: standard normals in the order of one draw of 6 per frame, 0 + std * z in numpy
         (IEEE products and sums, the numbers of Python's floats)."""
         at = self._noise_at
         if at == len(self._noise):
             normals = self._rng.standard_normal((NOISE_BLOCK_FRAMES, 6))
-            self._noise, at = (0.0 + normals * self._noise_std).ravel().tolist(), 0
-        self._noise_at = at + 6
-        return self._noise[at : at + 6]
+            noise = 0.0 + normals * self._noise_std
+            self._noise, at = noise.reshape(NOISE_BLOCK_FRAMES, 2, 3).tolist(), 0  # [turn, shift] per frame
+        self._noise_at = at + 1
+        return self._noise[at]
 
     def measurement_covariance(self) -> np.ndarray:
         """The 6x6 covariance of this camera's displacement vector at the nominal pose (the KF's R)."""

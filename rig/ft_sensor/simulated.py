@@ -119,8 +119,8 @@ class SimulatedNetFt:
         self.calibration = calibration
         self._packer = RecordPacker(calibration)
         self.rng = np.random.default_rng(seed)
-        self._noise: list[float] = []  # noise drawn ahead from rng (standard normals x noise_std), 6 a record
-        self._noise_at = 0
+        self._noise: list[list[float]] = []  # records' noise drawn ahead from rng (normals x noise_std)
+        self._noise_at = 0  # the next record's in _noise
         self._noise_rng = self.rng  # the generator they were drawn from
         self.drop_sequences = frozenset(drop_sequences)
         self.delay_sequences = frozenset(delay_sequences)  # sent after the record that follows them
@@ -174,19 +174,19 @@ class SimulatedNetFt:
         at = self._noise_at
         if at == len(self._noise) or self._noise_rng is not self.rng:  # used up, or a new generator set
             self._noise, at = self._draw_noise(), 0
-        self._noise_at = at + 6
+        self._noise_at = at + 1
         return [
             w + b + d * t + e
             # 6 each (values checked above); zip's keyword alone would cost ~a fifth of the comprehension
-            for w, b, d, e in zip(values, self._bias, self._drift, self._noise[at : at + 6])  # noqa: B905
+            for w, b, d, e in zip(values, self._bias, self._drift, self._noise[at])  # noqa: B905
         ]
 
-    def _draw_noise(self) -> list[float]:
+    def _draw_noise(self) -> list[list[float]]:
         """The noise of the next NOISE_BLOCK_RECORDS records, 6 a record: standard normals from ``rng`` (the
         stream of one draw of 6 per record) times noise_std, each product numpy's IEEE one, as in Python."""
         self._noise_rng = self.rng
         normals = self.rng.standard_normal((NOISE_BLOCK_RECORDS, 6))
-        return (normals * self._noise_std_array).ravel().tolist()
+        return (normals * self._noise_std_array).tolist()  # a list of 6 per record
 
     def handle_request(self, data: bytes, sender: tuple[str, int]) -> None:
         try:
