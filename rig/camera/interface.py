@@ -12,8 +12,7 @@ inside :mod:`rig.camera.frames`, where it is converted once.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Protocol, runtime_checkable
+from typing import NamedTuple, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -21,9 +20,11 @@ from hil.frames import Pose
 from rig.stewart.geometry import rows_to_rpy
 
 
-@dataclass(frozen=True)
-class TagMeasurement:
+class TagMeasurement(NamedTuple):
     """One detection of the world-fixed tag.
+
+    A named tuple (immutable, fields by name), as the F/T's samples: the fast camera makes one per frame,
+    and a frozen dataclass's ``__init__`` (``object.__setattr__`` per field) cost ~3x as much.
 
     t_capture_ns: when the frame was exposed (the time the pose is true at; the Kalman filter's update time).
     t_available_ns: when the measurement can be used (capture + camera latency + detection); the consumer
