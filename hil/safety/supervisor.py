@@ -125,6 +125,7 @@ _REPORTED = frozenset({"controller_fault", "fmu_error", "vehicle_fault"})
 _NO_VIOLATIONS: tuple[_Violation, ...] = ()
 _FLOAT64 = np.dtype(np.float64)
 _FLOAT_MAX = float(np.finfo(np.float64).max)
+_count_nonzero = np.count_nonzero
 
 
 def _vector(name: str, value: Any) -> Vec:
@@ -231,18 +232,36 @@ class _Magnitudes:
 _NORM_CHECKED = ("wrench", "tcp_speed", "vehicle_position")
 
 
+def _getter(names: Sequence[str]) -> Callable[[Mapping[str, Any]], tuple[Any, ...]]:
+    """The values of ``names`` in a mapping, as a tuple, in one call (operator.itemgetter, whose result for
+    one name is the bare value: wrapped)."""
+    if len(names) > 1:
+        return operator.itemgetter(*names)
+    if names:
+        (name,) = names
+        return lambda signals: (signals[name],)
+    return lambda signals: ()
+
+
 class _Screen:
     """The all-clear test of one layout of a tick's signals (their names in order, each value's kind and
-    shape), made from the supervisor's limits: the values as floats in one list, the entries of the signals
-    with a per-entry limit (or a check of finiteness only: +-DBL_MAX, so NaN and inf fail) against their ok
-    ranges, then the norm checks at their offsets and the platform pose. It only says "nothing to report": a
-    tick it does not clear (a value out of range, a reported fault, a layout it was not made for) is checked
-    signal by signal (SafetySupervisor._signal_violations), which says what, and in which order."""
+    shape), made from the supervisor's limits. It only says "nothing to report": a tick it does not clear (a
+    value out of range, a reported fault, a layout it was not made for) is checked signal by signal
+    (SafetySupervisor._signal_violations), which says what, and in which order.
+
+    :meth:`load` puts the tick's numeric arrays into one float64 buffer with one ``np.concatenate``, which
+    casts as ``np.asarray(value, dtype=float)`` does: the same floats as the per-signal checks see. The
+    values are the norm-checked arrays, then the entries with a per-entry ok range (or a check of finiteness
+    only: +-DBL_MAX, so NaN and inf fail; the norm-checked entries are such), then the legs' tracking errors
+    commanded - measured. :meth:`in_range` compares every value with its range in one numpy comparison,
+    lo <= x <= hi written as [-x; x] <= [-lo; hi] (negation is exact, and a float64 comparison or
+    subtraction is the Python float one); :meth:`norm_checked` gives the norm-checked values as floats, at
+    the offsets ``*_at`` (None: not in the layout)."""
 
     def __init__(self, supervisor: SafetySupervisor, signals: Mapping[str, Any]) -> None:
         """ValueError if the layout cannot be screened (the per-signal check then handles its ticks)."""
-        self.nones: list[str] = []  # None, or a reported fault (not screened: a fault is to be reported)
-        self.floats: list[str] = []  # Python floats
+        nones: list[str] = []  # None, or a reported fault (not screened: a fault is to be reported)
+        floats: list[str] = []  # Python floats
         self.pose = False
         arrays: list[str] = []
         sizes: dict[str, int] = {}
@@ -250,13 +269,13 @@ class _Screen:
             if name not in SIGNALS:
                 raise ValueError(name)
             if value is None or name in _REPORTED:
-                self.nones.append(name)
+                nones.append(name)
             elif name == "platform_pose":
                 if not isinstance(value, Pose):
                     raise ValueError(name)
                 self.pose = True
             elif type(value) is float and name in _NORM_CHECKED:
-                self.floats.append(name)
+                floats.append(name)
                 sizes[name] = 1
             elif type(value) is np.ndarray and value.dtype == _FLOAT64 and value.ndim == 1:
                 arrays.append(name)
@@ -265,54 +284,104 @@ class _Screen:
                 raise ValueError(name)
         if sizes.get("wrench", 6) != 6 or sizes.get("vehicle_position", 3) != 3:
             raise ValueError("wrench or vehicle_position")
-        # the entries with a range first (the range check stops where the ranges end), then the norm-checked
+        if sizes.get("tcp_speed", 1) in (0, 2):  # a speed, or a velocity whose first 3 entries are linear
+            raise ValueError("tcp_speed")
+        # the buffer: [-values | values]; values: norm-checked | ranged | platform pose | leg tracking error
         ranged = [n for n in arrays if n not in _NORM_CHECKED]
-        self.arrays = ranged + [n for n in arrays if n in _NORM_CHECKED]
-        self.shapes = [(sizes[n],) for n in self.arrays]
-        self.dtypes = [_FLOAT64] * len(self.arrays)
-        self.sizes = sizes
-        self.offsets: dict[str, int] = {}
+        self.arrays = [n for n in arrays if n in _NORM_CHECKED] + ranged
+        self.nones, self.floats = tuple(nones), tuple(floats)
+        self._arrays_of, self._floats_of = _getter(self.arrays), _getter(self.floats)
+        self.lengths = [sizes[n] for n in self.arrays] + ([3, 9] if self.pose else [])
+        offsets: dict[str, int] = {}
         lo: list[float] = []
         hi: list[float] = []
-        offset = 0
-        for name in [*self.arrays, *self.floats]:
-            n = sizes[name]
-            self.offsets[name] = offset
-            offset += n
-            if name in ranged:
-                limit = supervisor._entry_limits.get(name)
-                if limit is None:  # finiteness only
-                    ok_lo, ok_hi = (-_FLOAT_MAX,) * n, (_FLOAT_MAX,) * n
-                elif limit.n == n:
-                    ok_lo, ok_hi = limit.ok_range
-                else:
-                    raise ValueError(name)
-                lo += ok_lo
-                hi += ok_hi
-        self.lo, self.hi = tuple(lo), tuple(hi)
-        self._none = [None] * len(self.nones)
-
-    def values(self, signals: Mapping[str, Any]) -> list[float] | None:
-        """The tick's values as floats (the ranged entries first), or None if this tick is not of this
-        layout or has a reported fault."""
-        if [signals[n] for n in self.nones] != self._none:
-            return None
-        arrays = [signals[n] for n in self.arrays]
-        try:
-            if [a.shape for a in arrays] != self.shapes or [a.dtype for a in arrays] != self.dtypes:
-                return None
-        except AttributeError:  # not an array
-            return None
-        x: list[float] = []
-        for a in arrays:
-            x += a.tolist()
+        for name in [*self.arrays, *(["platform_pose"] if self.pose else [])]:
+            offsets[name] = len(lo)
+            n = 12 if name == "platform_pose" else sizes[name]  # a pose: position, rotation row-major
+            limit = supervisor._entry_limits.get(name)
+            if limit is None:  # finiteness only (the norm-checked: their norms are checked after)
+                ok_lo, ok_hi = (-_FLOAT_MAX,) * n, (_FLOAT_MAX,) * n
+            elif limit.n == n:
+                ok_lo, ok_hi = limit.ok_range
+            else:
+                raise ValueError(name)
+            lo += ok_lo
+            hi += ok_hi
+        n_loaded = len(lo)
+        tracked = "platform_legs" in offsets and "platform_legs_cmd" in offsets
+        if tracked:  # |commanded - measured| <= leg_tracking_m, computed into the values after the loaded
+            if sizes["platform_legs"] != 6 or sizes["platform_legs_cmd"] != 6:
+                raise ValueError("platform_legs")
+            ok_lo, ok_hi = supervisor._leg_tracking.ok_range
+            lo += ok_lo
+            hi += ok_hi
+        n = len(lo)
+        # the buffer [lo | values | hi]: its rows (lo, values) <= its rows (values, hi) in one comparison
+        self.buffer = np.concatenate([lo, np.zeros(n), hi])
+        values = self.buffer[n : 2 * n]
+        self._lower, self._upper = self.buffer[: 2 * n].reshape(2, n), self.buffer[n:].reshape(2, n)
+        self._within = np.empty((2, n), dtype=bool)
+        self._n_bounds = 2 * n
+        self._loaded = values[:n_loaded]
+        self._tracking = None
+        if tracked:
+            i, j = offsets["platform_legs"], offsets["platform_legs_cmd"]
+            measured, commanded = values[i : i + 6], values[j : j + 6]
+            self._tracking = (commanded, measured, values[n_loaded:])
+        i = offsets.get("platform_pose")
+        #: the platform pose's 12 floats (None: no pose in the layout), the key of its workspace verdict
+        self.pose_values = None if i is None else values[i : i + 12]
+        # the norm-checked arrays (first in the values) and then the float signals, read as floats
+        n_norm = sum(sizes[name] for name in self.arrays if name in _NORM_CHECKED)
+        self._norm_checked = values[:n_norm]
         for name in self.floats:
-            v = signals[name]
-            if type(v) is not float:
-                return None
-            x.append(v)
-        if self.pose and type(signals["platform_pose"]) is not Pose:
-            return None
+            offsets[name] = n_norm
+            n_norm += 1
+        self.wrench_at, self.vehicle_at = offsets.get("wrench"), offsets.get("vehicle_position")
+        self.tcp_at = offsets.get("tcp_speed")
+        self.tcp_size = sizes.get("tcp_speed", 0)
+        self.reports = bool(self.nones)
+
+    def load(self, signals: Mapping[str, Any]) -> bool:
+        """Put the tick's arrays into the buffer; False if this tick is not of this layout (a value of
+        another length or kind, which the per-signal checks convert or refuse)."""
+        arrays = self._arrays_of(signals)
+        try:
+            if self.pose:
+                pose = signals["platform_pose"]
+                if type(pose) is not Pose:
+                    return False
+                arrays += (pose.position, pose.rotation.reshape(9))
+            if list(map(len, arrays)) != self.lengths:
+                return False
+            np.concatenate(arrays, out=self._loaded)  # casting "same_kind": ints and bools, not complex
+        except (AttributeError, TypeError, ValueError):  # a number, a 2-D or 0-D array, strings, objects
+            return False
+        if self.floats:
+            return all(type(v) is float for v in self._floats_of(signals))
+        return True
+
+    def reports_fault(self, signals: Mapping[str, Any]) -> bool:
+        """True if a reported-fault signal (or one None at the layout's first tick) holds a value."""
+        for name in self.nones:
+            if signals[name] is not None:
+                return True
+        return False
+
+    def in_range(self) -> bool:
+        """True if every loaded entry with a range, and every leg's tracking error, is within its range
+        (NaN and inf are not): lo <= x and x <= hi in one numpy comparison of the buffer's rows."""
+        if self._tracking is not None:
+            commanded, measured, error = self._tracking
+            np.subtract(commanded, measured, out=error)
+        np.less_equal(self._lower, self._upper, out=self._within)
+        return _count_nonzero(self._within) == self._n_bounds
+
+    def norm_checked(self, signals: Mapping[str, Any]) -> list[float]:
+        """The norm-checked values as floats (the arrays, then the float signals)."""
+        x = self._norm_checked.tolist()
+        if self.floats:
+            x += self._floats_of(signals)
         return x
 
 
@@ -400,6 +469,7 @@ class SafetySupervisor:
         # the memo of the platform's workspace check (_platform): the last pose checked and its verdict
         self._platform_key: tuple[Any, ...] | None = None
         self._platform_verdict: list[_Violation] = []
+        self._pose_clear = b""  # the float64 bytes of the last pose the screen found clear
         self._quiet = SafetyOutput(False, False, False)
         self.watchdogs.reset(t0_ns)
 
@@ -465,62 +535,59 @@ class SafetySupervisor:
             self._platform_key, self._platform_verdict = key, out
         return self._platform_verdict
 
-    def _platform_clear(self, pose: Pose) -> bool:
-        """The screen of the platform pose: the last pose checked, if clear (it was finite), or a finite
-        pose clear of the workspace limits."""
-        key = self._pose_key(pose)
-        if key is not None and key == self._platform_key:
-            return not self._platform_verdict
-        try:
-            finite = math.isfinite(sum(_pose_floats(pose)))
-        except (TypeError, ValueError):
-            return False
-        return finite and not self._platform(pose)
-
-    def _screened(self, signals: Mapping[str, Any]) -> tuple[_Screen, list[float]] | None:
-        """The screen of this tick's layout and the tick's values as floats; None if the layout cannot be
+    def _screened(self, signals: Mapping[str, Any]) -> _Screen | None:
+        """The screen of this tick's layout, loaded with the tick's values; None if the layout cannot be
         screened. A screen is made at the first tick of a layout (its names in order), and again if the
         kinds or shapes of the values under the same names changed."""
         key = tuple(signals)
         screen = self._screens.get(key)
-        if screen is not None and (x := screen.values(signals)) is not None:
-            return screen, x
+        if screen is not None and screen.load(signals):
+            return screen
         if len(self._screens) >= 64:  # layouts that keep changing: start over rather than grow
             self._screens.clear()
         try:
             screen = self._screens[key] = _Screen(self, signals)
         except ValueError:
             return None
-        x = screen.values(signals)
-        return None if x is None else (screen, x)
+        return screen if screen.load(signals) else None
 
     def _all_clear(self, signals: Mapping[str, Any]) -> bool:
-        """True if no signal has anything to report (the usual tick), from one pass over the values as
-        floats; False says only that the signals are to be checked one by one."""
-        screened = self._screened(signals)
-        if screened is None:
-            return False
-        screen, x = screened
-        if not (all(map(operator.le, screen.lo, x)) and all(map(operator.le, x, screen.hi))):
-            return False  # NaN, inf or a value beyond its limit (map stops where the ranges end)
-        lim, at = self.limits, screen.offsets
-        if (i := at.get("wrench")) is not None:
-            if not (_norm(x[i : i + 3]) <= lim.force_n and _norm(x[i + 3 : i + 6]) <= lim.torque_nm):
+        """True if no signal has anything to report (the usual tick), from one pass over the values; False
+        says only that the signals are to be checked one by one. Each check here is the per-signal check's
+        own comparison on the same floats, so "clear" is exactly "no violation" (tests/hil/safety)."""
+        screen = self._screened(signals)
+        if screen is None or (screen.reports and screen.reports_fault(signals)) or not screen.in_range():
+            return False  # a reported fault; NaN, inf, an entry or a leg's tracking error beyond its limit
+        x = screen.norm_checked(signals)
+        lim = self.limits
+        if (i := screen.wrench_at) is not None:  # interaction force and torque (_wrench: _norm's sums)
+            f0, f1, f2, m0, m1, m2 = x[i : i + 6]
+            if not (
+                math.sqrt(f0 * f0 + f1 * f1 + f2 * f2) <= lim.force_n
+                and math.sqrt(m0 * m0 + m1 * m1 + m2 * m2) <= lim.torque_nm
+            ):
                 return False
-        if (i := at.get("tcp_speed")) is not None:
-            if not self._tcp_speed_of(x[i : i + screen.sizes["tcp_speed"]]) <= lim.tcp_speed_mps:
+        if (i := screen.tcp_at) is not None:  # tcp speed (_tcp_speed: a number, or a velocity's linear part)
+            if screen.tcp_size == 1:
+                speed = abs(x[i])
+            else:
+                v0, v1, v2 = x[i : i + 3]
+                speed = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
+            if not speed <= lim.tcp_speed_mps:
                 return False
-        if (i := at.get("vehicle_position")) is not None:
+        if (i := screen.vehicle_at) is not None:  # vehicle excursion (_vehicle_excursion)
             if self._center is None:  # the first position seen is the centre: set by the full check
                 return False
             allowed = self._vehicle_allowed
             if allowed is not None and not self._excursion(x[i : i + 3]) <= allowed:
                 return False
-        i, j = at.get("platform_legs"), at.get("platform_legs_cmd")
-        if i is not None and j is not None:
-            if not self._leg_tracking.clear(map(operator.sub, x[j : j + 6], x[i : i + 6])):
-                return False
-        return not screen.pose or self._platform_clear(signals["platform_pose"])
+        if screen.pose_values is not None:  # the platform's workspace and leg stroke (_platform)
+            key = screen.pose_values.tobytes()  # the verdict is a function of the pose's (finite) floats
+            if key != self._pose_clear:
+                if self._platform(signals["platform_pose"]):
+                    return False
+                self._pose_clear = key
+        return True
 
     def _signal_violations(self, signals: Mapping[str, Any]) -> list[_Violation]:
         """Every signal checked one by one, in the order of the events: NaN/inf first (a non-finite value has
@@ -568,24 +635,13 @@ class SafetySupervisor:
         return nonfinite + platform + limits + reported
 
     def _stream_violations(self, t_ns: int, stamps: Mapping[str, int | None]) -> list[_Violation]:
-        for stamp_name, stamp in stamps.items():
-            if stamp is None or type(stamp) is int:
-                continue
-            if isinstance(stamp, bool) or not isinstance(stamp, int | np.integer):
-                raise ValueError(f"stream {stamp_name!r}: a stamp must be integer ns or None, got {stamp!r}")
+        """Every watched stream silent for too long (its stamps fed first)."""
+        silences = self.watchdogs.check(t_ns, stamps)
+        if not silences:
+            return []
         return [
-            _Violation(
-                f"stream.{silence.stream}", silence.silent_ns / NS_PER_S, silence.timeout_ns / NS_PER_S
-            )
-            for silence in self.watchdogs.check(t_ns, stamps)
+            _Violation(f"stream.{s.stream}", s.silent_ns / NS_PER_S, s.timeout_ns / NS_PER_S) for s in silences
         ]
-
-    def _violations(
-        self, t_ns: int, signals: Mapping[str, Any], stamps: Mapping[str, int | None]
-    ) -> list[_Violation]:
-        out = [] if self._all_clear(signals) else self._signal_violations(signals)
-        streams = self._stream_violations(t_ns, stamps)
-        return out + streams if streams else out
 
     def check(
         self, t_ns: int, signals: Mapping[str, Any], stamps: Mapping[str, int | None] | None = None
@@ -594,8 +650,11 @@ class SafetySupervisor:
         ``stamps`` (stream -> latest sample time in ns, None before the first). Returns the stop flags, which
         are set from this very tick when it sees the first fault, and the events recorded this tick."""
         t_ns = int(t_ns)
-        violations = self._violations(t_ns, signals, stamps or {})
-        if not violations and not self._active:  # a quiet tick: nothing new, the flags as they were
+        violations = [] if self._all_clear(signals) else self._signal_violations(signals)
+        streams = self._stream_violations(t_ns, stamps or {})
+        if streams:
+            violations += streams
+        elif not violations and not self._active:  # a quiet tick: nothing new, the flags as they were
             return self._quiet
         now_active = {v.what for v in violations}
         new: list[SafetyEvent] = []
@@ -734,6 +793,8 @@ class SafetySupervisorComponent(Component):
         self.signal_ports = tuple(names)
         self.adapters = dict(adapters or {})
         self.stamp_ports = {f"{s}_stamp": s for s in supervisor.streams}
+        self._adapter_items = tuple(self.adapters.items())
+        self._stamp_items = tuple(self.stamp_ports.items())
         clash = set(self.adapters) & (set(self.signal_ports) | set(self.stamp_ports))
         if clash:
             raise ValueError(f"adapter ports {sorted(clash)} clash with signal or stamp ports")
@@ -750,23 +811,28 @@ class SafetySupervisorComponent(Component):
             },
             priority=priority,
         )
+        self._verdict: SafetyOutput | None = None  # the last verdict and its outputs (stop flags, reason)
+        self._outputs: dict[str, Any] = {}
 
     def reset(self) -> None:
         self.supervisor.reset(0)
+        self._verdict, self._outputs = None, {}
 
     def step(self, t_ns: int, inputs: dict[str, Any]) -> dict[str, Any]:
-        signals = {n: inputs[n] for n in self.signal_ports if inputs[n] is not None}
-        for port, adapt in self.adapters.items():
-            if inputs[port] is not None:
-                signals.update(adapt(inputs[port]))
-        stamps = {stream: inputs[port] for port, stream in self.stamp_ports.items()}
+        signals = {name: value for name in self.signal_ports if (value := inputs[name]) is not None}
+        for port, adapt in self._adapter_items:
+            if (value := inputs[port]) is not None:
+                signals.update(adapt(value))
+        stamps = {stream: inputs[port] for port, stream in self._stamp_items}
         verdict = self.supervisor.check(t_ns, signals, stamps)
-        out: dict[str, Any] = {
-            "stop_arm": verdict.stop_arm,
-            "hold_platform": verdict.hold_platform,
-            "hold_vehicle": verdict.hold_vehicle,
-            "stop_reason": verdict.stop_reason,
-        }
-        if verdict.events:
-            out["events"] = verdict.events
-        return out
+        if verdict is not self._verdict:  # a quiet tick's verdict is the same object as the last one's
+            self._verdict = verdict
+            self._outputs = {
+                "stop_arm": verdict.stop_arm,
+                "hold_platform": verdict.hold_platform,
+                "hold_vehicle": verdict.hold_vehicle,
+                "stop_reason": verdict.stop_reason,
+            }
+            if verdict.events:
+                return {**self._outputs, "events": verdict.events}
+        return dict(self._outputs)

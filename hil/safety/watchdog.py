@@ -13,6 +13,8 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 
+import numpy as np
+
 from hil.engine.clock import NS_PER_S
 
 
@@ -103,7 +105,8 @@ class WatchdogBank:
     def check(self, t_ns: int, stamps: Mapping[str, int | None]) -> list[Silence]:
         """Feed the stamps given, then return every stream silent for too long at ``t_ns``.
 
-        A stream not in ``stamps`` is not fed (it goes silent); a name without a watchdog raises ValueError.
+        A stamp is integer ns (a Python or numpy integer) or None (no sample yet); anything else, or a
+        name without a watchdog, raises ValueError. A stream not in ``stamps`` is not fed (it goes silent).
         """
         t_ns = int(t_ns)
         watchdogs = self.watchdogs
@@ -111,10 +114,21 @@ class WatchdogBank:
             watchdog = watchdogs.get(name)
             if watchdog is None:
                 raise ValueError(f"stream {name!r} has no watchdog (watched: {', '.join(watchdogs)})")
-            if stamp is not None and stamp > watchdog.last_ns:  # Watchdog.feed, inlined: run every tick
-                watchdog.last_ns = int(stamp)
+            if stamp is None:
+                continue
+            if type(stamp) is not int:
+                stamp = _stamp_ns(name, stamp)
+            if stamp > watchdog.last_ns:  # Watchdog.feed, inlined: run every tick
+                watchdog.last_ns = stamp
         return [
             Silence(w.name, t_ns - w.last_ns, w.timeout_ns)
             for w in watchdogs.values()
             if t_ns - w.last_ns > w.timeout_ns
         ]
+
+
+def _stamp_ns(name: str, stamp: object) -> int:
+    """A numpy integer stamp as int; ValueError for anything else that is not an int (bool included)."""
+    if isinstance(stamp, bool) or not isinstance(stamp, int | np.integer):
+        raise ValueError(f"stream {name!r}: a stamp must be integer ns or None, got {stamp!r}")
+    return int(stamp)

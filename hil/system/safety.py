@@ -55,8 +55,10 @@ def add_safety(
 
     def joints(j: tuple[np.ndarray, np.ndarray]) -> dict[str, Any]:
         q, qd = j
-        # the tcp's linear velocity relative to the arm base, J_v(q) qd; the supervisor checks its norm
-        signals = {"q": q, "qd": qd, "tcp_speed": model.jacobian(q)[:3] @ qd}
+        # the tcp's linear velocity relative to the arm base, J_v(q) qd; the supervisor checks its norm.
+        # ndarray.dot: the BLAS matrix-vector product that `@` calls (the same floats, tested), without
+        # matmul's generalised-ufunc dispatch (a third of this adapter's cost)
+        signals = {"q": q, "qd": qd, "tcp_speed": model.jacobian(q)[:3].dot(qd)}
         tau = world.arm.tau
         if tau is not None:  # a real UR reports joint torques only on request (rig.arm.rtde_driver)
             signals["tau"] = tau  # read, not kept: the supervisor converts it to floats at once
