@@ -227,9 +227,10 @@ class _Magnitudes:
         ]
 
 
-#: Signals checked by a norm, whose screen needs no per-entry range: a norm <= its limit is finite only if
-#: every entry is (NaN and inf propagate, an overflow is inf).
-_NORM_CHECKED = ("wrench", "tcp_speed", "vehicle_position")
+#: The signals that change at the platform's and the vehicle's rate, a quarter of the arm ticks: the
+#: screen keeps the bytes of the last values it found clear, and redoes their own checks (leg tracking,
+#: the platform's workspace, the vehicle's excursion) only for new values.
+_SLOW = ("platform_legs", "platform_legs_cmd", "platform_pose", "vehicle_position")
 
 
 def _getter(names: Sequence[str]) -> Callable[[Mapping[str, Any]], tuple[Any, ...]]:
@@ -249,20 +250,21 @@ class _Screen:
     value out of range, a reported fault, a layout it was not made for) is checked signal by signal
     (SafetySupervisor._signal_violations), which says what, and in which order.
 
-    :meth:`load` puts the tick's numeric arrays into one float64 buffer with one ``np.concatenate``, which
-    casts as ``np.asarray(value, dtype=float)`` does: the same floats as the per-signal checks see. The
-    values are the norm-checked arrays, then the entries with a per-entry ok range (or a check of finiteness
-    only: +-DBL_MAX, so NaN and inf fail; the norm-checked entries are such), then the legs' tracking errors
-    commanded - measured. :meth:`in_range` compares every value with its range in one numpy comparison,
-    lo <= x <= hi written as [-x; x] <= [-lo; hi] (negation is exact, and a float64 comparison or
-    subtraction is the Python float one); :meth:`norm_checked` gives the norm-checked values as floats, at
-    the offsets ``*_at`` (None: not in the layout)."""
+    :meth:`load` puts the tick's numeric arrays and the platform pose into one float64 buffer with one
+    ``np.concatenate``, which casts as ``np.asarray(value, dtype=float)`` does: the same floats as the
+    per-signal checks see. The buffer is [lo | values | hi]; the values are the fast norm-checked signals
+    (wrench, tcp speed), the other signals changing every tick, then the slow ones (:data:`_SLOW`: legs,
+    platform pose as position and row-major rotation, vehicle position). :meth:`in_range` compares every
+    value with its ok range, lo <= x and x <= hi, in one numpy comparison of the buffer's rows (a float64
+    comparison is the Python float one); a norm-checked value's range is +-DBL_MAX (finite; its norm is
+    checked after). :meth:`fast_norm_checked` and :meth:`slow` give the values the supervisor checks further,
+    as floats, at the offsets ``*_at`` (None: not in the layout)."""
 
     def __init__(self, supervisor: SafetySupervisor, signals: Mapping[str, Any]) -> None:
         """ValueError if the layout cannot be screened (the per-signal check then handles its ticks)."""
         nones: list[str] = []  # None, or a reported fault (not screened: a fault is to be reported)
         floats: list[str] = []  # Python floats
-        self.pose = False
+        pose = False
         arrays: list[str] = []
         sizes: dict[str, int] = {}
         for name, value in signals.items():
@@ -273,8 +275,9 @@ class _Screen:
             elif name == "platform_pose":
                 if not isinstance(value, Pose):
                     raise ValueError(name)
-                self.pose = True
-            elif type(value) is float and name in _NORM_CHECKED:
+                pose = True
+                sizes[name] = 12  # position, then the rotation row-major
+            elif type(value) is float and name == "tcp_speed":
                 floats.append(name)
                 sizes[name] = 1
             elif type(value) is np.ndarray and value.dtype == _FLOAT64 and value.ndim == 1:
@@ -286,18 +289,22 @@ class _Screen:
             raise ValueError("wrench or vehicle_position")
         if sizes.get("tcp_speed", 1) in (0, 2):  # a speed, or a velocity whose first 3 entries are linear
             raise ValueError("tcp_speed")
-        # the buffer: [-values | values]; values: norm-checked | ranged | platform pose | leg tracking error
-        ranged = [n for n in arrays if n not in _NORM_CHECKED]
-        self.arrays = [n for n in arrays if n in _NORM_CHECKED] + ranged
-        self.nones, self.floats = tuple(nones), tuple(floats)
-        self._arrays_of, self._floats_of = _getter(self.arrays), _getter(self.floats)
-        self.lengths = [sizes[n] for n in self.arrays] + ([3, 9] if self.pose else [])
+        tracked = "platform_legs" in sizes and "platform_legs_cmd" in sizes
+        if tracked and (sizes["platform_legs"] != 6 or sizes["platform_legs_cmd"] != 6):
+            raise ValueError("platform_legs")
+        fast_normed = [n for n in ("wrench", "tcp_speed") if n in arrays]
+        slow = [n for n in _SLOW if n in arrays or (n == "platform_pose" and pose)]
+        order = fast_normed + [n for n in arrays if n not in fast_normed and n not in slow] + slow
+        self.nones, self.floats, self.pose = tuple(nones), tuple(floats), pose
+        loaded = [n for n in order if n != "platform_pose"]  # the pose's two arrays are loaded last
+        self._arrays_of, self._floats_of = _getter(loaded), _getter(self.floats)
+        self.lengths = [sizes[n] for n in loaded] + ([3, 9] if pose else [])
         offsets: dict[str, int] = {}
         lo: list[float] = []
         hi: list[float] = []
-        for name in [*self.arrays, *(["platform_pose"] if self.pose else [])]:
+        for name in [*loaded, *(["platform_pose"] if pose else [])]:
             offsets[name] = len(lo)
-            n = 12 if name == "platform_pose" else sizes[name]  # a pose: position, rotation row-major
+            n = sizes[name]
             limit = supervisor._entry_limits.get(name)
             if limit is None:  # finiteness only (the norm-checked: their norms are checked after)
                 ok_lo, ok_hi = (-_FLOAT_MAX,) * n, (_FLOAT_MAX,) * n
@@ -307,40 +314,28 @@ class _Screen:
                 raise ValueError(name)
             lo += ok_lo
             hi += ok_hi
-        n_loaded = len(lo)
-        tracked = "platform_legs" in offsets and "platform_legs_cmd" in offsets
-        if tracked:  # |commanded - measured| <= leg_tracking_m, computed into the values after the loaded
-            if sizes["platform_legs"] != 6 or sizes["platform_legs_cmd"] != 6:
-                raise ValueError("platform_legs")
-            ok_lo, ok_hi = supervisor._leg_tracking.ok_range
-            lo += ok_lo
-            hi += ok_hi
         n = len(lo)
-        # the buffer [lo | values | hi]: its rows (lo, values) <= its rows (values, hi) in one comparison
         self.buffer = np.concatenate([lo, np.zeros(n), hi])
-        values = self.buffer[n : 2 * n]
+        self._values = self.buffer[n : 2 * n]
         self._lower, self._upper = self.buffer[: 2 * n].reshape(2, n), self.buffer[n:].reshape(2, n)
         self._within = np.empty((2, n), dtype=bool)
         self._n_bounds = 2 * n
-        self._loaded = values[:n_loaded]
-        self._tracking = None
-        if tracked:
-            i, j = offsets["platform_legs"], offsets["platform_legs_cmd"]
-            measured, commanded = values[i : i + 6], values[j : j + 6]
-            self._tracking = (commanded, measured, values[n_loaded:])
-        i = offsets.get("platform_pose")
-        #: the platform pose's 12 floats (None: no pose in the layout), the key of its workspace verdict
-        self.pose_values = None if i is None else values[i : i + 12]
-        # the norm-checked arrays (first in the values) and then the float signals, read as floats
-        n_norm = sum(sizes[name] for name in self.arrays if name in _NORM_CHECKED)
-        self._norm_checked = values[:n_norm]
-        for name in self.floats:
-            offsets[name] = n_norm
-            n_norm += 1
-        self.wrench_at, self.vehicle_at = offsets.get("wrench"), offsets.get("vehicle_position")
-        self.tcp_at = offsets.get("tcp_speed")
+        n_fast = sum(sizes[name] for name in fast_normed)
+        self._fast_normed = self._values[:n_fast]
+        for name in self.floats:  # a float tcp speed: after the fast norm-checked arrays
+            offsets[name] = n_fast
+        first_slow = offsets[slow[0]] if slow else n
+        self._slow = self._values[first_slow:]
+        self.wrench_at, self.tcp_at = offsets.get("wrench"), offsets.get("tcp_speed")
         self.tcp_size = sizes.get("tcp_speed", 0)
-        self.reports = bool(self.nones)
+        slow_at = {name: offsets[name] - first_slow for name in slow}
+        self.legs_at = (slow_at["platform_legs"], slow_at["platform_legs_cmd"]) if tracked else None
+        self.vehicle_at = slow_at.get("vehicle_position")
+        self.pose_at = slow_at.get("platform_pose")
+        self.has_slow = bool(slow)
+        self.slow_clear_key = (
+            b""  # the bytes of the last slow values found clear (SafetySupervisor._slow_clear)
+        )
 
     def load(self, signals: Mapping[str, Any]) -> bool:
         """Put the tick's arrays into the buffer; False if this tick is not of this layout (a value of
@@ -354,7 +349,7 @@ class _Screen:
                 arrays += (pose.position, pose.rotation.reshape(9))
             if list(map(len, arrays)) != self.lengths:
                 return False
-            np.concatenate(arrays, out=self._loaded)  # casting "same_kind": ints and bools, not complex
+            np.concatenate(arrays, out=self._values)  # casting "same_kind": ints and bools, not complex
         except (AttributeError, TypeError, ValueError):  # a number, a 2-D or 0-D array, strings, objects
             return False
         if self.floats:
@@ -369,20 +364,24 @@ class _Screen:
         return False
 
     def in_range(self) -> bool:
-        """True if every loaded entry with a range, and every leg's tracking error, is within its range
-        (NaN and inf are not): lo <= x and x <= hi in one numpy comparison of the buffer's rows."""
-        if self._tracking is not None:
-            commanded, measured, error = self._tracking
-            np.subtract(commanded, measured, out=error)
+        """True if every loaded value is within its ok range (NaN and inf are not)."""
         np.less_equal(self._lower, self._upper, out=self._within)
         return _count_nonzero(self._within) == self._n_bounds
 
-    def norm_checked(self, signals: Mapping[str, Any]) -> list[float]:
-        """The norm-checked values as floats (the arrays, then the float signals)."""
-        x = self._norm_checked.tolist()
+    def fast_norm_checked(self, signals: Mapping[str, Any]) -> list[float]:
+        """The wrench and the tcp speed (an array, or the float signal) as floats."""
+        x = self._fast_normed.tolist()
         if self.floats:
             x += self._floats_of(signals)
         return x
+
+    def slow_key(self) -> bytes:
+        """The slow signals' values, bit for bit (b"" if the layout has none)."""
+        return self._slow.tobytes()
+
+    def slow(self) -> list[float]:
+        """The slow signals' values as floats, at ``legs_at``, ``pose_at``, ``vehicle_at``."""
+        return self._slow.tolist()
 
 
 class SafetySupervisor:
@@ -450,7 +449,6 @@ class SafetySupervisor:
             "platform_legs_cmd": legs,
         }
         self._leg_tracking = _Magnitudes([lim.leg_tracking_m] * 6)
-        self._screens: dict[tuple[str, ...], _Screen | None] = {}
         self._vehicle_allowed = (
             None if self.vehicle_radius_m is None else self.vehicle_radius_m + lim.vehicle_margin_m
         )
@@ -469,7 +467,7 @@ class SafetySupervisor:
         # the memo of the platform's workspace check (_platform): the last pose checked and its verdict
         self._platform_key: tuple[Any, ...] | None = None
         self._platform_verdict: list[_Violation] = []
-        self._pose_clear = b""  # the float64 bytes of the last pose the screen found clear
+        self._screens: dict[tuple[str, ...], _Screen] = {}  # by layout; their memos assume this centre
         self._quiet = SafetyOutput(False, False, False)
         self.watchdogs.reset(t0_ns)
 
@@ -556,10 +554,10 @@ class SafetySupervisor:
         says only that the signals are to be checked one by one. Each check here is the per-signal check's
         own comparison on the same floats, so "clear" is exactly "no violation" (tests/hil/safety)."""
         screen = self._screened(signals)
-        if screen is None or (screen.reports and screen.reports_fault(signals)) or not screen.in_range():
-            return False  # a reported fault; NaN, inf, an entry or a leg's tracking error beyond its limit
-        x = screen.norm_checked(signals)
+        if screen is None or (screen.nones and screen.reports_fault(signals)) or not screen.in_range():
+            return False  # a reported fault; NaN, inf or an entry beyond its limit
         lim = self.limits
+        x = screen.fast_norm_checked(signals)
         if (i := screen.wrench_at) is not None:  # interaction force and torque (_wrench: _norm's sums)
             f0, f1, f2, m0, m1, m2 = x[i : i + 6]
             if not (
@@ -575,18 +573,29 @@ class SafetySupervisor:
                 speed = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
             if not speed <= lim.tcp_speed_mps:
                 return False
+        return not screen.has_slow or self._slow_clear(screen, signals)
+
+    def _slow_clear(self, screen: _Screen, signals: Mapping[str, Any]) -> bool:
+        """The checks of the slow signals (finite, within their ranges): leg tracking, the platform's
+        workspace, the vehicle's excursion; each a function of their floats only, so values already found
+        clear (the same bytes) are clear again."""
+        key = screen.slow_key()
+        if key == screen.slow_clear_key:
+            return True
+        x = screen.slow()
+        if screen.legs_at is not None:  # leg tracking: |commanded - measured| (_signal_violations)
+            i, j = screen.legs_at
+            if not self._leg_tracking.clear(map(operator.sub, x[j : j + 6], x[i : i + 6])):
+                return False
         if (i := screen.vehicle_at) is not None:  # vehicle excursion (_vehicle_excursion)
             if self._center is None:  # the first position seen is the centre: set by the full check
                 return False
             allowed = self._vehicle_allowed
             if allowed is not None and not self._excursion(x[i : i + 3]) <= allowed:
                 return False
-        if screen.pose_values is not None:  # the platform's workspace and leg stroke (_platform)
-            key = screen.pose_values.tobytes()  # the verdict is a function of the pose's (finite) floats
-            if key != self._pose_clear:
-                if self._platform(signals["platform_pose"]):
-                    return False
-                self._pose_clear = key
+        if screen.pose_at is not None and self._platform(signals["platform_pose"]):  # workspace, stroke
+            return False
+        screen.slow_clear_key = key
         return True
 
     def _signal_violations(self, signals: Mapping[str, Any]) -> list[_Violation]:
@@ -640,7 +649,8 @@ class SafetySupervisor:
         if not silences:
             return []
         return [
-            _Violation(f"stream.{s.stream}", s.silent_ns / NS_PER_S, s.timeout_ns / NS_PER_S) for s in silences
+            _Violation(f"stream.{s.stream}", s.silent_ns / NS_PER_S, s.timeout_ns / NS_PER_S)
+            for s in silences
         ]
 
     def check(
