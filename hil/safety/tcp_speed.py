@@ -24,6 +24,9 @@ not add up. The bound holds in exact arithmetic for the model's placements; the 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+from itertools import accumulate
+from operator import itemgetter, mul, sub
 from typing import Any
 
 import numpy as np
@@ -31,8 +34,8 @@ import pinocchio as pin
 
 #: The unit axis of Pinocchio's revolute joint models about a principal axis, in the joint's frame.
 _AXES = {"JointModelRX": (1.0, 0.0, 0.0), "JointModelRY": (0.0, 1.0, 0.0), "JointModelRZ": (0.0, 0.0, 1.0)}
-#: Slack of the bound, relative to the sum of the joints' reaches times their speeds: the rounding of the
-#: bound's sums and of J_v(q) qd are some 1e-15 of it.
+#: Slack of the bound, relative to the largest reach times the sum of |qd|, plus 1 m/s: the rounding of the
+#: bound's sums, of the Jacobian's entries, of J_v(q) qd and of its norm is some 1e-15 of that scale.
 RELATIVE_SLACK = 1e-9
 
 
@@ -61,6 +64,15 @@ class TcpSpeedBound:
         self.groups = groups
         self.reach = reach
         self.n = len(reach)
+        # the bound as sum_k c_k |prefix[end_k] - prefix[start_k]|, prefix[j] = qd_0 + ... + qd_(j-1): each
+        # term's partial sum S_l of its group (terms with c = 0 left out)
+        terms = [
+            (c, indices[0], i + 1) for indices, cs in groups for i, c in zip(indices, cs, strict=True) if c
+        ]
+        self._coefficients = tuple(c for c, _, _ in terms)
+        self._starts = _getter([start for _, start, _ in terms])
+        self._ends = _getter([end for _, _, end in terms])
+        self._max_reach = max(reach, default=0.0)
 
     @classmethod
     def of_model(cls, model: pin.Model, frame_id: int) -> TcpSpeedBound:
@@ -103,13 +115,9 @@ class TcpSpeedBound:
 
     def bound(self, qd: list[float]) -> float:
         """The bound on |J_v(q) qd|, m/s, for joint speeds ``qd`` (rad/s) as floats."""
-        total = 0.0
-        for indices, coefficients in self.groups:
-            partial = 0.0
-            for i, c in zip(indices, coefficients, strict=True):
-                partial += qd[i]
-                total += c * abs(partial)
-        return total
+        prefix = [0.0, *accumulate(qd)]
+        partial_sums = map(sub, self._ends(prefix), self._starts(prefix))
+        return sum(map(mul, self._coefficients, map(abs, partial_sums)))
 
     def proves_below(self, q: Any, qd: Any, limit: float) -> bool:
         """True if q is finite (the Jacobian is then finite) and qd's bound, with its rounding slack, is
@@ -120,7 +128,15 @@ class TcpSpeedBound:
             if len(q_values) != self.n or len(qd_values) != self.n or not math.isfinite(sum(q_values)):
                 return False
             speed = self.bound(qd_values)
+            # the rounding of the bound, of the Jacobian and of its product are some 1e-15 of this scale
+            slack = RELATIVE_SLACK * (self._max_reach * sum(map(abs, qd_values)) + 1.0)
         except (AttributeError, TypeError):  # not an array, nested lists, complex entries
             return False
-        slack = RELATIVE_SLACK * (sum(r * abs(v) for r, v in zip(self.reach, qd_values, strict=True)) + 1.0)
         return speed + slack < limit
+
+
+def _getter(indices: list[int]) -> Callable[[list[float]], tuple[float, ...]]:
+    """The entries at ``indices`` as a tuple, in one call (itemgetter returns a bare value for one)."""
+    if len(indices) > 1:
+        return itemgetter(*indices)
+    return lambda values: tuple(values[i] for i in indices)
