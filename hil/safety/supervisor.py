@@ -324,7 +324,7 @@ class _Screen:
         self._fast_normed = self._values[:n_fast]
         for name in self.floats:  # a float tcp speed: after the fast norm-checked arrays
             offsets[name] = n_fast
-        first_slow = offsets[slow[0]] if slow else n
+        first_slow = min((offsets[name] for name in slow), default=n)  # (the pose is loaded last)
         self._slow = self._values[first_slow:]
         self.wrench_at, self.tcp_at = offsets.get("wrench"), offsets.get("tcp_speed")
         self.tcp_size = sizes.get("tcp_speed", 0)
@@ -333,9 +333,8 @@ class _Screen:
         self.vehicle_at = slow_at.get("vehicle_position")
         self.pose_at = slow_at.get("platform_pose")
         self.has_slow = bool(slow)
-        self.slow_clear_key = (
-            b""  # the bytes of the last slow values found clear (SafetySupervisor._slow_clear)
-        )
+        # the bytes of the last slow values found clear (SafetySupervisor._slow_clear)
+        self.slow_clear_key = b""
 
     def load(self, signals: Mapping[str, Any]) -> bool:
         """Put the tick's arrays into the buffer; False if this tick is not of this layout (a value of

@@ -111,6 +111,9 @@ def perturbed_tick(rng: np.random.Generator) -> dict:
             s[name] = v
         else:
             s[rng.choice(["controller_fault", "fmu_error", "vehicle_fault"])] = "a fault"
+    if rng.random() < 0.3:  # another layout: some signals not connected (the screen is made per layout)
+        for name in rng.choice(sorted(s), size=rng.integers(1, 6), replace=False):
+            del s[name]
     return s
 
 
