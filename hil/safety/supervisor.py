@@ -255,10 +255,10 @@ class _Screen:
     per-signal checks see. The buffer is [lo | values | hi]; the values are the fast norm-checked signals
     (wrench, tcp speed), the other signals changing every tick, then the slow ones (:data:`_SLOW`: legs,
     platform pose as position and row-major rotation, vehicle position). :meth:`in_range` compares every
-    value with its ok range, lo <= x and x <= hi, in one numpy comparison of the buffer's rows (a float64
-    comparison is the Python float one); a norm-checked value's range is +-DBL_MAX (finite; its norm is
-    checked after). :meth:`fast_norm_checked` and :meth:`slow` give the values the supervisor checks further,
-    as floats, at the offsets ``*_at`` (None: not in the layout)."""
+    value with its ok range, lo <= x and x <= hi, in one numpy comparison of the buffer's first two thirds
+    with its last two (a float64 comparison is the Python float one); a norm-checked value's range is
+    +-DBL_MAX (finite; its norm is checked after). :meth:`fast_norm_checked` and :meth:`slow` give the
+    values the supervisor checks further, as floats, at the offsets ``*_at`` (None: not in the layout)."""
 
     def __init__(self, supervisor: SafetySupervisor, signals: Mapping[str, Any]) -> None:
         """ValueError if the layout cannot be screened (the per-signal check then handles its ticks)."""
@@ -317,8 +317,9 @@ class _Screen:
         n = len(lo)
         self.buffer = np.concatenate([lo, np.zeros(n), hi])
         self._values = self.buffer[n : 2 * n]
-        self._lower, self._upper = self.buffer[: 2 * n].reshape(2, n), self.buffer[n:].reshape(2, n)
-        self._within = np.empty((2, n), dtype=bool)
+        # [lo | values] <= [values | hi] entry by entry: lo <= x, then x <= hi, in one comparison
+        self._lower, self._upper = self.buffer[: 2 * n], self.buffer[n:]
+        self._within = np.empty(2 * n, dtype=bool)
         self._n_bounds = 2 * n
         n_fast = sum(sizes[name] for name in fast_normed)
         self._fast_normed = self._values[:n_fast]
