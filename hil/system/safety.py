@@ -10,7 +10,6 @@ import numpy as np
 from hil.engine import System
 from hil.frames import Pose
 from hil.safety.supervisor import SafetySupervisorComponent, supervisor_for_scenario
-from hil.safety.tcp_speed import TcpSpeedBound
 from hil.scenario.models import Scenario
 from rig.arm.model import ArmModel
 from rig.stewart.geometry import StewartGeometry
@@ -48,26 +47,19 @@ def add_safety(
     known (None: not checked).
 
     Checked each arm tick: the measured joints (q, qd, the servo's joint torques, the tcp speed |J_v qd|
-    relative to the arm base: computed on the ticks where hil.safety.tcp_speed's bound from qd alone does
-    not show it below its limit), the arm command (q_cmd, qd_cmd, the controller's fault), the compensated
+    relative to the arm base), the arm command (q_cmd, qd_cmd, the controller's fault), the compensated
     contact wrench f_m (the interaction wrench), the raw F/T reading, p_v, the platform's commanded pose and
     legs and its measured legs, the vehicle position and its step errors; streams: F/T, camera (stamped at
     capture, delivered with the camera latency), platform feedback, vehicle (FMU) steps.
     """
 
     supervisor = supervisor_for_scenario(scenario, geometry=geometry, vehicle_start=vehicle_start.position)
-    tcp_limit = supervisor.limits.tcp_speed_mps
-    tcp_bound = TcpSpeedBound.of_model(model.pin_model, model.frame_id("tcp"))
 
     def joints(j: tuple[np.ndarray, np.ndarray]) -> dict[str, Any]:
         q, qd = j
-        signals = {"q": q, "qd": qd}
-        # the tcp's linear velocity relative to the arm base, J_v(q) qd, whose norm the supervisor checks;
-        # computed only if the bound from qd alone does not prove it below the limit (most ticks it does:
-        # no Jacobian). ndarray.dot: the BLAS product `@` calls (the same floats, tested), without matmul's
-        # dispatch.
-        if not tcp_bound.proves_below(q, qd, tcp_limit):
-            signals["tcp_speed"] = model.jacobian(q)[:3].dot(qd)
+        # the tcp's linear velocity relative to the arm base, J_v(q) qd; the supervisor checks its norm.
+        # ndarray.dot: the BLAS product `@` calls (the same floats, tested), without matmul's dispatch
+        signals = {"q": q, "qd": qd, "tcp_speed": model.jacobian(q)[:3].dot(qd)}
         tau = world.arm.tau
         if tau is not None:  # a real UR reports joint torques only on request (rig.arm.rtde_driver)
             signals["tau"] = tau  # read, not kept: the supervisor converts it to floats at once
