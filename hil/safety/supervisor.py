@@ -125,7 +125,6 @@ _REPORTED = frozenset({"controller_fault", "fmu_error", "vehicle_fault"})
 _NO_VIOLATIONS: tuple[_Violation, ...] = ()
 _FLOAT64 = np.dtype(np.float64)
 _FLOAT_MAX = float(np.finfo(np.float64).max)
-_count_nonzero = np.count_nonzero
 
 
 def _vector(name: str, value: Any) -> Vec:
@@ -320,7 +319,7 @@ class _Screen:
         # [lo | values] <= [values | hi] entry by entry: lo <= x, then x <= hi, in one comparison
         self._lower, self._upper = self.buffer[: 2 * n], self.buffer[n:]
         self._within = np.empty(2 * n, dtype=bool)
-        self._n_bounds = 2 * n
+        self._all_within = np.ones(2 * n, dtype=bool).tobytes()
         n_fast = sum(sizes[name] for name in fast_normed)
         self._fast_normed = self._values[:n_fast]
         for name in self.floats:  # a float tcp speed: after the fast norm-checked arrays
@@ -366,7 +365,7 @@ class _Screen:
     def in_range(self) -> bool:
         """True if every loaded value is within its ok range (NaN and inf are not)."""
         np.less_equal(self._lower, self._upper, out=self._within)
-        return _count_nonzero(self._within) == self._n_bounds
+        return self._within.tobytes() == self._all_within  # (a bytes compare: cheaper than count_nonzero)
 
     def fast_norm_checked(self, signals: Mapping[str, Any]) -> list[float]:
         """The wrench and the tcp speed (an array, or the float signal) as floats."""
