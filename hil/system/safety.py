@@ -53,10 +53,13 @@ def add_safety(
     capture, delivered with the camera latency), platform feedback, vehicle (FMU) steps.
     """
 
+    supervisor = supervisor_for_scenario(scenario, geometry=geometry, vehicle_start=vehicle_start.position)
+
     def joints(j: tuple[np.ndarray, np.ndarray]) -> dict[str, Any]:
         q, qd = j
-        # the tcp's linear velocity relative to the arm base, J_v(q) qd; the supervisor checks its norm
-        signals = {"q": q, "qd": qd, "tcp_speed": model.jacobian(q)[:3] @ qd}
+        # the tcp's linear velocity relative to the arm base, J_v(q) qd; the supervisor checks its norm.
+        # ndarray.dot: the BLAS product `@` calls (the same floats, tested), without matmul's dispatch
+        signals = {"q": q, "qd": qd, "tcp_speed": model.jacobian(q)[:3].dot(qd)}
         tau = world.arm.tau
         if tau is not None:  # a real UR reports joint torques only on request (rig.arm.rtde_driver)
             signals["tau"] = tau  # read, not kept: the supervisor converts it to floats at once
@@ -68,7 +71,6 @@ def add_safety(
     def vehicle(pose: Pose) -> dict[str, Any]:
         return {"vehicle_position": pose.position}
 
-    supervisor = supervisor_for_scenario(scenario, geometry=geometry, vehicle_start=vehicle_start.position)
     safety = SafetySupervisorComponent(
         supervisor,
         rate_hz=scenario.timing.arm_hz,
