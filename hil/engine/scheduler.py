@@ -46,30 +46,40 @@ _now_ns = time.perf_counter_ns
 
 
 class _Link:
-    """The state of one connection: samples in flight (visible time, value) and the held value."""
+    """The state of one queued connection: its samples in flight (visible time, value).
 
-    __slots__ = ("conn", "delay_ns", "held", "queue", "strict")
+    A connection is queued when its samples are not visible at once to every later read: a transport
+    delay, a zero-delay feedback connection (visible strictly after its time), or a trigger port (a
+    sample is an event). Every other connection is immediate: a zero-delay ordering connection, whose
+    destination is stepped after its source at an instant and never reads it earlier, so its sample is
+    written straight into the destination's held inputs when it is emitted.
+    """
 
-    def __init__(self, conn: Connection, initial: Any) -> None:
-        self.conn = conn
+    __slots__ = ("delay_ns", "input", "queue", "strict")
+
+    def __init__(self, conn: Connection) -> None:
         self.delay_ns = conn.delay_ns
+        self.input = conn.input
         self.strict = conn.feedback and conn.delay_ns == 0
-        self.held = initial
         self.queue: deque[tuple[int, Any]] = deque()
 
-    def push(self, t_ns: int, value: Any) -> None:
-        self.queue.append((t_ns + self.delay_ns, value))
 
-    def read(self, t_ns: int) -> Any:
-        """The held value at t_ns, consuming every sample visible by then."""
-        q = self.queue
-        if self.strict:
-            while q and q[0][0] < t_ns:
-                self.held = q.popleft()[1]
-        else:
-            while q and q[0][0] <= t_ns:
-                self.held = q.popleft()[1]
-        return self.held
+def _take_visible(link: _Link, held: dict[str, Any], t_ns: int) -> None:
+    """Hold the newest of ``link``'s samples visible at t_ns in ``held`` (zero-order hold), consuming
+    every sample visible by then."""
+    queue = link.queue
+    if link.strict:
+        while queue and queue[0][0] < t_ns:
+            held[link.input] = queue.popleft()[1]
+    else:
+        while queue and queue[0][0] <= t_ns:
+            held[link.input] = queue.popleft()[1]
+
+
+def _observed(observer: Observer) -> frozenset[str] | None:
+    """The components an observer asks for (its ``components`` attribute), None for every component."""
+    names = getattr(observer, "components", None)
+    return None if names is None else frozenset(names)
 
 
 @dataclass
@@ -127,9 +137,14 @@ class RunResult:
 
 
 class _Run:
-    """The state of one run: the links, each component's next tick, offloaded steps in flight, counters.
+    """The state of one run: the held inputs, the queued links, each component's next tick, offloaded
+    steps in flight, counters.
 
-    Per-component state lives in lists indexed by the position in ``System.order()``.
+    Per-component state lives in lists indexed by the position in ``System.order()``. Each component
+    holds its inputs in one dict (``held``): the input defaults, then each connection's initial value,
+    then every sample it has seen (an immediate connection's written into it when emitted, a queued
+    one's taken from its link when visible); a step gets a copy of it (a component may keep its inputs:
+    an offloaded one's work holds them until it runs).
     """
 
     def __init__(
@@ -145,28 +160,46 @@ class _Run:
         start_method: str | None = None,
     ) -> None:
         comps = system.components
-        incoming: dict[str, list[tuple[str, _Link]]] = {n: [] for n in comps}
-        outgoing: dict[str, dict[str, list[_Link]]] = {
-            n: {p: [] for p in c.output_defaults} for n, c in comps.items()
-        }
+        index = {c.name: i for i, c in enumerate(order)}
+        n = len(order)
+        self.held: list[dict[str, Any]] = [dict(c.input_defaults) for c in order]
+        self.queued: list[list[_Link]] = [[] for _ in order]  # the queued links into each component
+        # each output port's immediate destinations (held inputs, input port; none for an unconnected
+        # port), and the queued links of the ports that have any
+        immediate: list[dict[str, list[tuple[dict[str, Any], str]]]] = [
+            {p: [] for p in c.output_defaults} for c in order
+        ]
+        queued_out: list[dict[str, list[_Link]]] = [{} for _ in order]
+        self.trigger: list[_Link | None] = [None] * n
         for conn in system.connections:
+            src, dst = index[conn.source], index[conn.dest]
             initial = comps[conn.dest].input_defaults[conn.input]
             if initial is None:
                 initial = comps[conn.source].output_defaults[conn.output]
-            link = _Link(conn, initial)
-            incoming[conn.dest].append((conn.input, link))
-            outgoing[conn.source][conn.output].append(link)
-        n = len(order)
+            self.held[dst][conn.input] = initial
+            is_trigger = order[dst].trigger == conn.input
+            if conn.orders and not is_trigger:
+                immediate[src].setdefault(conn.output, []).append((self.held[dst], conn.input))
+            else:
+                link = _Link(conn)
+                self.queued[dst].append(link)
+                queued_out[src].setdefault(conn.output, []).append(link)
+                if is_trigger:
+                    self.trigger[dst] = link
+        self.immediate = [{p: tuple(d) for p, d in imm.items()} for imm in immediate]
+        self.queued_out = [tuple((p, tuple(d)) for p, d in q.items()) for q in queued_out]
         self.order = order
         self.observers = observers
+        # who observes which component: an observer with a ``components`` attribute is called for those
+        wanted = [_observed(obs) for obs in observers]
+        self.observed_by: list[tuple[Observer, ...]] = [
+            tuple(
+                obs for obs, names in zip(observers, wanted, strict=True) if names is None or c.name in names
+            )
+            for c in order
+        ]
         self.pacer = pacer
         self.realtime = pacer.realtime
-        self.fed = [incoming[c.name] for c in order]
-        self.outs = [outgoing[c.name] for c in order]
-        self.defaults = [dict(c.input_defaults) for c in order]
-        self.trigger: list[_Link | None] = [
-            next((lk for name, lk in incoming[c.name] if name == c.trigger), None) for c in order
-        ]
         self.next_tick: list[int | None] = [0 if c.rate is not None else None for c in order]
         self.tick_index = [0] * n
         self.latency = [c.latency_ns for c in order]
@@ -189,10 +222,11 @@ class _Run:
         periodic = [i for i in range(n) if self.next_tick[i] is not None]
         self.unbatched_ticks = [i for i in periodic if i not in self.batched]
         self.end_ns = end_ns
-        # the hot path's lookups, once: names, rates, the trigger links, the timing arrays' lists (the
-        # recorder replaces the arrays in these lists at each window, never the lists)
+        # the hot path's lookups, once: names, rates, steps, the trigger links, the timing arrays' lists
+        # (the recorder replaces the arrays in these lists at each window, never the lists)
         self.names = [c.name for c in order]
         self.rates = [c.rate for c in order]
+        self.step_fns = [c.step for c in order]
         self.trigger_links = [lk for lk in self.trigger if lk is not None]
         self.step_ns = self.timing.step_ns
         self.lateness_ns = self.timing.lateness_ns
@@ -200,8 +234,13 @@ class _Run:
 
     def step_due(self, t: int, late_ns: int | None) -> None:
         """Step every component due at t, in order: a periodic one whose next tick is t, an event-triggered
-        one with a sample on its trigger port visible at t (seen after the steps before it at t)."""
-        next_tick, trigger, step = self.next_tick, self.trigger, self.step
+        one with a sample on its trigger port visible at t (seen after the steps before it at t).
+
+        ``late_ns``: the wake-up lateness of instant t (real time), else None. A step gets its held inputs
+        (the queued links' samples visible at t taken first), is timed, and its outputs are emitted."""
+        next_tick, trigger, queued, held_inputs = self.next_tick, self.trigger, self.queued, self.held
+        latency, step_fns, step_ns, emit = self.latency, self.step_fns, self.step_ns, self.emit
+        steps, tick_index, rates, realtime = self.steps, self.tick_index, self.rates, self.realtime
         for i in self.indices:
             tick = next_tick[i]
             if tick is not None:
@@ -214,41 +253,32 @@ class _Run:
                 queue = trig.queue
                 if not queue or queue[0][0] > t:
                     continue
-            step(i, t, late_ns)
-
-    def step(self, i: int, t: int, late_ns: int | None) -> None:
-        """Step component i at t; ``late_ns``: the wake-up lateness of instant t (real time), else None."""
-        inputs = dict(self.defaults[i])
-        for name, link in self.fed[i]:
-            queue = link.queue
-            if queue:  # _Link.read, inlined: consume the samples visible at t
-                if link.strict:
-                    while queue and queue[0][0] < t:
-                        link.held = queue.popleft()[1]
-                else:
-                    while queue and queue[0][0] <= t:
-                        link.held = queue.popleft()[1]
-            inputs[name] = link.held
-        if self.latency[i] is None:
-            start = _now_ns()
-            outputs = self.order[i].step(t, inputs)
-            self.step_ns[i].append(_now_ns() - start)
-            if outputs:
-                self.emit(i, t, outputs)
-            self.steps[i] += 1
-        elif self.busy[i]:
-            self.skipped[i] += 1  # still computing its previous step: this one is dropped
-        else:
-            self.offload(i, t, inputs)
-        if late_ns is not None:
-            self.lateness_ns[i].append(late_ns)
-        rate = self.rates[i]
-        if rate is not None:
-            k = self.tick_index[i] + 1
-            self.tick_index[i] = k
-            tick = self.next_tick[i] = rate.time_ns(k)
-            if self.realtime and _now_ns() > self.pacer.deadline_wall_ns(tick):
-                self.overruns[i] += 1
+            held = held_inputs[i]
+            links = queued[i]
+            if links:
+                for link in links:
+                    if link.queue:
+                        _take_visible(link, held, t)
+            inputs = held.copy()
+            if latency[i] is None:
+                start = _now_ns()
+                outputs = step_fns[i](t, inputs)
+                step_ns[i].append(_now_ns() - start)
+                if outputs:
+                    emit(i, t, outputs)
+                steps[i] += 1
+            elif self.busy[i]:
+                self.skipped[i] += 1  # still computing its previous step: this one is dropped
+            else:
+                self.offload(i, t, inputs)
+            if late_ns is not None:
+                self.lateness_ns[i].append(late_ns)
+            if tick is not None:
+                k = tick_index[i] + 1
+                tick_index[i] = k
+                tick = next_tick[i] = rates[i].time_ns(k)  # type: ignore[union-attr]
+                if realtime and _now_ns() > self.pacer.deadline_wall_ns(tick):
+                    self.overruns[i] += 1
 
     def start_workers(self) -> None:
         """Start the offloaded components' workers (a process worker forks here, before the first
@@ -289,17 +319,27 @@ class _Run:
                 self.emit(i, t, outputs)
 
     def emit(self, i: int, t: int, outputs: Mapping[str, Any]) -> None:
-        """Push each output's sample onto its links (``_Link.push``, inlined) and tell the observers."""
-        ports = self.outs[i]
-        for port, value in outputs.items():
-            links = ports.get(port)
-            if links is None:
-                raise ValueError(f"{self.names[i]!r} returned unknown output port {port!r}")
-            for link in links:
-                link.queue.append((t + link.delay_ns, value))
-        if self.observers:
+        """Hand each output's sample to its destinations - written into the held inputs of the immediate
+        ones, queued on the others' links - and tell the observers of component i."""
+        immediate = self.immediate[i]
+        try:
+            for port, value in outputs.items():
+                for held, name in immediate[port]:
+                    held[name] = value
+        except KeyError:
+            port = next(p for p in outputs if p not in immediate)
+            raise ValueError(f"{self.names[i]!r} returned unknown output port {port!r}") from None
+        queued = self.queued_out[i]
+        if queued:
+            for port, links in queued:
+                if port in outputs:
+                    value = outputs[port]
+                    for link in links:
+                        link.queue.append((t + link.delay_ns, value))
+        observers = self.observed_by[i]
+        if observers:
             name = self.names[i]
-            for obs in self.observers:
+            for obs in observers:
                 obs(t, name, outputs)
 
     def next_instant(self, t: int) -> int:
@@ -309,31 +349,36 @@ class _Run:
         else (the other components' ticks, arrivals and deliveries, the end of the timing window and of
         the run), so only the ticks where they cannot be batched remain instants of their own."""
         next_tick = self.next_tick
-        candidates = [next_tick[i] for i in self.unbatched_ticks]
-        if self.in_flight:
-            candidates.append(self.in_flight[0][0])
+        unbatched = self.unbatched_ticks
+        earliest = min([next_tick[i] for i in unbatched]) if unbatched else _NEVER  # type: ignore[type-var]
+        if self.in_flight and self.in_flight[0][0] < earliest:
+            earliest = self.in_flight[0][0]
         for link in self.trigger_links:
             queue = link.queue
-            if queue and queue[0][0] > t:
-                candidates.append(queue[0][0])
+            if queue:
+                arrival = queue[0][0]
+                if t < arrival < earliest:
+                    earliest = arrival
         if self.batched:
-            limit = min(candidates, default=_NEVER)
-            limit = min(limit, self.end_ns, self.timing.next_window_ns)
+            limit = min(earliest, self.end_ns, self.timing.next_window_ns)
             for i in self.batched:
-                while next_tick[i] < limit:  # a span ended by an arrival: the next one starts there
+                while next_tick[i] < limit:  # type: ignore[operator]  # a span ended by an arrival: the next one starts there
                     self.advance(i, limit)
-                candidates.append(next_tick[i])
-        return min(candidates) if candidates else _NEVER
+                if next_tick[i] < earliest:  # type: ignore[operator]
+                    earliest = next_tick[i]  # type: ignore[assignment]
+        return earliest  # type: ignore[return-value]
 
     def advance(self, i: int, limit: int) -> None:
         """Advance batched component i over its ticks in [next tick, horizon) in one call, the horizon
         being ``limit`` or the first time a new sample becomes visible on one of its inputs, whichever
-        is earlier. The inputs are read at the first tick (they hold over the span) and the outputs are
-        emitted at the last; steps and timing count every tick."""
+        is earlier (only a queued link's sample can: an immediate one is visible when it is emitted, which
+        is at an instant before the span). The inputs are read at the first tick (they hold over the span) and
+        the outputs are emitted at the last; steps and timing count every tick."""
         tick = self.next_tick[i]
         assert tick is not None
         horizon = limit
-        for _, link in self.fed[i]:
+        queued = self.queued[i]
+        for link in queued:
             for visible, _ in link.queue:  # in order of visibility: one delay per link
                 seen_from = visible + 1 if link.strict else visible
                 if seen_from > tick:  # a sample the first tick does not see yet: the span ends before it
@@ -341,17 +386,20 @@ class _Run:
                     break
         comp = self.order[i]
         rate = comp.rate
+        assert rate is not None
         k = self.tick_index[i]
         ticks = rate.ticks_before(horizon) - k  # ticks k, k+1, ... before the horizon (tick k is: >= 1)
         last, after = rate.time_ns(k + ticks - 1), rate.time_ns(k + ticks)
-        inputs = dict(self.defaults[i])
-        for name, link in self.fed[i]:
-            inputs[name] = link.read(tick)
+        held = self.held[i]
+        for link in queued:
+            if link.queue:
+                _take_visible(link, held, tick)
+        inputs = held.copy()
         start = _now_ns()
-        outputs = comp.step(tick, inputs) if ticks == 1 else comp.advance(tick, last, ticks, inputs)
+        outputs = self.step_fns[i](tick, inputs) if ticks == 1 else comp.advance(tick, last, ticks, inputs)
         duration_ns = _now_ns() - start
         # one duration per tick (the span's mean): the window's durations and counts stay one per step
-        self.timing.step_ns[i].extend(array("q", [duration_ns // ticks]) * ticks)
+        self.step_ns[i].extend(array("q", [duration_ns // ticks]) * ticks)
         if outputs:
             self.emit(i, last, outputs)
         self.steps[i] += ticks
