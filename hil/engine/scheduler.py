@@ -13,7 +13,10 @@ Batched advance (in both modes): a component declared ``batchable`` whose output
 zero-delay connections into ports that are not triggers of event components and not inputs of other
 batchable components is advanced, between two instants where anything else happens, over all its ticks
 before the next one in one ``advance`` call, as long as no new sample becomes visible on its inputs there.
-Its outputs are emitted (and observed) at the last tick of each such span; its ticks are counted one by one.
+One ordered before every other component (stepped first at any instant) runs through its tick at that
+next instant too, unless an offloaded delivery falls there: nothing stepped at the instant can change what
+that tick sees or see it earlier. Its outputs are emitted (and observed) at the last tick of each such
+span; its ticks are counted one by one.
 
 Offloaded components (``latency_ns``): the work of a step at t is handed to the component's worker
 (hil.engine.worker: a thread or a child process, started with the run) at t, and its outputs are emitted at
@@ -221,6 +224,11 @@ class _Run:
         self.batched = [i for i, c in enumerate(order) if c.name in batched]
         periodic = [i for i in range(n) if self.next_tick[i] is not None]
         self.unbatched_ticks = [i for i in periodic if i not in self.batched]
+        # the batched components ordered before every other one: at an instant on their tick they are
+        # stepped first, so nothing stepped there can change what their tick there sees (their inputs come
+        # over queued links only, from samples emitted before the instant) or be seen by it
+        unbatched = [i for i in range(n) if i not in self.batched]
+        self.first = [all(i < j for j in unbatched) for i in self.batched]
         self.end_ns = end_ns
         # the hot path's lookups, once: names, rates, steps, the trigger links, the timing arrays' lists
         # (the recorder replaces the arrays in these lists at each window, never the lists)
@@ -360,13 +368,22 @@ class _Run:
                 if t < arrival < earliest:
                     earliest = arrival
         if self.batched:
-            limit = min(earliest, self.end_ns, self.timing.next_window_ns)
-            for i in self.batched:
-                while next_tick[i] < limit:  # type: ignore[operator]  # a span ended by an arrival: the next one starts there
-                    self.advance(i, limit)
+            bound = min(self.end_ns, self.timing.next_window_ns)  # a span never holds either
+            limit = min(earliest, bound)
+            # a batched component stepped first at an instant whose tick there nothing can have changed:
+            # advanced through that tick too, unless a delivery (a finish() in the loop) comes first
+            through = limit + 1 if earliest < bound and not self.delivery_at(earliest) else limit
+            for i, first in zip(self.batched, self.first, strict=True):
+                stop = through if first else limit
+                while next_tick[i] < stop:  # type: ignore[operator]  # a span ended by an arrival: the next one starts there
+                    self.advance(i, stop)
                 if next_tick[i] < earliest:  # type: ignore[operator]
                     earliest = next_tick[i]  # type: ignore[assignment]
         return earliest  # type: ignore[return-value]
+
+    def delivery_at(self, t: int) -> bool:
+        """Whether an offloaded step's outputs are delivered at t."""
+        return bool(self.in_flight) and self.in_flight[0][0] == t
 
     def advance(self, i: int, limit: int) -> None:
         """Advance batched component i over its ticks in [next tick, horizon) in one call, the horizon

@@ -168,10 +168,19 @@ def _make_recorder(log: RunLog, handles: SystemHandles, events: _Events) -> Reco
     return rec
 
 
-def _event_observer(handles: SystemHandles, events: _Events, log: RunLog | None) -> Any:
-    clipping: list[tuple[str, ...]] = [()]  # the platform's clipped cueing axes at its last cycle
+class _EventObserver:
+    """The scheduler observer that turns outputs into the run's events; it observes only the components
+    it reads (``components``: the scheduler calls it for those alone)."""
 
-    def observe(t: int, component: str, outputs: dict[str, Any]) -> None:
+    components = frozenset({"contact", "planner", "path", "safety", "vehicle", "arm", "platform"})
+
+    def __init__(self, events: _Events, log: RunLog | None) -> None:
+        self.events = events
+        self.log = log
+        self.clipping: tuple[str, ...] = ()  # the platform's clipped cueing axes at its last cycle
+
+    def __call__(self, t: int, component: str, outputs: dict[str, Any]) -> None:
+        events, log = self.events, self.log
         if component == "contact" and "contact" in outputs:
             events.add(log, t, "first contact (|f_m| > f_th)")
         elif component == "planner" and "plan" in outputs:
@@ -199,12 +208,10 @@ def _event_observer(handles: SystemHandles, events: _Events, log: RunLog | None)
         elif component == "platform":
             # one event when the clipped axes change, not one per 33 Hz cycle while they stay clipped
             axes = tuple(c.axis for c in outputs.get("clips") or ())
-            if axes != clipping[0]:
+            if axes != self.clipping:
                 text = "platform cueing clips " + ", ".join(axes) if axes else "platform cueing within limits"
                 events.add(log, t, text, "warning" if axes else "info")
-                clipping[0] = axes
-
-    return observe
+                self.clipping = axes
 
 
 def _metrics(
@@ -298,7 +305,7 @@ def _run_scenario(
     engine_dict: dict[str, Any]
     if log_ctx is None:
         log = None
-        observers: list[Any] = [_event_observer(handles, events, None)]
+        observers: list[Any] = [_EventObserver(events, None)]
         engine_dict, safety_stop, sim_time_s = _run(
             system, handles, observers, duration_ns, pacer, bar, events, None, workers
         )
@@ -316,7 +323,7 @@ def _run_scenario(
         write_run_header(log, scenario)
         if on_hardware:
             log.event(0, HARDWARE_PACING_NOTE)
-        observers = [_make_recorder(log, handles, events), _event_observer(handles, events, log)]
+        observers = [_make_recorder(log, handles, events), _EventObserver(events, log)]
         try:
             engine_dict, safety_stop, sim_time_s = _run(
                 system, handles, observers, duration_ns, pacer, bar, events, log, workers

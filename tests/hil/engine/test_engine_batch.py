@@ -116,17 +116,78 @@ def test_batched_equals_per_tick_with_inputs_arriving_inside_spans(delay_ns, fee
 
 def test_delayed_arrival_ends_a_span_before_the_tick_that_sees_it():
     """The controller's sample of 8 ms arrives at 10.5 ms (2.5 ms delay): the tick at 11 ms is the first
-    to see it, so no span may hold both 10 ms and 11 ms; the span from 9 ms ends at 10 ms."""
+    to see it, so no span may hold both 10 ms and 11 ms; the span from 9 ms ends at 10 ms. The plant is
+    stepped first at the controller's instants (it is ordered before it) and no input of its changes at
+    8 ms or 16 ms, so its spans run through those ticks: (3 ms, 8 ms) and (11 ms, 16 ms)."""
     batched, _ = run_both(plant_loop, 20 * MS)
     spans = [(t_from, t_to) for t_from, t_to, _, _ in batched["calls"]]
     assert all(not (t_from <= 10 * MS < 11 * MS <= t_to) for t_from, t_to in spans)
-    assert (9 * MS, 10 * MS) in spans and (11 * MS, 15 * MS) in spans
+    assert (9 * MS, 10 * MS) in spans and (11 * MS, 16 * MS) in spans
     # and after the arrival the next span starts right away, not one instant later
     assert [(t_from, t_to) for t_from, t_to in spans if t_from < 8 * MS] == [
         (0, 0),
         (MS, 2 * MS),
-        (3 * MS, 7 * MS),
+        (3 * MS, 8 * MS),
     ]
+
+
+def test_span_stops_before_the_instant_of_a_component_ordered_first():
+    """With the controller ordered before the plant (priority -1; it reads nothing of the plant, and its
+    output reaches it over the delayed link) the controller's instants are not run through: the plant's
+    tick there is stepped at the instant, after the controller, and the values are those of stepping
+    every tick."""
+
+    def factory() -> System:
+        s = System()
+        s.add(Plant())
+        s.add(
+            FunctionComponent(
+                "controller", controller_law, rate_hz=125, inputs={"x": 0}, outputs={"u": 0}, priority=-1
+            )
+        )
+        s.connect("controller.u", "plant.u", delay_ns=2_500_000)
+        return s
+
+    batched, per_tick = run_both(factory, 40 * MS)
+    # the controller (no connection orders it after the plant) comes first: spans end before its ticks
+    assert [(a, b) for a, b, _, _ in batched["calls"] if a < 9 * MS] == [
+        (0, 0),
+        (MS, 2 * MS),
+        (3 * MS, 7 * MS),
+        (8 * MS, 8 * MS),
+    ]
+    assert batched["x"] == per_tick["x"]
+    assert [o for o in batched["observed"] if o[1] != "plant"] == [
+        o for o in per_tick["observed"] if o[1] != "plant"
+    ]
+
+
+def test_span_stops_before_a_delivery_instant():
+    """An offloaded step delivered at 3 ms on the plant's tick: its finish() runs first at that instant and
+    reads the plant's state (outside the ports) before the plant's tick there, as when stepping every tick,
+    so the span before it ends at 2 ms."""
+
+    class Offloaded(Component):
+        def __init__(self, plant: Plant) -> None:
+            super().__init__("opt", rate_hz=10, outputs=("seen",), latency_ns=3 * MS)
+            self.plant = plant
+            self.seen: list[int] = []
+
+        def step(self, t_ns, inputs):
+            return None
+
+        def finish(self, t_ns, result):
+            self.seen.append(self.plant.x)
+            return {}
+
+    seen = []
+    for batch in (True, False):
+        s = plant_loop()
+        opt = s.add(Offloaded(s.components["plant"]))
+        s.components["plant"].priority = -1
+        Scheduler(s, batch=batch, workers=False).run(250 * MS)
+        seen.append(opt.seen)
+    assert seen[0] == seen[1] and len(seen[0]) == 3 and seen[0][1] != 0
 
 
 def test_real_time_batches_too_with_the_same_values():
