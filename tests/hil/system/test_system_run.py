@@ -178,3 +178,24 @@ def test_platform_clipping_is_one_event_per_change_not_one_per_cycle(tmp_path):
     texts = [e["text"] for e in result.metrics["events"] if e["text"].startswith("platform cueing")]
     assert texts and texts[0] == "platform cueing clips pitch"
     assert all(a != b for a, b in zip(texts, texts[1:], strict=False))  # a new event only on a change
+
+
+def test_run_scenario_builds_and_runs_on_one_blas_thread(monkeypatch):
+    """The build and the loop run with every OpenBLAS on one thread (hil.engine.blas); restored after."""
+    from hil.engine.blas import blas_threads
+    from hil.system import run as run_module
+
+    before = blas_threads()
+    if not before:
+        pytest.skip("no OpenBLAS in this process")
+    seen = []
+    build = run_module.build_system
+
+    def recording_build(*args, **kwargs):
+        seen.append(blas_threads())
+        return build(*args, **kwargs)
+
+    monkeypatch.setattr(run_module, "build_system", recording_build)
+    run_module.run_scenario(load_scenario("chicken-head", {"duration_s": 0.05}))
+    assert seen == [[1] * len(before)]
+    assert blas_threads() == before
