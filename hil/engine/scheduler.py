@@ -167,12 +167,12 @@ class _Run:
         n = len(order)
         self.held: list[dict[str, Any]] = [dict(c.input_defaults) for c in order]
         self.queued: list[list[_Link]] = [[] for _ in order]  # the queued links into each component
-        # each output port's immediate destinations (held inputs, input port; none for an unconnected
-        # port), and the queued links of the ports that have any
+        # each output port's route: its immediate destinations (held inputs, input port) and its queued links
+        # (both empty for an unconnected port)
         immediate: list[dict[str, list[tuple[dict[str, Any], str]]]] = [
             {p: [] for p in c.output_defaults} for c in order
         ]
-        queued_out: list[dict[str, list[_Link]]] = [{} for _ in order]
+        queued_out: list[dict[str, list[_Link]]] = [{p: [] for p in c.output_defaults} for c in order]
         self.trigger: list[_Link | None] = [None] * n
         for conn in system.connections:
             src, dst = index[conn.source], index[conn.dest]
@@ -182,15 +182,17 @@ class _Run:
             self.held[dst][conn.input] = initial
             is_trigger = order[dst].trigger == conn.input
             if conn.orders and not is_trigger:
-                immediate[src].setdefault(conn.output, []).append((self.held[dst], conn.input))
+                immediate[src][conn.output].append((self.held[dst], conn.input))
             else:
                 link = _Link(conn)
                 self.queued[dst].append(link)
-                queued_out[src].setdefault(conn.output, []).append(link)
+                queued_out[src][conn.output].append(link)
                 if is_trigger:
                     self.trigger[dst] = link
-        self.immediate = [{p: tuple(d) for p, d in imm.items()} for imm in immediate]
-        self.queued_out = [tuple((p, tuple(d)) for p, d in q.items()) for q in queued_out]
+        self.routes = [
+            {p: (tuple(immediate[i][p]), tuple(queued_out[i][p])) for p in c.output_defaults}
+            for i, c in enumerate(order)
+        ]
         self.order = order
         self.observers = observers
         # who observes which component: an observer with a ``components`` attribute is called for those
@@ -265,8 +267,14 @@ class _Run:
             links = queued[i]
             if links:
                 for link in links:
-                    if link.queue:
-                        _take_visible(link, held, t)
+                    queue = link.queue
+                    if queue:  # _take_visible, inlined (the hot path)
+                        if link.strict:
+                            while queue and queue[0][0] < t:
+                                held[link.input] = queue.popleft()[1]
+                        else:
+                            while queue and queue[0][0] <= t:
+                                held[link.input] = queue.popleft()[1]
             inputs = held.copy()
             if latency[i] is None:
                 start = _now_ns()
@@ -329,21 +337,18 @@ class _Run:
     def emit(self, i: int, t: int, outputs: Mapping[str, Any]) -> None:
         """Hand each output's sample to its destinations - written into the held inputs of the immediate
         ones, queued on the others' links - and tell the observers of component i."""
-        immediate = self.immediate[i]
+        routes = self.routes[i]
         try:
             for port, value in outputs.items():
-                for held, name in immediate[port]:
+                immediate, queued = routes[port]
+                for held, name in immediate:
                     held[name] = value
-        except KeyError:
-            port = next(p for p in outputs if p not in immediate)
-            raise ValueError(f"{self.names[i]!r} returned unknown output port {port!r}") from None
-        queued = self.queued_out[i]
-        if queued:
-            for port, links in queued:
-                if port in outputs:
-                    value = outputs[port]
-                    for link in links:
+                if queued:
+                    for link in queued:
                         link.queue.append((t + link.delay_ns, value))
+        except KeyError:
+            port = next(p for p in outputs if p not in routes)
+            raise ValueError(f"{self.names[i]!r} returned unknown output port {port!r}") from None
         observers = self.observed_by[i]
         if observers:
             name = self.names[i]
