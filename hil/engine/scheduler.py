@@ -82,7 +82,9 @@ def _take_visible(link: _Link, held: dict[str, Any], t_ns: int) -> None:
 def _observed(observer: Observer) -> frozenset[str] | None:
     """The components an observer asks for (its ``components`` attribute), None for every component."""
     names = getattr(observer, "components", None)
-    return None if names is None else frozenset(names)
+    if names is None:
+        return None
+    return frozenset((names,)) if isinstance(names, str) else frozenset(names)
 
 
 @dataclass
@@ -292,7 +294,7 @@ class _Run:
             if tick is not None:
                 k = tick_index[i] + 1
                 tick_index[i] = k
-                tick = next_tick[i] = rates[i].time_ns(k)  # type: ignore[union-attr]
+                tick = next_tick[i] = rates[i].time_ns(k)
                 if realtime and _now_ns() > self.pacer.deadline_wall_ns(tick):
                     self.overruns[i] += 1
 
@@ -360,10 +362,12 @@ class _Run:
 
         First the batched components are advanced over their ticks before the earliest of everything
         else (the other components' ticks, arrivals and deliveries, the end of the timing window and of
-        the run), so only the ticks where they cannot be batched remain instants of their own."""
+        the run), one ordered before all others through its tick at that instant too (unless a delivery
+        falls there or a sample becomes visible to it there), so only the ticks where they cannot be
+        batched remain instants of their own."""
         next_tick = self.next_tick
         unbatched = self.unbatched_ticks
-        earliest = min([next_tick[i] for i in unbatched]) if unbatched else _NEVER  # type: ignore[type-var]
+        earliest = min([next_tick[i] for i in unbatched]) if unbatched else _NEVER
         if self.in_flight and self.in_flight[0][0] < earliest:
             earliest = self.in_flight[0][0]
         for link in self.trigger_links:
@@ -373,18 +377,18 @@ class _Run:
                 if t < arrival < earliest:
                     earliest = arrival
         if self.batched:
-            bound = min(self.end_ns, self.timing.next_window_ns)  # a span never holds either
+            bound = min(self.end_ns, self.timing.next_window_ns)  # no span holds either
             limit = min(earliest, bound)
             # a batched component stepped first at an instant whose tick there nothing can have changed:
             # advanced through that tick too, unless a delivery (a finish() in the loop) comes first
             through = limit + 1 if earliest < bound and not self.delivery_at(earliest) else limit
             for i, first in zip(self.batched, self.first, strict=True):
                 stop = through if first else limit
-                while next_tick[i] < stop:  # type: ignore[operator]  # a span ended by an arrival: the next one starts there
+                while next_tick[i] < stop:  # a span ended by an arrival: the next one starts there
                     self.advance(i, stop)
-                if next_tick[i] < earliest:  # type: ignore[operator]
-                    earliest = next_tick[i]  # type: ignore[assignment]
-        return earliest  # type: ignore[return-value]
+                if next_tick[i] < earliest:
+                    earliest = next_tick[i]
+        return earliest
 
     def delivery_at(self, t: int) -> bool:
         """Whether an offloaded step's outputs are delivered at t."""
