@@ -349,8 +349,10 @@ class _Run:
                     for link in queued:
                         link.queue.append((t + link.delay_ns, value))
         except KeyError:
-            port = next(p for p in outputs if p not in routes)
-            raise ValueError(f"{self.names[i]!r} returned unknown output port {port!r}") from None
+            unknown = [p for p in outputs if p not in routes]
+            if not unknown:  # a KeyError of the outputs mapping itself
+                raise
+            raise ValueError(f"{self.names[i]!r} returned unknown output port {unknown[0]!r}") from None
         observers = self.observed_by[i]
         if observers:
             name = self.names[i]
