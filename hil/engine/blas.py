@@ -9,7 +9,11 @@ thread; the built-in 12 s scenario spends 30-50 ms of its process CPU in the poo
 ``single_threaded_blas()`` sets every OpenBLAS loaded in this process to one thread for the duration of a
 ``with`` block and restores the counts after, through OpenBLAS's own ``openblas_set_num_threads`` (as
 threadpoolctl does; the symbols carry the ``scipy_`` prefix and the ``64_`` suffix in the wheels' builds).
-A process that forks inside the block (the engine's process workers) hands the setting to the child.
+A process that forks inside the block (the engine's process workers) hands the setting to the child. A
+fork shuts the pools down and restoring the count starts them again, and a new pool's threads spin
+before they sleep: ~100 ms of CPU (on another core, after the block) measured after a run with the
+planner's worker. ``OPENBLAS_NUM_THREADS=1`` in the environment before numpy loads avoids the pools
+altogether (then there is nothing to set or restore).
 Where no OpenBLAS is found (another BLAS, or not Linux) it does nothing. The libraries are looked up once
 per process (numpy's and scipy's are loaded when they are imported, before any run).
 """
@@ -73,8 +77,10 @@ def single_threaded_blas() -> Iterator[None]:
         controls = _thread_controls(path)
         if controls is not None:
             get, set_ = controls
-            saved.append((set_, get()))
-            set_(1)
+            count = get()
+            if count != 1:  # a set (re)starts a pool that a fork shut down: only where it changes
+                saved.append((set_, count))
+                set_(1)
     try:
         yield
     finally:
