@@ -12,7 +12,7 @@ import numpy as np
 import pinocchio as pin
 
 from hil.engine import AsFastAsPossible, RealTime, Scheduler
-from hil.engine.blas import single_threaded_blas
+from hil.engine.blas import use_blas_threads
 from hil.engine.progress import progress_bar
 from hil.frames import Pose
 from hil.log import Recorder, RunLog, write_run_header, write_run_result
@@ -265,16 +265,20 @@ def run_scenario(
 
     The log is finalised on every exit path (normal end, Ctrl-C, exception). A diverged simulation is a
     safety stop (metrics.safety_stop) and ends the run; an interrupted run reports the sim time reached.
+
+    The process's OpenBLAS pools are set to one thread and left so (hil.engine.blas.use_blas_threads:
+    ``use_blas_threads(n)`` sets them back).
     """
     on_hardware = scenario.rig.kind == "hardware"
     paced = realtime or scenario.realtime or on_hardware
-    # one BLAS thread for the build and the loop (and the planner's forked worker): their matrices are
-    # 3x3 to 12x12, where OpenBLAS's thread pools only hand each call over (hil.engine.blas)
-    with single_threaded_blas():
-        # built before the progress bar shows: a device that cannot be reached is the only line printed
-        system, handles = build_system(scenario, realtime=paced, hardware=hardware)
-        with progress_bar(scenario.duration_ns, enabled=progress) as bar:
-            return _run_scenario(scenario, system, handles, log_path, paced, live, bar, workers)
+    # one BLAS thread for the build and the loop (and the planner's forked worker), left so for the rest
+    # of the process: their matrices are 3x3 to 12x12, where OpenBLAS's pools only hand each call over,
+    # and restoring a pool after the fork restarts it (~0.1 s of spinning a run; hil.engine.blas)
+    use_blas_threads(1)
+    # built before the progress bar shows: a device that cannot be reached is the only line printed
+    system, handles = build_system(scenario, realtime=paced, hardware=hardware)
+    with progress_bar(scenario.duration_ns, enabled=progress) as bar:
+        return _run_scenario(scenario, system, handles, log_path, paced, live, bar, workers)
 
 
 HARDWARE_PACING_NOTE = "hardware rig: paced by the wall clock (real time forced)"

@@ -181,13 +181,14 @@ def test_platform_clipping_is_one_event_per_change_not_one_per_cycle(tmp_path):
 
 
 def test_run_scenario_builds_and_runs_on_one_blas_thread(monkeypatch):
-    """The build and the loop run with every OpenBLAS on one thread (hil.engine.blas); restored after."""
-    from hil.engine.blas import blas_threads
+    """The build and the loop run with every OpenBLAS on one thread (hil.engine.blas), left so after."""
+    from hil.engine.blas import blas_threads, use_blas_threads
     from hil.system import run as run_module
 
     before = blas_threads()
     if not before:
         pytest.skip("no OpenBLAS in this process")
+    use_blas_threads(2)
     seen = []
     build = run_module.build_system
 
@@ -196,6 +197,9 @@ def test_run_scenario_builds_and_runs_on_one_blas_thread(monkeypatch):
         return build(*args, **kwargs)
 
     monkeypatch.setattr(run_module, "build_system", recording_build)
-    run_module.run_scenario(load_scenario("chicken-head", {"duration_s": 0.05}))
-    assert seen == [[1] * len(before)]
-    assert blas_threads() == before
+    try:
+        run_module.run_scenario(load_scenario("chicken-head", {"duration_s": 0.05}))
+        assert seen == [[1] * len(before)]
+        assert blas_threads() == [1] * len(before)
+    finally:
+        use_blas_threads(max(before))
