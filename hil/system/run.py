@@ -12,6 +12,7 @@ import numpy as np
 import pinocchio as pin
 
 from hil.engine import AsFastAsPossible, RealTime, Scheduler
+from hil.engine.blas import use_blas_threads
 from hil.engine.progress import progress_bar
 from hil.frames import Pose
 from hil.log import Recorder, RunLog, write_run_header, write_run_result
@@ -168,10 +169,19 @@ def _make_recorder(log: RunLog, handles: SystemHandles, events: _Events) -> Reco
     return rec
 
 
-def _event_observer(handles: SystemHandles, events: _Events, log: RunLog | None) -> Any:
-    clipping: list[tuple[str, ...]] = [()]  # the platform's clipped cueing axes at its last cycle
+class _EventObserver:
+    """The scheduler observer that turns outputs into the run's events; it observes only the components
+    it reads (``components``: the scheduler calls it for those alone)."""
 
-    def observe(t: int, component: str, outputs: dict[str, Any]) -> None:
+    components = frozenset({"contact", "planner", "path", "safety", "vehicle", "arm", "platform"})
+
+    def __init__(self, events: _Events, log: RunLog | None) -> None:
+        self.events = events
+        self.log = log
+        self.clipping: tuple[str, ...] = ()  # the platform's clipped cueing axes at its last cycle
+
+    def __call__(self, t: int, component: str, outputs: dict[str, Any]) -> None:
+        events, log = self.events, self.log
         if component == "contact" and "contact" in outputs:
             events.add(log, t, "first contact (|f_m| > f_th)")
         elif component == "planner" and "plan" in outputs:
@@ -199,12 +209,10 @@ def _event_observer(handles: SystemHandles, events: _Events, log: RunLog | None)
         elif component == "platform":
             # one event when the clipped axes change, not one per 33 Hz cycle while they stay clipped
             axes = tuple(c.axis for c in outputs.get("clips") or ())
-            if axes != clipping[0]:
+            if axes != self.clipping:
                 text = "platform cueing clips " + ", ".join(axes) if axes else "platform cueing within limits"
                 events.add(log, t, text, "warning" if axes else "info")
-                clipping[0] = axes
-
-    return observe
+                self.clipping = axes
 
 
 def _metrics(
@@ -257,9 +265,16 @@ def run_scenario(
 
     The log is finalised on every exit path (normal end, Ctrl-C, exception). A diverged simulation is a
     safety stop (metrics.safety_stop) and ends the run; an interrupted run reports the sim time reached.
+
+    The process's OpenBLAS pools are set to one thread and left so (hil.engine.blas.use_blas_threads:
+    ``use_blas_threads(n)`` sets them back).
     """
     on_hardware = scenario.rig.kind == "hardware"
     paced = realtime or scenario.realtime or on_hardware
+    # one BLAS thread for the build and the loop (and the planner's forked worker), left so for the rest
+    # of the process: their matrices are 3x3 to 12x12, where OpenBLAS's pools only hand each call over,
+    # and restoring a pool after the fork restarts it (~0.1 s of spinning a run; hil.engine.blas)
+    use_blas_threads(1)
     # built before the progress bar shows: a device that cannot be reached is the only line printed
     system, handles = build_system(scenario, realtime=paced, hardware=hardware)
     with progress_bar(scenario.duration_ns, enabled=progress) as bar:
@@ -298,7 +313,7 @@ def _run_scenario(
     engine_dict: dict[str, Any]
     if log_ctx is None:
         log = None
-        observers: list[Any] = [_event_observer(handles, events, None)]
+        observers: list[Any] = [_EventObserver(events, None)]
         engine_dict, safety_stop, sim_time_s = _run(
             system, handles, observers, duration_ns, pacer, bar, events, None, workers
         )
@@ -316,7 +331,7 @@ def _run_scenario(
         write_run_header(log, scenario)
         if on_hardware:
             log.event(0, HARDWARE_PACING_NOTE)
-        observers = [_make_recorder(log, handles, events), _event_observer(handles, events, log)]
+        observers = [_make_recorder(log, handles, events), _EventObserver(events, log)]
         try:
             engine_dict, safety_stop, sim_time_s = _run(
                 system, handles, observers, duration_ns, pacer, bar, events, log, workers
