@@ -6,6 +6,13 @@ Exit codes (README.md): 0 success, 1 a run that ended in a safety stop or failed
 
 from __future__ import annotations
 
+import os
+
+# One BLAS thread unless the user says otherwise: the loop's algebra is on 3- to 12-vectors, where a pool
+# only hands calls over and spins (hil/engine/blas.py). Set before numpy (and scipy, OpenCV) load their
+# OpenBLAS, which read it once; the campaign's Dask workers inherit it.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
 import argparse
 import json
 import sys
