@@ -819,6 +819,13 @@ class StewartKinematics:
             status = self._fk(*self._fk_args, tol, max_iterations, *self._fk_out)
             return status, self._iterations.value, self._worst.value, io[6:18]
 
+    def lengths(self, p: tuple[float, ...], R: tuple[float, ...]) -> list[float]:
+        """The six leg lengths of the pose (p, R) (those of :meth:`legs`)."""
+        with self._lock:
+            self._io[6:18] = (*p, *R)
+            self._leg_fn(self._fk_args[0], *self._fk_args[2:], *self._leg_args)
+            return self._legs[18:24]
+
     def legs(
         self, p: tuple[float, ...], R: tuple[float, ...]
     ) -> tuple[list[float], list[float], list[float]]:

@@ -93,25 +93,29 @@ class InProcessBus(can.BusABC):
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         """Deliver a copy of ``msg`` to every other bus on the channel (and to this one if it receives its
         own messages). Never blocks: the receive queues are unbounded, as VirtualBus's by default."""
-        self._check_open()
+        if not self._open:
+            self._check_open()
         timestamp = msg.timestamp if self.preserve_timestamps else time.time()
         for bus in self._channel.members:
-            if bus is self and not self.receive_own_messages:
-                continue
-            bus._queue.put(received_copy(msg, timestamp, self.channel_id, bus is not self))
+            if bus is not self:
+                bus._queue.put(received_copy(msg, timestamp, self.channel_id, True))
+            elif self.receive_own_messages:
+                bus._queue.put(received_copy(msg, timestamp, self.channel_id, False))
 
     def recv(self, timeout: float | None = None) -> can.Message | None:
         """The next frame that passes the filters: one already queued at once (BusABC.recv's loop without
         its clock reads and debug log: polling an empty bus costs ~0.2 us, VirtualBus ~3.4), else as
         BusABC.recv waits for one (``timeout`` s, None: indefinitely)."""
-        self._check_open()
+        if not self._open:
+            self._check_open()
         frames = self._queue
         while not frames.empty():
             try:
                 msg = frames.get_nowait()
             except queue.Empty:  # another reader of this bus took it
                 break
-            if msg is not None and self._matches_filters(msg):
+            # (BusABC._matches_filters passes every frame when no filter is set: not called then)
+            if msg is not None and (self._filters is None or self._matches_filters(msg)):
                 return msg
         if timeout is not None and timeout <= 0.0:
             return None

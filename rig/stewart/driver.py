@@ -30,7 +30,7 @@ from rig.stewart.geometry import (
     DEFAULT_GEOMETRY,
     StewartGeometry,
     leg_lengths_floats,
-    workspace_violations_floats,
+    workspace_violations_of,
 )
 from rig.stewart.interface import PlatformFault, PlatformState, PlatformStatus
 from rig.stewart.protocol import (
@@ -38,11 +38,9 @@ from rig.stewart.protocol import (
     FrameReader,
     StewartCanCodec,
     check_geometry_fits,
-    leg_signals,
-    legs_from_signals,
     pending_frames,
-    pose_from_signals,
-    pose_signals_floats,
+    pose_floats_from_values,
+    pose_values,
 )
 
 DEFAULT_CHANNEL = "vms-hil-stewart"
@@ -89,7 +87,7 @@ class CanStewartPlatform:
         self._enable = False
         self._stop = False
         self._mode = 0  # 0 pose, 1 legs (Command.Mode)
-        self._setpoint: tuple[str, dict[str, float]] | None = None  # (a key of PAIRS, its signals)
+        self._setpoint: tuple[str, tuple[float, ...]] | None = None  # (a key of PAIRS, its values)
         self._setpoint_legs: list[float] | None = None
         self._tx_counter = 0
         # feedback
@@ -99,7 +97,9 @@ class CanStewartPlatform:
         self._status_counter: int | None = None
         self._status_time: float | None = None
         self._reader = FrameReader(self.codec)
-        self._legs: NDArray[np.float64] | None = None
+        # the last leg and pose feedback as their decoded values (arrays and the Pose made when asked)
+        self._legs: tuple[float, ...] | None = None
+        self._pose_values: tuple[float, ...] | None = None
         self._pose: Pose | None = None
         self.counter_gaps = 0
         self.send_errors = 0
@@ -137,15 +137,16 @@ class CanStewartPlatform:
         """:meth:`set_pose` of a pose as floats (position 3-tuple, row-major rotation 9-tuple; rig.vec3)."""
         if not math.isfinite(sum((*p, *R))):  # a NaN or an inf makes the sum non-finite (as would ~1e308)
             raise ValueError("pose must be finite")
-        violations = workspace_violations_floats(self.geometry, p, R)
+        values = pose_values(p, R)  # X, Y, Z, roll, pitch, yaw: the workspace check's and the frames'
+        legs = leg_lengths_floats(self.geometry, p, R)
+        violations = workspace_violations_of(self.geometry, values, legs)
         if violations:
             v = violations[0]
             raise ValueError(
                 f"pose outside the workspace: {v.name} = {v.value:.4g} not in [{v.lower}, {v.upper}]"
             )
-        legs = leg_lengths_floats(self.geometry, p, R)  # (the workspace check's: the geometry's cache)
         with self._lock:
-            self._mode, self._setpoint = 0, ("PoseSetpoint", pose_signals_floats(p, R))
+            self._mode, self._setpoint = 0, ("PoseSetpoint", values)
             self._setpoint_legs = legs
 
     def set_leg_lengths(self, lengths: NDArray[np.float64]) -> None:
@@ -157,7 +158,7 @@ class CanStewartPlatform:
         if np.any(values < g.leg_min) or np.any(values > g.leg_max):
             raise ValueError(f"lengths must be within the stroke [{g.leg_min}, {g.leg_max}] m, got {values}")
         with self._lock:
-            self._mode, self._setpoint = 1, ("LegSetpoint", leg_signals(values))
+            self._mode, self._setpoint = 1, ("LegSetpoint", tuple(values.tolist()))
             self._setpoint_legs = values.tolist()
 
     @property
@@ -177,15 +178,10 @@ class CanStewartPlatform:
         with self._lock:
             counter = self._tx_counter
             self._tx_counter = (counter + 1) % COUNTER_MODULO
-            frames = [
-                self.codec.encode(
-                    "Command",
-                    {"Enable": int(self._enable), "Stop": int(self._stop), "Mode": self._mode},
-                    counter,
-                )
-            ]
+            command = (int(self._enable), int(self._stop), self._mode)  # Enable, Stop, Mode
+            frames = [self.codec.encode_values("Command", command, counter)]
             if self._setpoint is not None:
-                frames += self.codec.encode_pair(*self._setpoint, counter)
+                frames += self.codec.encode_pair_values(*self._setpoint, counter)
         for frame in frames:
             try:
                 self.bus.send(frame)
@@ -204,23 +200,23 @@ class CanStewartPlatform:
     def handle_frame(self, frame: can.Message) -> None:
         """Take one received frame; malformed frames of ours are counted and dropped, never raised."""
         with self._lock:
-            decoded = self._reader.read(frame)
+            decoded = self._reader.read_values(frame)
             if decoded is None:
                 return
-            s = decoded.signals
-            if decoded.name == "Status":
+            name, values, counter = decoded
+            if name == "Status":
                 if self._status_counter is not None:
-                    self.counter_gaps += (decoded.counter - self._status_counter - 1) % COUNTER_MODULO
-                self._status_counter = decoded.counter
+                    self.counter_gaps += (counter - self._status_counter - 1) % COUNTER_MODULO
+                self._status_counter = counter
                 self._status_time = self.clock()
-                fault = int(s["Fault"])
-                self._state = _STATES.get(int(s["State"]))
-                self._fault = _FAULTS.get(fault, fault)
-                self._clamped = bool(s["SetpointClamped"])
-            elif decoded.name == "LegFeedback":
-                self._legs = legs_from_signals(s)
-            elif decoded.name == "PoseFeedback":
-                self._pose = pose_from_signals(s)
+                state, _, clamped, fault = values  # State, Mode, SetpointClamped, Fault
+                self._state = _STATES.get(int(state))
+                self._fault = _FAULTS.get(int(fault), int(fault))
+                self._clamped = bool(clamped)
+            elif name == "LegFeedback":
+                self._legs = values
+            elif name == "PoseFeedback":
+                self._pose_values, self._pose = values, None
 
     @property
     def malformed_frames(self) -> int:
@@ -230,18 +226,20 @@ class CanStewartPlatform:
     def read_status(self) -> PlatformStatus:
         with self._lock:
             age = float("inf") if self._status_time is None else self.clock() - self._status_time
+            if self._pose is None and self._pose_values is not None:
+                self._pose = vec3.pose(*pose_floats_from_values(self._pose_values))
             return PlatformStatus(
-                state=self._state,
-                fault=self._fault,
-                setpoint_clamped=self._clamped,
-                leg_lengths=None if self._legs is None else self._legs.copy(),
-                pose=self._pose,
-                counter=self._status_counter,
-                counter_gaps=self.counter_gaps,
-                malformed_frames=self._reader.malformed_frames,
-                stale=age > self.stale_after_s,
-                feedback_age_s=age,
-                send_errors=self.send_errors,
+                self._state,
+                self._fault,
+                self._clamped,
+                None if self._legs is None else np.array(self._legs),
+                self._pose,
+                self._status_counter,
+                self.counter_gaps,
+                self._reader.malformed_frames,
+                age > self.stale_after_s,
+                age,
+                self.send_errors,
             )
 
     # --- real-time mode ---

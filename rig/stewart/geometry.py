@@ -33,6 +33,8 @@ WORKSPACE_TOLERANCE = 1e-9
 
 POSE_AXES = ("x", "y", "z", "roll", "pitch", "yaw")
 
+_EYE = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
+
 
 def rpy_to_matrix(rpy: Vec) -> Vec:
     """R = Rz(yaw) Ry(pitch) Rx(roll): the convention of hil.frames.Pose.from_rpy, written out because scipy's
@@ -119,7 +121,9 @@ class StewartGeometry:
             for P, B in zip(self.platform_anchors, self.base_anchors, strict=True)
         )
         object.__setattr__(self, "_anchor_rows", rows)
-        object.__setattr__(self, "_legs_cache", {})  # _POSE_KEY of (p, R) -> _legs (LEGS_CACHE_SIZE entries)
+        object.__setattr__(
+            self, "_legs_cache", {}
+        )  # _POSE_KEY of (p, R) -> its leg lengths (LEGS_CACHE_SIZE)
         object.__setattr__(
             self, "_pose_limits", (tuple(self.pose_min.tolist()), tuple(self.pose_max.tolist()))
         )
@@ -129,7 +133,8 @@ class StewartGeometry:
             value = getattr(self, name)
             if not np.isfinite(value) or value <= 0.0:
                 raise ValueError(f"{name} must be a positive finite number, got {value!r}")
-        home_legs = inverse_kinematics(self, self.home_pose())
+        # (in Python: validating a geometry builds no compiled core; the core's legs are the same bits)
+        home_legs = np.array([length for _, _, length in _legs(self, (0.0, 0.0, self.home_height), _EYE)])
         if not (self.leg_min < home_legs.min() and home_legs.max() < self.leg_max):
             raise ValueError(
                 f"leg_min/leg_max [{self.leg_min}, {self.leg_max}] must contain the home leg lengths "
@@ -214,13 +219,27 @@ def inverse_kinematics(geometry: StewartGeometry, pose: Pose) -> Vec:
 
 
 def leg_lengths_floats(geometry: StewartGeometry, p: Sequence[float], R: Sequence[float]) -> list[float]:
-    """:func:`inverse_kinematics` of a pose as floats (position 3-tuple, row-major rotation 9-tuple)."""
-    return [length for _, _, length in _legs(geometry, p, R)]
+    """:func:`inverse_kinematics` of a pose as floats (position 3-tuple, row-major rotation 9-tuple).
+
+    Computed in the compiled core (rig.native.StewartKinematics.lengths: :func:`_compute_legs`' operations,
+    the same bits). A pose seen in the last few calls (bit for bit: 0.0 and -0.0 differ) is looked up, not
+    recomputed: the same floats."""
+    key = _POSE_KEY.pack(*p, *R)
+    cache = geometry._legs_cache  # type: ignore[attr-defined]
+    lengths = cache.get(key)
+    if lengths is None:
+        lengths = tuple(geometry.native_kinematics().lengths(p, R))
+        if len(cache) >= LEGS_CACHE_SIZE:
+            try:
+                del cache[next(iter(cache))]  # the oldest (dicts keep insertion order)
+            except (KeyError, RuntimeError, StopIteration):
+                pass  # another thread evicted it first
+        cache[key] = lengths
+    return list(lengths)
 
 
-#: Poses whose legs a geometry keeps (:func:`_legs`): one 33 Hz cycle evaluates the cued pose three times
-#: (the cueing's leg check, the driver's workspace check, the commanded legs) and each forward kinematics
-#: starts from the pose the previous one ended on, whose legs its convergence test computed.
+#: Poses whose leg lengths a geometry keeps (:func:`leg_lengths_floats`): one 33 Hz cycle evaluates the cued
+#: pose twice (the cueing's leg check, the driver's workspace check and commanded legs).
 LEGS_CACHE_SIZE = 8
 
 _Legs = tuple[tuple[vec3.V3, vec3.V3, float], ...]
@@ -230,20 +249,8 @@ _POSE_KEY = struct.Struct("12d")  # a pose's 12 floats as bytes: the cache key, 
 
 
 def _legs(geometry: StewartGeometry, p: Sequence[float], R: Sequence[float]) -> _Legs:
-    """Per leg: the platform anchor's arm R P_i, the leg vector p + R P_i - B_i and its length. A pose seen in
-    the last few calls (bit for bit: 0.0 and -0.0 differ) is looked up, not recomputed: the same floats."""
-    key = _POSE_KEY.pack(*p, *R)
-    cache = geometry._legs_cache  # type: ignore[attr-defined]
-    legs = cache.get(key)
-    if legs is None:
-        legs = _compute_legs(geometry._anchor_rows, p, R)  # type: ignore[attr-defined]
-        if len(cache) >= LEGS_CACHE_SIZE:
-            try:
-                del cache[next(iter(cache))]  # the oldest (dicts keep insertion order)
-            except (KeyError, RuntimeError, StopIteration):
-                pass  # another thread evicted it first
-        cache[key] = legs
-    return legs
+    """Per leg: the platform anchor's arm R P_i, the leg vector p + R P_i - B_i and its length."""
+    return _compute_legs(geometry._anchor_rows, p, R)  # type: ignore[attr-defined]
 
 
 def _compute_legs(anchor_rows: tuple, p: Sequence[float], R: Sequence[float]) -> _Legs:
@@ -389,14 +396,29 @@ def workspace_violations_floats(
     geometry: StewartGeometry, p: Sequence[float], R: Sequence[float], tolerance: float = WORKSPACE_TOLERANCE
 ) -> list[WorkspaceViolation]:
     """:func:`workspace_violations` of a pose as floats (position 3-tuple, row-major rotation 9-tuple)."""
+    values = (p[0], p[1], p[2], *rows_to_rpy(R))
+    return workspace_violations_of(geometry, values, leg_lengths_floats(geometry, p, R), tolerance)
+
+
+def workspace_violations_of(
+    geometry: StewartGeometry,
+    pose_values: Sequence[float],
+    legs: Sequence[float],
+    tolerance: float = WORKSPACE_TOLERANCE,
+) -> list[WorkspaceViolation]:
+    """:func:`workspace_violations` of a pose given by [x, y, z, roll, pitch, yaw] in the base frame (z from
+    the base; :func:`rows_to_rpy` of R) and its leg lengths (:func:`leg_lengths_floats`): for a caller that
+    has both already (the CAN driver: the setpoint frames carry those values)."""
     out: list[WorkspaceViolation] = []
-    d = (p[0], p[1], p[2] - geometry.home_height, *rows_to_rpy(R))
+    x, y, z, roll, pitch, yaw = pose_values
+    d = (x, y, z - geometry.home_height, roll, pitch, yaw)
     lows, highs = geometry._pose_limits  # type: ignore[attr-defined]
     for axis, value, lo, hi in zip(POSE_AXES, d, lows, highs, strict=True):
         if not lo - tolerance <= value <= hi + tolerance:
             out.append(WorkspaceViolation(axis, float(value), float(lo), float(hi)))
-    for i, length in enumerate(leg_lengths_floats(geometry, p, R)):
-        if not geometry.leg_min - tolerance <= length <= geometry.leg_max + tolerance:
+    shortest, longest = geometry.leg_min - tolerance, geometry.leg_max + tolerance
+    for i, length in enumerate(legs):
+        if not shortest <= length <= longest:
             out.append(WorkspaceViolation(f"leg{i + 1}", float(length), geometry.leg_min, geometry.leg_max))
     return out
 

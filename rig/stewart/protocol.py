@@ -9,17 +9,17 @@ from __future__ import annotations
 
 import functools
 import math
+import struct
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
+from operator import le, mul, truediv
 from pathlib import Path
 from typing import Any, NamedTuple
 
 import can
 import cantools
 import numpy as np
-from numpy.typing import NDArray
 
-from hil.frames import Pose
 from rig import vec3
 from rig.stewart.geometry import StewartGeometry, rows_to_rpy, rpy_to_rows
 
@@ -32,6 +32,12 @@ PAIRS: dict[str, tuple[str, str]] = {
     "PoseFeedback": ("PoseFeedbackLinear", "PoseFeedbackAngular"),
     "LegFeedback": ("LegFeedbackA", "LegFeedbackB"),
 }
+#: The values of a pose (PoseSetpoint, PoseFeedback), in the order the codec takes and gives them.
+POSE_SIGNALS = ("X", "Y", "Z", "Roll", "Pitch", "Yaw")
+#: The values of six leg lengths (LegSetpoint, LegFeedback), in that order.
+LEG_SIGNALS = ("Leg1", "Leg2", "Leg3", "Leg4", "Leg5", "Leg6")
+_PAIR_ORDER = {"PoseSetpoint": POSE_SIGNALS, "PoseFeedback": POSE_SIGNALS, "LegSetpoint": LEG_SIGNALS,
+               "LegFeedback": LEG_SIGNALS}  # fmt: skip
 _FRAMING_SIGNALS = ("Counter", "Checksum")
 
 
@@ -49,6 +55,15 @@ class DecodedFrame(NamedTuple):
 
     name: str
     signals: dict[str, float]
+    counter: int
+
+
+class DecodedValues(NamedTuple):
+    """:class:`DecodedFrame` with the values as a tuple, in the order of the message's (or the pair's)
+    signals (:meth:`StewartCanCodec.value_names`): the receive path's form (no dict per frame)."""
+
+    name: str
+    values: tuple[float, ...]
     counter: int
 
 
@@ -86,6 +101,11 @@ def _numeric_conversion(conversion: Any) -> Any:
 _COUNTER_LAYOUT = (48, 4)
 _CHECKSUM_LAYOUT = (56, 8)
 _MESSAGE_LENGTH = 8
+#: A message whose value signals, all plain integers, take at most this many bits is "small"
+#: (:attr:`MessageLayout.small`): at most 2^16 payloads per counter value, a few in practice.
+_SMALL_VALUE_BITS = 16
+#: How many payloads the codec keeps per direction (cleared when full: a bound, never reached in a run).
+MEMO_SIZE = 1024
 
 
 class MessageLayout:
@@ -97,7 +117,13 @@ class MessageLayout:
     (tests/rig/stewart): the same arithmetic as cantools' IdentityConversion and LinearConversion, inlined,
     and the same strict range check. Only 8-byte messages of little-endian integer signals with those two
     scalings and the protocol's Counter and Checksum qualify (:meth:`of` returns None otherwise, and the codec
-    uses cantools itself)."""
+    uses cantools itself).
+
+    Values go in and out as a tuple in the DBC's signal order (:attr:`value_names`; :meth:`write_values`,
+    :meth:`read_values`), or as a dict by name (:meth:`write`, :meth:`read`). A message whose signals are
+    whole bytes or 16-bit words in bytes 0-5, in the DBC's order, with byte 6 the Counter's alone
+    (:attr:`packing`: the pose, leg and feedback messages) is packed and unpacked by one ``struct`` call:
+    the same bits as the shifts (little-endian, two's complement)."""
 
     def __init__(self, message: Any, signals: tuple[_SignalLayout, ...]) -> None:
         self.message = message
@@ -106,40 +132,54 @@ class MessageLayout:
         self.length: int = message.length
         self.signals = signals
         values = tuple(s for s in signals if s.name not in _FRAMING_SIGNALS)
-        #: the signals a caller gives (:meth:`write`) and gets (:meth:`read`): all but Counter and Checksum
-        self.value_names = frozenset(s.name for s in values)
+        #: the signals a caller gives (:meth:`write_values`) and gets (:meth:`read_values`), in the DBC's
+        #: order: all but Counter and Checksum
+        self.value_names: tuple[str, ...] = tuple(s.name for s in values)
+        #: the checksum's frame-id part: id low byte + id high byte
+        self.id_sum = (self.frame_id & 0xFF) + ((self.frame_id >> 8) & 0xFF)
         # per value signal, the plain values the loops below use (no attribute look-ups per frame)
         self._write_plan = [
-            (
-                s.name,
-                s.identity,
-                s.scale,
-                s.offset,
-                s.encode_low,
-                s.encode_high,
-                (1 << s.length) - 1,
-                s.shift,
-                not _range_fits(s),
-            )
+            (s.name, s.identity, s.scale, s.offset, s.encode_low, s.encode_high, not _range_fits(s))
             for s in values
         ]
         self._read_plan = [
-            (
-                s.name,
-                s.identity,
-                s.scale,
-                s.offset,
-                s.shift,
-                (1 << s.length) - 1,
-                1 << (s.length - 1) if s.signed else 1 << s.length,
-                1 << s.length,
-                s.decode_low,
-                s.decode_high,
-                not _raws_in_range(s),
-            )
+            (s.identity, s.scale, s.offset, s.decode_low, s.decode_high, not _raws_in_range(s))
             for s in values
         ]
+        # where the shifts find each value signal's bits: mask and shift to write; shift, mask, the sign bit
+        # (2^length for an unsigned signal: never reached) and 2^length to read
+        self._shifts = [((1 << s.length) - 1, s.shift) for s in values]
+        self._fields = [
+            (s.shift, (1 << s.length) - 1, 1 << (s.length - 1) if s.signed else 1 << s.length, 1 << s.length)
+            for s in values
+        ]
+        # the one-comprehension paths (the cycle's): per value signal (scale, offset, encode range) and
+        # (scale, offset), an IdentityConversion as scale 1.0 and offset 0.0 (the same numbers for a signal
+        # of at most 52 bits: raw * 1.0 + 0.0 == float(raw), round((v - 0.0) / 1.0) == round(v)); only for
+        # messages whose values' raws always fit their bits and decode within range, else the loops
+        unit = [(1.0, 0.0) if s.identity else (s.scale, s.offset) for s in values]
+        plain = all(s.length <= 52 for s in values)
+        self._encode_plan = [(*u, s.encode_low, s.encode_high) for u, s in zip(unit, values, strict=True)]
+        self._encode_plain = plain and not any(p[-1] for p in self._write_plan)
+        self._decode_plan = unit
+        self._decode_plain = plain and not any(p[-1] for p in self._read_plan)
+        # a message of plain signals with no offsets and positive scales (the pose and leg messages) is
+        # written and read with map(): round(v / scale) is round((v - 0.0) / scale), raw * scale is
+        # raw * scale + 0.0 (raw * scale is never -0.0 with scale > 0, the one float + 0.0 changes)
+        self.scaled = (
+            self._encode_plain
+            and self._decode_plain
+            and all(offset == 0.0 and scale > 0.0 for scale, offset in unit)
+        )
+        self.scales = tuple(scale for scale, _ in unit)
+        self.lows = tuple(low for _, _, low, _ in self._encode_plan)
+        self.highs = tuple(high for _, _, _, high in self._encode_plan)
         self._by_name = {s.name: s for s in values}
+        #: True for a message of few value bits, all plain integers (Command, Status): its payloads repeat
+        #: cycle after cycle, so the codec keeps those it wrote and read (:class:`StewartCanCodec`)
+        self.small = all(s.identity for s in values) and sum(s.length for s in values) <= _SMALL_VALUE_BITS
+        #: the ``struct`` format of the whole payload (values, Counter byte, Checksum byte), or None
+        self.packing: struct.Struct | None = _packing(values)
 
     def signal(self, name: str) -> _SignalLayout:
         return next(s for s in self.signals if s.name == name)
@@ -190,28 +230,55 @@ class MessageLayout:
             )
         return cls(message, tuple(signals))
 
-    def write(self, values: dict[str, float], counter: int) -> bytearray:
-        """The payload of physical ``values`` (every signal but Counter and Checksum) with the rolling
-        ``counter`` (0-15) and the checksum; EncodeError as cantools' strict encode raises it (an unknown or
-        out-of-range signal), KeyError naming a missing one."""
-        if len(values) != len(self._write_plan):  # (then a missing name is a KeyError in the loop)
-            self._check_names(values)
-        if not 0 <= counter < COUNTER_MODULO:
-            raise cantools.database.EncodeError(f"{self.name}.Counter: {counter} not in [0, 15]")
-        data = counter << _COUNTER_LAYOUT[0]
-        for name, identity, scale, offset, low, high, mask, shift, may_not_fit in self._write_plan:
-            try:
-                value = values[name]
-            except KeyError:
-                self._check_names(values)
-                raise
+    def raws(self, values: Sequence[float]) -> list[int]:
+        """The raw values of physical ``values`` (:attr:`value_names`' order), as cantools' strict encode
+        computes and checks them: EncodeError for a wrong count or an out-of-range value."""
+        plan = self._write_plan
+        if len(values) != len(plan):
+            raise cantools.database.EncodeError(
+                f"{self.name}: {len(values)} values, expected {len(plan)} ({', '.join(self.value_names)})"
+            )
+        if self.scaled and all(map(le, self.lows, values)) and all(map(le, values, self.highs)):
+            return list(map(round, map(truediv, values, self.scales)))
+        if self._encode_plain:
+            raws = [
+                round((value - offset) / scale)
+                for value, (scale, offset, low, high) in zip(values, self._encode_plan, strict=True)
+                if low <= value <= high
+            ]
+            if len(raws) == len(plan):  # (else one is outside its range: the loop below checks it)
+                return raws
+        raws = []
+        for value, (name, identity, scale, offset, low, high, may_not_fit) in zip(values, plan, strict=True):
             raw = round(value) if identity else round((value - offset) / scale)
             if may_not_fit or not low <= value <= high:  # (else the raw value fits: _range_fits)
                 self._check_raw(name, value, raw)
-            data |= (raw & mask) << shift
-        payload = bytearray(data.to_bytes(_MESSAGE_LENGTH, "little"))
-        payload[7] = checksum(self.frame_id, payload)
+            raws.append(raw)
+        return raws
+
+    def write_values(self, values: Sequence[float], counter: int) -> bytearray:
+        """The payload of physical ``values`` (every signal but Counter and Checksum, in
+        :attr:`value_names`' order) with the rolling ``counter`` (0-15) and the checksum; EncodeError as
+        cantools' strict encode raises it (a wrong count or an out-of-range value)."""
+        if not 0 <= counter < COUNTER_MODULO:
+            raise cantools.database.EncodeError(f"{self.name}.Counter: {counter} not in [0, 15]")
+        raws = self.raws(values)
+        if self.packing is not None:
+            payload = bytearray(self.packing.pack(*raws, counter, 0))
+        else:
+            data = counter << _COUNTER_LAYOUT[0]
+            for raw, (mask, shift) in zip(raws, self._shifts, strict=True):
+                data |= (raw & mask) << shift
+            payload = bytearray(data.to_bytes(_MESSAGE_LENGTH, "little"))
+        payload[7] = ((sum(payload) + self.id_sum) & 0xFF) ^ 0xFF  # checksum(): byte 7 is still 0
         return payload
+
+    def write(self, values: dict[str, float], counter: int) -> bytearray:
+        """:meth:`write_values` of the values by name; EncodeError for an unknown or out-of-range signal,
+        KeyError naming a missing one."""
+        if len(values) != len(self.value_names) or any(name not in values for name in self.value_names):
+            self._check_names(values)
+        return self.write_values([values[name] for name in self.value_names], counter)
 
     def _check_raw(self, name: str, value: float, raw: int) -> None:
         """cantools' strict encode checks of one signal: its value within the DBC range (widened by cantools'
@@ -226,45 +293,77 @@ class MessageLayout:
             raise cantools.database.EncodeError(f"{self.name}.{name}: raw {raw} does not fit")
 
     def _check_names(self, values: dict[str, float]) -> None:
-        unknown = set(values) - self.value_names
+        unknown = set(values) - set(self.value_names)
         if unknown:
             raise cantools.database.EncodeError(f"signals not in {self.name}: {unknown}")
-        missing = self.value_names - set(values)
+        missing = set(self.value_names) - set(values)
         if missing:
             raise KeyError(", ".join(sorted(missing)))
 
-    def read(self, data: bytes | bytearray) -> tuple[dict[str, float], int]:
+    def read_values(self, data: bytes | bytearray) -> tuple[tuple[float, ...], int]:
         """The physical values (floats; cantools' decode, choices not decoded) of the signals but Counter and
-        Checksum of a payload, and its Counter. MalformedFrame if the payload is not 8 bytes, its checksum is
-        wrong, or a value is outside the DBC's [min|max] (+-1e-9): the range is part of the contract."""
+        Checksum of a payload, in :attr:`value_names`' order, and its Counter. MalformedFrame if the payload
+        is not 8 bytes, its checksum is wrong, or a value is outside the DBC's [min|max] (+-1e-9): the range
+        is part of the contract."""
         if len(data) != _MESSAGE_LENGTH:
             raise MalformedFrame(f"{self.name}: {len(data)} bytes, expected {_MESSAGE_LENGTH}")
-        if data[7] != checksum(self.frame_id, data):
+        if data[7] != ((sum(data) - data[7] + self.id_sum) & 0xFF) ^ 0xFF:  # checksum() of bytes 0-6
             raise MalformedFrame(f"{self.name}: bad checksum")
-        bits = int.from_bytes(data, "little")
-        signals = {}
-        for (
-            name,
-            identity,
-            scale,
-            offset,
-            shift,
-            mask,
-            sign,
-            full,
-            low,
-            high,
-            may_be_outside,
-        ) in self._read_plan:
-            raw = (bits >> shift) & mask
-            if raw >= sign:  # two's complement (never for an unsigned signal: sign = 2^length)
-                raw -= full
+        if self.packing is not None:
+            raws = self.packing.unpack(data)
+            counter = raws[-2] & (COUNTER_MODULO - 1)  # (the Counter byte's high nibble is no signal's)
+        else:
+            bits = int.from_bytes(data, "little")
+            fields = [(bits >> shift) & mask for shift, mask, _, _ in self._fields]
+            # two's complement (sign = 2^length for an unsigned signal: never reached)
+            raws = [
+                raw - full if raw >= sign else raw
+                for raw, (_, _, sign, full) in zip(fields, self._fields, strict=True)
+            ]
+            counter = (bits >> _COUNTER_LAYOUT[0]) & (COUNTER_MODULO - 1)
+        # (the unpacked raws end with the Counter and Checksum bytes: map and zip stop before them)
+        if self.scaled:
+            return tuple(map(mul, raws, self.scales)), counter
+        if self._decode_plain:
+            return tuple(
+                [raw * scale + offset for raw, (scale, offset) in zip(raws, self._decode_plan, strict=False)]
+            ), counter
+        values = []
+        for raw, (identity, scale, offset, low, high, may_be_outside) in zip(
+            raws, self._read_plan, strict=False
+        ):
             value = float(raw if identity else raw * scale + offset)
             if may_be_outside and not low <= value <= high:  # (else every raw value is: _raws_in_range)
-                s = self.signal(name)
-                raise MalformedFrame(f"{self.name}.{name} = {value} outside [{s.minimum}, {s.maximum}]")
-            signals[name] = value
-        return signals, (bits >> _COUNTER_LAYOUT[0]) & (COUNTER_MODULO - 1)
+                self._out_of_range(len(values), value)
+            values.append(value)
+        return tuple(values), counter
+
+    def _out_of_range(self, index: int, value: float) -> None:
+        s = self._by_name[self.value_names[index]]
+        raise MalformedFrame(f"{self.name}.{s.name} = {value} outside [{s.minimum}, {s.maximum}]")
+
+    def read(self, data: bytes | bytearray) -> tuple[dict[str, float], int]:
+        """:meth:`read_values` by name: the values as a dict, and the Counter."""
+        values, counter = self.read_values(data)
+        return dict(zip(self.value_names, values, strict=True)), counter
+
+
+_STRUCT_CODES = {(8, False): "B", (8, True): "b", (16, False): "H", (16, True): "h"}
+
+
+def _packing(values: tuple[_SignalLayout, ...]) -> struct.Struct | None:
+    """The ``struct`` format of a payload whose value signals are whole bytes or 16-bit words in bytes 0-5,
+    in ascending order without overlap (then the DBC's order is the format's; byte 6 is then the Counter's
+    alone, its high nibble no signal's): the values' codes, pad bytes for the gaps, "B" for the Counter
+    byte and "B" for the Checksum; None for any other layout (the shifts write and read it)."""
+    fmt, byte = "<", 0
+    for s in values:
+        code = _STRUCT_CODES.get((s.length, s.signed))
+        if code is None or s.shift % 8 or s.shift < 8 * byte or s.shift + s.length > _COUNTER_LAYOUT[0]:
+            return None
+        fmt += "x" * (s.shift // 8 - byte) + code
+        byte = (s.shift + s.length) // 8
+    return struct.Struct(fmt + "x" * (6 - byte) + "BB")
 
 
 def _raw_limits(s: _SignalLayout) -> tuple[int, int]:
@@ -313,7 +412,9 @@ class StewartCanCodec:
 
     The DBC is read once (cantools); each message's bit layout is taken from it then (:class:`MessageLayout`)
     and frames are written and read with it, so the 33 Hz cycle's eight frames do not go through cantools'
-    per-call validation."""
+    per-call validation. Values are given and returned as tuples in the DBC's signal order
+    (:meth:`value_names`; :meth:`encode_values`, :meth:`encode_pair_values`, :meth:`decode_values`: the
+    cycle's calls) or as dicts by signal name (:meth:`encode`, :meth:`encode_pair`, :meth:`decode`)."""
 
     def __init__(self, dbc_path: Path = DBC_PATH) -> None:
         self.db = load_dbc(Path(dbc_path))
@@ -323,69 +424,137 @@ class StewartCanCodec:
         self._layouts_by_id = {
             layout.frame_id: layout for layout in self._layouts.values() if layout is not None
         }
-        self._pair_signals = {
-            pair: [
-                (
-                    name,
-                    [
-                        s.name
-                        for s in self.db.get_message_by_name(name).signals
-                        if s.name not in _FRAMING_SIGNALS
-                    ],
-                )
-                for name in names
-            ]
-            for pair, names in PAIRS.items()
+        self._names = {
+            m.name: tuple(s.name for s in m.signals if s.name not in _FRAMING_SIGNALS)
+            for m in self.db.messages
         }
+        for pair, (first, second) in PAIRS.items():
+            self._names[pair] = self._names[first] + self._names[second]
+        # per pair: its two messages and how many of its values the first carries
+        self._pairs = {
+            pair: (first, second, len(self._names[first])) for pair, (first, second) in PAIRS.items()
+        }
+        self._frame_ids = {m.name: m.frame_id for m in self.db.messages}
+        # the payloads of small messages written and read (MessageLayout.small): (name, counter, *values) ->
+        # payload, (frame id, payload) -> DecodedValues
+        self._written: dict[tuple, bytes] = {}
+        self._read: dict[tuple[int, bytes], DecodedValues] = {}
+        for pair, order in _PAIR_ORDER.items():  # (the values' order the driver and the controller use)
+            if self._names[pair] != order:
+                raise ValueError(f"dbc_path: {pair}'s signals are {self._names[pair]}, expected {order}")
+
+    def value_names(self, name: str) -> tuple[str, ...]:
+        """The signals of message ``name`` but Counter and Checksum, or of the two messages of the pair
+        ``name`` (a key of PAIRS), in the order values are given and returned."""
+        return self._names[name]
+
+    def encode_values(self, name: str, values: Sequence[float], counter: int) -> can.Message:
+        """A frame of message ``name`` from physical values (m, rad) in :meth:`value_names` order; ValueError
+        if one is out of range or their count is wrong."""
+        layout = self._layouts.get(name)
+        counter %= COUNTER_MODULO
+        if layout is not None and layout.small:  # (a payload written before: the same bytes again)
+            key = (name, counter, *values)
+            payload = self._written.get(key)
+            if payload is None:
+                payload = bytes(self._write(layout, name, values, counter))
+                if len(self._written) >= MEMO_SIZE:
+                    self._written.clear()
+                self._written[key] = payload
+        else:
+            payload = self._write(layout, name, values, counter)
+        # (positional, in can.Message's parameter order: timestamp, arbitration_id, is_extended_id,
+        # is_remote_frame, is_error_frame, channel, dlc, data; half the cost of keywords; bytes are copied
+        # into the frame's own bytearray)
+        return can.Message(0.0, self._frame_ids[name], False, False, False, None, None, payload)
+
+    def _write(
+        self, layout: MessageLayout | None, name: str, values: Sequence[float], counter: int
+    ) -> bytearray:
+        try:
+            if layout is not None:
+                return layout.write_values(values, counter)
+            return self._encode_with_cantools(name, values, counter)
+        except (cantools.database.EncodeError, KeyError) as exc:
+            raise ValueError(f"cannot encode {name} {values}: {exc}") from exc
+
+    def _encode_with_cantools(self, name: str, values: Sequence[float], counter: int) -> bytearray:
+        message = self.db.get_message_by_name(name)
+        names = self._names[name]
+        if len(values) != len(names):
+            raise cantools.database.EncodeError(f"{name}: {len(values)} values, expected {len(names)}")
+        signals = dict(zip(names, values, strict=True), Counter=counter % COUNTER_MODULO, Checksum=0)
+        payload = bytearray(message.encode(signals, strict=True))
+        payload[7] = checksum(message.frame_id, payload)
+        return payload
 
     def encode(self, name: str, signals: dict[str, float], counter: int) -> can.Message:
         """A frame of message ``name`` from physical signal values (m, rad); ValueError if out of range."""
-        layout = self._layouts.get(name)
-        try:
-            if layout is not None:
-                frame_id = layout.frame_id
-                payload = layout.write(signals, counter % COUNTER_MODULO)
-            else:
-                message = self.db.get_message_by_name(name)
-                frame_id = message.frame_id
-                values = dict(signals, Counter=counter % COUNTER_MODULO, Checksum=0)
-                payload = bytearray(message.encode(values, strict=True))
-                payload[7] = checksum(frame_id, payload)
-        except (cantools.database.EncodeError, KeyError) as exc:
-            raise ValueError(f"cannot encode {name} {signals}: {exc}") from exc
-        # (positional, in can.Message's parameter order: timestamp, arbitration_id, is_extended_id,
-        # is_remote_frame, is_error_frame, channel, dlc, data; half the cost of keywords)
-        return can.Message(0.0, frame_id, False, False, False, None, None, payload)
+        names = self._names.get(name)
+        if names is None:
+            raise ValueError(f"cannot encode {name}: no such message")
+        unknown = set(signals) - set(names)
+        if unknown or len(signals) != len(names):
+            missing = set(names) - set(signals)
+            raise ValueError(
+                f"cannot encode {name} {signals}: signals unknown {unknown or '{}'}, missing {missing}"
+            )
+        return self.encode_values(name, [signals[n] for n in names], counter)
+
+    def encode_pair_values(self, pair: str, values: Sequence[float], counter: int) -> list[can.Message]:
+        """The two frames of the two-message value ``pair`` (a key of PAIRS) from its physical values in
+        :meth:`value_names` order (the first message's, then the second's), with one counter; ValueError if
+        one is out of range or their count is wrong."""
+        first, second, split = self._pairs[pair]
+        return [
+            self.encode_values(first, values[:split], counter),
+            self.encode_values(second, values[split:], counter),
+        ]
 
     def encode_pair(self, pair: str, signals: dict[str, float], counter: int) -> list[can.Message]:
         """The two frames of the two-message value ``pair`` (a key of PAIRS), each with its DBC signals out of
         ``signals``; ValueError if a signal is missing or out of range."""
-        frames = []
-        for name, wanted in self._pair_signals[pair]:
-            try:
-                values = {n: signals[n] for n in wanted}
-            except KeyError:
-                missing = [n for n in wanted if n not in signals]
-                raise ValueError(f"cannot encode {pair}: no signal {', '.join(missing)}") from None
-            frames.append(self.encode(name, values, counter))
-        return frames
+        names = self._names[pair]
+        missing = [n for n in names if n not in signals]
+        if missing:
+            raise ValueError(f"cannot encode {pair}: no signal {', '.join(missing)}")
+        return self.encode_pair_values(pair, [signals[n] for n in names], counter)
 
-    def decode(self, frame: can.Message) -> DecodedFrame | None:
-        """The frame decoded; None if it is not one of ours (other traffic on the bus is ignored).
+    def decode_values(self, frame: can.Message) -> DecodedValues | None:
+        """The frame decoded, its values in :meth:`value_names` order; None if it is not one of ours (other
+        traffic on the bus is ignored).
 
         Raises MalformedFrame if it has one of our ids but the wrong length, a bad checksum, content that
         does not decode, or a signal outside its DBC range.
         """
-        layout = self._layouts_by_id.get(frame.arbitration_id)
         if frame.is_error_frame or frame.is_remote_frame or frame.is_extended_id:
             return None
+        layout = self._layouts_by_id.get(frame.arbitration_id)
         if layout is None:
             message = self._by_id.get(frame.arbitration_id)
             return None if message is None else self._decode_with_cantools(message, bytes(frame.data))
-        signals, counter = layout.read(frame.data)
-        return DecodedFrame(layout.name, signals, counter)
+        if layout.small:  # (a payload read before: the same values; a malformed one raises, never kept)
+            key = (layout.frame_id, bytes(frame.data))
+            decoded = self._read.get(key)
+            if decoded is None:
+                decoded = DecodedValues(layout.name, *layout.read_values(key[1]))
+                if len(self._read) >= MEMO_SIZE:
+                    self._read.clear()
+                self._read[key] = decoded
+            return decoded
+        return DecodedValues(layout.name, *layout.read_values(frame.data))
 
-    def _decode_with_cantools(self, message: Any, data: bytes) -> DecodedFrame:
+    def decode(self, frame: can.Message) -> DecodedFrame | None:
+        """:meth:`decode_values` with the values by signal name."""
+        decoded = self.decode_values(frame)
+        return None if decoded is None else self.by_name(decoded)
+
+    def by_name(self, decoded: DecodedValues) -> DecodedFrame:
+        """``decoded`` with its values as a dict by signal name."""
+        names = self._names[decoded.name]
+        return DecodedFrame(decoded.name, dict(zip(names, decoded.values, strict=True)), decoded.counter)
+
+    def _decode_with_cantools(self, message: Any, data: bytes) -> DecodedValues:
         if len(data) != message.length:
             raise MalformedFrame(f"{message.name}: {len(data)} bytes, expected {message.length}")
         if data[7] != checksum(message.frame_id, data):
@@ -402,8 +571,8 @@ class StewartCanCodec:
                 raise MalformedFrame(
                     f"{message.name}.{signal.name} = {value} outside [{signal.minimum}, {signal.maximum}]"
                 )
-        signals = {k: float(v) for k, v in values.items() if k not in _FRAMING_SIGNALS}
-        return DecodedFrame(message.name, signals, int(values["Counter"]))
+        signals = tuple(float(values[name]) for name in self._names[message.name])
+        return DecodedValues(message.name, signals, int(values["Counter"]))
 
 
 def check_geometry_fits(codec: StewartCanCodec, geometry: StewartGeometry) -> None:
@@ -429,44 +598,17 @@ def check_geometry_fits(codec: StewartCanCodec, geometry: StewartGeometry) -> No
             )
 
 
-def pose_signals(pose: Pose) -> dict[str, float]:
-    """The signals of a pose (PoseSetpoint, PoseFeedback): X, Y, Z (m) and Roll, Pitch, Yaw (rad)."""
-    return pose_signals_floats(vec3.vec(pose.position), vec3.mat(pose.rotation))
+def pose_values(p: Sequence[float], R: Sequence[float]) -> tuple[float, ...]:
+    """The values of a pose as floats (position 3-tuple, row-major rotation 9-tuple, rig.vec3), in
+    :data:`POSE_SIGNALS` order: X, Y, Z (m) and Roll, Pitch, Yaw (rad)."""
+    return (p[0], p[1], p[2], *rows_to_rpy(R))
 
 
-def pose_signals_floats(p: Sequence[float], R: Sequence[float]) -> dict[str, float]:
-    """:func:`pose_signals` of a pose as floats (position 3-tuple, row-major rotation 9-tuple, rig.vec3)."""
-    roll, pitch, yaw = rows_to_rpy(R)
-    return {"X": p[0], "Y": p[1], "Z": p[2], "Roll": roll, "Pitch": pitch, "Yaw": yaw}
-
-
-def pose_from_signals(signals: dict[str, float]) -> Pose:
-    """The pose of a PoseSetpoint or PoseFeedback value (inverse of :func:`pose_signals`)."""
-    return vec3.pose(*pose_floats_from_signals(signals))
-
-
-def pose_floats_from_signals(signals: dict[str, float]) -> tuple[vec3.V3, vec3.M3]:
-    """:func:`pose_from_signals` as floats: (position 3-tuple, row-major rotation 9-tuple)."""
-    p = (signals["X"], signals["Y"], signals["Z"])
-    return p, rpy_to_rows(signals["Roll"], signals["Pitch"], signals["Yaw"])
-
-
-LEG_SIGNALS = ("Leg1", "Leg2", "Leg3", "Leg4", "Leg5", "Leg6")
-
-
-def leg_signals(lengths: Sequence[float] | NDArray[np.float64]) -> dict[str, float]:
-    """The signals of six leg lengths (LegSetpoint, LegFeedback): Leg1 ... Leg6 (m)."""
-    return dict(zip(LEG_SIGNALS, map(float, lengths), strict=True))
-
-
-def legs_from_signals(signals: dict[str, float]) -> NDArray[np.float64]:
-    """The six leg lengths of a LegSetpoint or LegFeedback value (inverse of :func:`leg_signals`)."""
-    return np.array(leg_floats_from_signals(signals))
-
-
-def leg_floats_from_signals(signals: dict[str, float]) -> list[float]:
-    """:func:`legs_from_signals` as floats."""
-    return [signals[name] for name in LEG_SIGNALS]
+def pose_floats_from_values(values: Sequence[float]) -> tuple[vec3.V3, vec3.M3]:
+    """The pose of a PoseSetpoint or PoseFeedback value (inverse of :func:`pose_values`): (position 3-tuple,
+    row-major rotation 9-tuple)."""
+    x, y, z, roll, pitch, yaw = values
+    return (x, y, z), rpy_to_rows(roll, pitch, yaw)
 
 
 def pending_frames(bus: can.BusABC, max_frames: int) -> Iterator[can.Message]:
@@ -482,27 +624,28 @@ def pending_frames(bus: can.BusABC, max_frames: int) -> Iterator[can.Message]:
 class FrameReader:
     """One end's receive path: decodes frames, counts and drops malformed ones, joins two-message values.
 
-    :meth:`read` gives each single message (Command, Status) as it comes, and a two-message value (a key of
-    PAIRS) once both halves arrived with the same counter, in either order, as one frame named after the
-    value with the signals of both halves.
+    :meth:`read_values` gives each single message (Command, Status) as it comes, and a two-message value (a
+    key of PAIRS) once both halves arrived with the same counter, in either order, as one frame named after
+    the value with the values of both halves (:meth:`StewartCanCodec.value_names` of the pair);
+    :meth:`read` the same by signal name.
     """
 
     def __init__(self, codec: StewartCanCodec) -> None:
         self.codec = codec
         self.malformed_frames = 0
         # per message of a pair: the pair, its slot (0, 1) and the pair's two slots (the halves kept so far)
-        self._halves: dict[str, list[DecodedFrame | None]] = {pair: [None, None] for pair in PAIRS}
+        self._halves: dict[str, list[DecodedValues | None]] = {pair: [None, None] for pair in PAIRS}
         self._half = {
             name: (pair, i, self._halves[pair])
             for pair, names in PAIRS.items()
             for i, name in enumerate(names)
         }
 
-    def read(self, frame: can.Message) -> DecodedFrame | None:
+    def read_values(self, frame: can.Message) -> DecodedValues | None:
         """What ``frame`` completes; None for foreign traffic, a first half, or a malformed frame (counted in
         ``malformed_frames``, never raised)."""
         try:
-            decoded = self.codec.decode(frame)
+            decoded = self.codec.decode_values(frame)
         except MalformedFrame:
             self.malformed_frames += 1
             return None
@@ -515,4 +658,9 @@ class FrameReader:
         if first is None or second is None or first.counter != second.counter:
             return None
         halves[0] = halves[1] = None
-        return DecodedFrame(pair, {**first.signals, **second.signals}, decoded.counter)
+        return DecodedValues(pair, first.values + second.values, decoded.counter)
+
+    def read(self, frame: can.Message) -> DecodedFrame | None:
+        """:meth:`read_values` with the values by signal name."""
+        decoded = self.read_values(frame)
+        return None if decoded is None else self.codec.by_name(decoded)

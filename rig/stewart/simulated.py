@@ -36,11 +36,9 @@ from rig.stewart.protocol import (
     FrameReader,
     StewartCanCodec,
     check_geometry_fits,
-    leg_floats_from_signals,
-    leg_signals,
     pending_frames,
-    pose_floats_from_signals,
-    pose_signals_floats,
+    pose_floats_from_values,
+    pose_values,
 )
 
 MAX_FRAMES_PER_STEP = 256
@@ -127,13 +125,13 @@ class SimulatedStewartController:
             self.bus.send(frame)
 
     def _handle(self, frame: can.Message) -> None:
-        decoded = self._reader.read(frame)
+        decoded = self._reader.read_values(frame)
         if decoded is None:
             return
-        s = decoded.signals
-        if decoded.name == "Command":
+        name, values, _ = decoded
+        if name == "Command":
             self._last_command_s = self.time_s
-            enable, stop = bool(s["Enable"]), bool(s["Stop"])
+            enable, stop, mode = values  # Enable, Stop, Mode
             if not enable:
                 self.state, self.fault = PlatformState.DISABLED, PlatformFault.NONE
             elif stop and self.state in (PlatformState.DISABLED, PlatformState.ENABLED):
@@ -142,12 +140,12 @@ class SimulatedStewartController:
                 self.state = PlatformState.ENABLED
             if self.state != PlatformState.ENABLED:
                 self._target = list(self._legs)  # hold where the legs are
-            self.mode = int(s["Mode"])
+            self.mode = int(mode)
         elif self.state == PlatformState.ENABLED:  # setpoints count only while enabled
-            if decoded.name == "PoseSetpoint":
-                self._set_target(leg_lengths_floats(self.geometry, *pose_floats_from_signals(s)))
-            elif decoded.name == "LegSetpoint":
-                self._set_target(leg_floats_from_signals(s))
+            if name == "PoseSetpoint":
+                self._set_target(leg_lengths_floats(self.geometry, *pose_floats_from_values(values)))
+            elif name == "LegSetpoint":
+                self._set_target(list(values))
 
     def _set_target(self, legs: list[float]) -> None:
         g = self.geometry
@@ -186,16 +184,12 @@ class SimulatedStewartController:
     def _feedback_frames(self) -> list[can.Message]:
         counter = self._tx_counter
         self._tx_counter = (counter + 1) % COUNTER_MODULO
-        status = {
-            "State": int(self.state),
-            "Mode": self.mode,
-            "SetpointClamped": int(self.setpoint_clamped),
-            "Fault": int(self.fault),
-        }
+        status = (int(self.state), self.mode, int(self.setpoint_clamped), int(self.fault))
+        codec = self.codec
         return [
-            self.codec.encode("Status", status, counter),
-            *self.codec.encode_pair("LegFeedback", leg_signals(self._legs), counter),
-            *self.codec.encode_pair("PoseFeedback", pose_signals_floats(*self._pose_floats), counter),
+            codec.encode_values("Status", status, counter),  # State, Mode, SetpointClamped, Fault
+            *codec.encode_pair_values("LegFeedback", self._legs, counter),
+            *codec.encode_pair_values("PoseFeedback", pose_values(*self._pose_floats), counter),
         ]
 
     def start(self) -> None:
