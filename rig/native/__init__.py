@@ -23,6 +23,7 @@ import ctypes
 import hashlib
 import os
 import shutil
+import struct
 import subprocess
 import tempfile
 import threading
@@ -103,6 +104,7 @@ _SIGNATURES: dict[str, tuple[type | None, list[type]]] = {
     "fdc_pose_error": (None, [_P, _P, _P, _P, _D, _D, _P]),
     "stewart_legs": (None, [_P, _P, _P, _P, _P, _P]),
     "stewart_forward_kinematics": (_I, [_P, _P, _P, _P, _D, _I, _P, _P]),
+    "stewart_can_write": (_I, [_P, _I, _P, _I, _P]),
 }
 _library: ctypes.CDLL | None = None
 
@@ -836,3 +838,51 @@ class StewartKinematics:
             anchors, pose = self._fk_args[0], self._fk_args[2:]
             self._leg_fn(anchors, *pose, *self._leg_args)
             return self._legs[0:18], self._vectors[:], self._legs[18:24]
+
+
+#: stewart_core.c's plan of one signal: scale, offset, encode low, encode high, first bit, length, identity
+STEWART_CAN_SIGNAL = 7
+
+
+class StewartCanWriter:
+    """Writes the payloads of a fixed sequence of the platform's CAN messages in one call of the core
+    (stewart_core.c ``stewart_can_write``: rig.stewart.protocol.MessageLayout.write_values' arithmetic).
+
+    ``messages``: per message its frame id's byte sum and, per value signal, (scale, offset, encode low,
+    encode high, first bit, length, identity); the values of one call are the messages' value signals in that
+    order. Buffers are allocated once (a lock guards them: one writer may serve two threads)."""
+
+    def __init__(
+        self, messages: list[tuple[int, list[tuple[float, float, float, float, int, int, bool]]]]
+    ) -> None:
+        plan: list[float] = []
+        for id_sum, signals in messages:
+            plan += (float(len(signals)), float(id_sum))
+            for signal in signals:
+                if len(signal) != STEWART_CAN_SIGNAL:
+                    raise ValueError(f"messages: a signal is {STEWART_CAN_SIGNAL} numbers, got {signal!r}")
+                plan += (float(v) for v in signal)
+        self.count = len(messages)
+        self.values = sum(len(signals) for _, signals in messages)
+        self._plan = (_D * len(plan))(*plan)
+        self._values = (_D * max(self.values, 1))()
+        self._out = (ctypes.c_char * (8 * self.count))()
+        self._pack = struct.Struct(f"{self.values}d").pack_into
+        self._view = memoryview(self._values).cast("B")
+        self._write = library().stewart_can_write
+        self._args = (ctypes.addressof(self._plan), self.count)
+        self._out_address = ctypes.addressof(self._out)
+        self._values_address = ctypes.addressof(self._values)
+        self._lock = threading.Lock()
+
+    def write(self, values: tuple[float, ...] | list[float], counter: int) -> bytes | None:
+        """The payloads (8 bytes per message, one after the other) of ``values`` with ``counter``; None if a
+        value is outside its range or not a number (the caller encodes those messages itself)."""
+        with self._lock:
+            try:
+                self._pack(self._view, 0, *values)
+            except struct.error:  # not that many numbers
+                return None
+            if self._write(*self._args, self._values_address, counter, self._out_address):
+                return None
+            return self._out.raw

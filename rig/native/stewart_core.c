@@ -107,3 +107,45 @@ int stewart_forward_kinematics(const double *anchors, const double *targets, dou
     *worst = stewart_residual(anchors, targets, p, R, arms, vectors, lengths, residual);
     return *worst < tol ? 0 : 1;
 }
+
+/* --- the platform's CAN payloads (rig.stewart.protocol) -------------------------------------------------- */
+
+/* Writes the 8-byte payloads of `messages` DBC messages of the platform's protocol (rig.stewart.protocol:
+ * MessageLayout.write_values, cantools' strict encode inlined) into out[8 * messages], from their physical
+ * values (the messages' value signals one after the other) and the rolling counter (0-15, the low nibble of
+ * byte 6); byte 7 is the checksum, (sum of bytes 0-6 + frame id low byte + high byte) mod 256, XOR 0xFF.
+ *
+ * `plan` describes the messages, per message: its value signal count n, its frame id's byte sum, then per
+ * signal STEWART_CAN_SIGNAL doubles: scale, offset, the encode range's low and high end, the signal's first
+ * bit and length (little endian), 1 for a plain integer (IdentityConversion: raw = round(value)). The raw
+ * value is round((value - offset) / scale), half to even as Python's round (nearbyint in the default
+ * rounding mode), its low `length` bits (two's complement) placed at the signal's bits. Only signals whose
+ * raw values fit their bits for every value in the range are planned (the caller's MessageLayout checks).
+ * Returns 0, or 1 + the index of the first value outside its range (NaN included): nothing is written
+ * after it, and the caller encodes those messages itself (cantools' error, or a value table's raw value). */
+enum { STEWART_CAN_SIGNAL = 7, STEWART_CAN_PAYLOAD = 8 };
+
+int stewart_can_write(const double *plan, int messages, const double *values, int counter, unsigned char *out) {
+    int k = 0;
+    for (int m = 0; m < messages; ++m) {
+        int n = (int)plan[0];
+        unsigned sum = (unsigned)plan[1];
+        unsigned long long bits = (unsigned long long)(counter & 0x0F) << 48;
+        plan += 2;
+        for (int i = 0; i < n; ++i, ++k, plan += STEWART_CAN_SIGNAL) {
+            double value = values[k];
+            if (!(plan[2] <= value && value <= plan[3])) return k + 1;
+            double raw = plan[6] != 0.0 ? nearbyint(value) : nearbyint((value - plan[1]) / plan[0]);
+            int shift = (int)plan[4], length = (int)plan[5];
+            unsigned long long mask = length >= 64 ? ~0ULL : (1ULL << length) - 1;
+            bits |= ((unsigned long long)(long long)raw & mask) << shift;
+        }
+        unsigned char *payload = out + STEWART_CAN_PAYLOAD * m;
+        for (int b = 0; b < 7; ++b) {
+            payload[b] = (unsigned char)(bits >> (8 * b));
+            sum += payload[b];
+        }
+        payload[7] = (unsigned char)((sum & 0xFF) ^ 0xFF);
+    }
+    return 0;
+}

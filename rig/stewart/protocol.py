@@ -21,6 +21,7 @@ import cantools
 import numpy as np
 
 from rig import vec3
+from rig.native import StewartCanWriter
 from rig.stewart.geometry import StewartGeometry, rows_to_rpy, rpy_to_rows
 
 DBC_PATH = Path(__file__).with_name("stewart.dbc")
@@ -174,6 +175,12 @@ class MessageLayout:
         self.scales = tuple(scale for scale, _ in unit)
         self.lows = tuple(low for _, _, low, _ in self._encode_plan)
         self.highs = tuple(high for _, _, _, high in self._encode_plan)
+        #: the compiled core's plan of the value signals (rig.native.StewartCanWriter), None unless plain
+        self.plan: list[tuple[float, float, float, float, int, int, bool]] | None = (
+            [(s.scale, s.offset, s.encode_low, s.encode_high, s.shift, s.length, s.identity) for s in values]
+            if self._encode_plain
+            else None
+        )
         self._by_name = {s.name: s for s in values}
         #: True for a message of few value bits, all plain integers (Command, Status): its payloads repeat
         #: cycle after cycle, so the codec keeps those it wrote and read (:class:`StewartCanCodec`)
@@ -438,6 +445,7 @@ class StewartCanCodec:
         # the payloads of small messages written and read (MessageLayout.small): (name, counter, *values) ->
         # payload, (frame id, payload) -> DecodedValues
         self._written: dict[tuple, bytes] = {}
+        self._groups: dict[tuple[str, ...], tuple[StewartCanWriter | None, list]] = {}  # (encode_frames)
         self._read: dict[tuple[int, bytes], DecodedValues] = {}
         for pair, order in _PAIR_ORDER.items():  # (the values' order the driver and the controller use)
             if self._names[pair] != order:
@@ -505,11 +513,51 @@ class StewartCanCodec:
         """The two frames of the two-message value ``pair`` (a key of PAIRS) from its physical values in
         :meth:`value_names` order (the first message's, then the second's), with one counter; ValueError if
         one is out of range or their count is wrong."""
-        first, second, split = self._pairs[pair]
-        return [
-            self.encode_values(first, values[:split], counter),
-            self.encode_values(second, values[split:], counter),
-        ]
+        return self.encode_frames((pair,), values, counter)
+
+    def encode_frames(
+        self, names: tuple[str, ...], values: Sequence[float], counter: int
+    ) -> list[can.Message]:
+        """The frames of the messages or pairs ``names`` (a pair: its two messages) from their values one
+        after the other (each in :meth:`value_names` order), with one counter; ValueError if a value is out of
+        range or their count is wrong.
+
+        The payloads of messages of plain signals (MessageLayout: the pose and leg messages) are written in
+        one call of the compiled core (rig.native.StewartCanWriter: the same arithmetic, the same bytes); the
+        others, or any with a value out of range, as :meth:`encode_values` writes them."""
+        group = self._groups.get(names)
+        if group is None:
+            group = self._groups[names] = self._group(names)
+        writer, messages = group
+        counter %= COUNTER_MODULO
+        if writer is not None:
+            payloads = writer.write(values, counter)
+            if payloads is not None:
+                return [
+                    can.Message(0.0, frame_id, False, False, False, None, None, payloads[at : at + 8])
+                    for _, frame_id, at, _, _ in messages
+                ]
+        if len(values) != messages[-1][-1]:
+            raise ValueError(f"cannot encode {names}: {len(values)} values, expected {messages[-1][-1]}")
+        return [self.encode_values(name, values[start:stop], counter) for name, _, _, start, stop in messages]
+
+    def _group(
+        self, names: tuple[str, ...]
+    ) -> tuple[StewartCanWriter | None, list[tuple[str, int, int, int, int]]]:
+        """The messages of ``names`` (name, frame id, payload offset, values start, stop) and their writer
+        (None unless every one has a layout of plain signals)."""
+        expanded = [m for name in names for m in (PAIRS[name] if name in PAIRS else (name,))]
+        messages, start = [], 0
+        for i, name in enumerate(expanded):
+            if name not in self._names:
+                raise ValueError(f"cannot encode {name}: no such message")
+            stop = start + len(self._names[name])
+            messages.append((name, self._frame_ids[name], 8 * i, start, stop))
+            start = stop
+        layouts = [self._layouts[name] for name in expanded]
+        if not all(layout is not None and layout.plan is not None for layout in layouts):
+            return None, messages
+        return StewartCanWriter([(layout.id_sum, layout.plan) for layout in layouts]), messages  # type: ignore[union-attr]
 
     def encode_pair(self, pair: str, signals: dict[str, float], counter: int) -> list[can.Message]:
         """The two frames of the two-message value ``pair`` (a key of PAIRS), each with its DBC signals out of

@@ -42,6 +42,7 @@ from rig.stewart.protocol import (
 )
 
 MAX_FRAMES_PER_STEP = 256
+_FEEDBACK = ("LegFeedback", "PoseFeedback")  # the feedback pairs, encoded together
 
 
 class SimulatedStewartController:
@@ -188,8 +189,7 @@ class SimulatedStewartController:
         codec = self.codec
         return [
             codec.encode_values("Status", status, counter),  # State, Mode, SetpointClamped, Fault
-            *codec.encode_pair_values("LegFeedback", self._legs, counter),
-            *codec.encode_pair_values("PoseFeedback", pose_values(*self._pose_floats), counter),
+            *codec.encode_frames(_FEEDBACK, (*self._legs, *pose_values(*self._pose_floats)), counter),
         ]
 
     def start(self) -> None:
