@@ -105,6 +105,7 @@ _SIGNATURES: dict[str, tuple[type | None, list[type]]] = {
     "stewart_legs": (None, [_P, _P, _P, _P, _P, _P]),
     "stewart_forward_kinematics": (_I, [_P, _P, _P, _P, _D, _I, _P, _P]),
     "stewart_can_write": (_I, [_P, _I, _P, _I, _P]),
+    "stewart_actuate": (_I, [_P, _P, _P, _I, _P, _P, _P, _D, _I, _P, _P]),
 }
 _library: ctypes.CDLL | None = None
 
@@ -769,6 +770,9 @@ STEWART_ANCHORS = 36  # stewart_core.c's layout: per leg the platform anchor P_i
 FK_CONVERGED, FK_NOT_CONVERGED, FK_SINGULAR = 0, 1, 2  # stewart_forward_kinematics' status
 
 
+_ACTUATION, _ACTUATED = struct.Struct("28d"), struct.Struct("18d")  # StewartKinematics.actuate's buffer
+
+
 class StewartKinematics:
     """A Stewart platform's legs and forward kinematics in the core (stewart_core.c), for the 33 Hz cycle.
 
@@ -796,6 +800,17 @@ class StewartKinematics:
             io + 9 * ctypes.sizeof(_D),
         )
         self._fk_out = (ctypes.addressof(self._iterations), ctypes.addressof(self._worst))
+        # actuate's buffer: the legs (6), the pose p (3), R (9) (in and out), the targets (6), the limits (4)
+        self._actuation = (_D * 28)()
+        self._actuation_view = memoryview(self._actuation).cast("B")
+        base = ctypes.addressof(self._actuation)
+        self._actuate = lib.stewart_actuate
+        self._actuate_args = (anchors, base, base + 18 * ctypes.sizeof(_D))
+        self._actuate_pose = (
+            base + 24 * ctypes.sizeof(_D),
+            base + 6 * ctypes.sizeof(_D),
+            base + 9 * ctypes.sizeof(_D),
+        )
         self._leg_fn = lib.stewart_legs
         legs = ctypes.addressof(self._legs)
         self._leg_args = (
@@ -820,6 +835,28 @@ class StewartKinematics:
             io[:] = (*lengths, *p, *R)
             status = self._fk(*self._fk_args, tol, max_iterations, *self._fk_out)
             return status, self._iterations.value, self._worst.value, io[6:18]
+
+    def actuate(
+        self,
+        legs: list[float],
+        targets: list[float],
+        stuck: int,
+        limits: tuple[float, float, float, float],
+        p: tuple[float, ...],
+        R: tuple[float, ...],
+        tol: float,
+        max_iterations: int,
+    ) -> tuple[int, tuple[float, ...]]:
+        """The simulated controller's actuators over one cycle, then the forward kinematics from the pose
+        (p, R) (stewart_core.c ``stewart_actuate``): ``legs`` moved towards ``targets`` (limits: the lag's
+        gain, the largest step, the stroke's shortest and longest leg; bit i of ``stuck``: leg i holds).
+        Returns (FK status, the 18 floats: the new legs, then the pose reached, p then R)."""
+        with self._lock:
+            _ACTUATION.pack_into(self._actuation_view, 0, *legs, *p, *R, *targets, *limits)
+            status = self._actuate(
+                *self._actuate_args, stuck, *self._actuate_pose, tol, max_iterations, *self._fk_out
+            )
+            return status, _ACTUATED.unpack_from(self._actuation_view)
 
     def lengths(self, p: tuple[float, ...], R: tuple[float, ...]) -> list[float]:
         """The six leg lengths of the pose (p, R) (those of :meth:`legs`)."""

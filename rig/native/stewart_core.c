@@ -108,6 +108,30 @@ int stewart_forward_kinematics(const double *anchors, const double *targets, dou
     return *worst < tol ? 0 : 1;
 }
 
+/* The simulated controller's actuators over one cycle (rig.stewart.simulated's _move_actuators), then the
+ * forward kinematics of the legs reached: each leg i moves by the first-order lag step
+ * gain (target_i - length_i), clamped to [-max_step, max_step] (0 for a leg whose bit is set in `stuck`), and
+ * is held within [leg_min, leg_max] (limits: gain, max_step, leg_min, leg_max). The clamps compare as
+ * Python's min(max(x, low), high) does (max keeps x unless low > x, min keeps it unless high < it), so the
+ * legs are Python's to the bit. Then stewart_forward_kinematics from (p, R) to the new legs (its return
+ * value; the legs are written back to legs[6] first). */
+int stewart_actuate(const double *anchors, double *legs, const double *targets, int stuck, const double *limits,
+                    double p[3], double R[9], double tol, int max_iterations, int *iterations, double *worst) {
+    double gain = limits[0], max_step = limits[1], shortest = limits[2], longest = limits[3];
+    for (int i = 0; i < STEWART_LEGS; ++i) {
+        double step = 0.0;
+        if (!((stuck >> i) & 1)) {
+            double s = gain * (targets[i] - legs[i]);
+            s = -max_step > s ? -max_step : s;
+            step = max_step < s ? max_step : s;
+        }
+        double x = legs[i] + step;
+        x = shortest > x ? shortest : x;
+        legs[i] = longest < x ? longest : x;
+    }
+    return stewart_forward_kinematics(anchors, legs, p, R, tol, max_iterations, iterations, worst);
+}
+
 /* --- the platform's CAN payloads (rig.stewart.protocol) -------------------------------------------------- */
 
 /* Writes the 8-byte payloads of `messages` DBC messages of the platform's protocol (rig.stewart.protocol:

@@ -288,6 +288,10 @@ def displace(pose: Pose, twist_step: Vec) -> Pose:
     return Pose(pose.position + twist_step[:3], rotation_from_rotvec(twist_step[3:]) @ pose.rotation)
 
 
+#: The forward kinematics' default iteration limit (Newton steps).
+FK_MAX_ITERATIONS = 30
+
+
 class ForwardKinematicsError(RuntimeError):
     """Newton's method on the IK did not converge (lengths unreachable, or a start too far away)."""
 
@@ -321,7 +325,7 @@ def forward_kinematics_floats(
     p: vec3.V3,
     R: vec3.M3,
     tol: float = 1e-12,
-    max_iterations: int = 30,
+    max_iterations: int = FK_MAX_ITERATIONS,
 ) -> tuple[vec3.V3, vec3.M3]:
     """:func:`forward_kinematics` on floats (the 33 Hz cycle's): from the pose (p, R), the pose (p, R) with
     the given leg lengths (validated by the caller). Raises ForwardKinematicsError as it does.

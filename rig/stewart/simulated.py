@@ -23,8 +23,10 @@ from numpy.typing import NDArray
 from hil.frames import Pose
 from rig import vec3
 from rig._periodic import BackgroundLoop
+from rig.native import FK_CONVERGED
 from rig.stewart.geometry import (
     DEFAULT_GEOMETRY,
+    FK_MAX_ITERATIONS,
     ForwardKinematicsError,
     StewartGeometry,
     forward_kinematics_floats,
@@ -43,6 +45,8 @@ from rig.stewart.protocol import (
 
 MAX_FRAMES_PER_STEP = 256
 _FEEDBACK = ("LegFeedback", "PoseFeedback")  # the feedback pairs, encoded together
+#: The forward kinematics' tolerance on the legs (m): the measured pose's
+FK_TOLERANCE = 1e-10
 
 
 class SimulatedStewartController:
@@ -162,24 +166,30 @@ class SimulatedStewartController:
             self._target = list(self._legs)
 
     def _move_actuators(self, dt: float) -> None:
-        """First-order lag towards the target (exact discretisation), rate-limited, within the stroke."""
+        """First-order lag towards the target (exact discretisation), rate-limited, within the stroke; then
+        the pose by forward kinematics of the legs reached, from the last pose. Both in one call of the
+        compiled core (rig.native.StewartKinematics.actuate: Python's min/max and the FK's iterations, the
+        same numbers); an FK that does not converge there is taken again by forward_kinematics_floats
+        (its least-squares step at a singular Jacobian), from home if it fails."""
         g = self.geometry
         gain = 1.0 - math.exp(-dt / self.time_constant_s)
-        max_step = g.leg_rate_max * dt
-        shortest, longest, stuck = g.leg_min, g.leg_max, self.stuck_legs
-        legs = []
-        for i, (length, target) in enumerate(zip(self._legs, self._target, strict=True)):
-            step = 0.0 if i in stuck else min(max(gain * (target - length), -max_step), max_step)
-            legs.append(min(max(length + step, shortest), longest))
-        self._legs = legs
+        limits = (gain, g.leg_rate_max * dt, g.leg_min, g.leg_max)
+        stuck = sum(1 << i for i in self.stuck_legs if 0 <= i < 6) if self.stuck_legs else 0
         p, R = self._pose_floats
-        try:
-            self._pose_floats = forward_kinematics_floats(g, legs, p, R, tol=1e-10)
-        except ForwardKinematicsError:
-            home = g.home_pose()
-            self._pose_floats = forward_kinematics_floats(
-                g, legs, vec3.vec(home.position), vec3.mat(home.rotation), tol=1e-10
-            )
+        status, moved = g.native_kinematics().actuate(
+            self._legs, self._target, stuck, limits, p, R, FK_TOLERANCE, FK_MAX_ITERATIONS
+        )
+        self._legs = legs = list(moved[:6])
+        if status == FK_CONVERGED:
+            self._pose_floats = (moved[6:9], moved[9:18])  # type: ignore[assignment]
+        else:
+            try:
+                self._pose_floats = forward_kinematics_floats(g, legs, p, R, tol=FK_TOLERANCE)
+            except ForwardKinematicsError:
+                home = g.home_pose()
+                self._pose_floats = forward_kinematics_floats(
+                    g, legs, vec3.vec(home.position), vec3.mat(home.rotation), tol=FK_TOLERANCE
+                )
         self._pose = None  # made when asked (the pose property)
 
     def _feedback_frames(self) -> list[can.Message]:
