@@ -441,7 +441,10 @@ class PlatformComponent(Component):
         self.offset = offset
         self._dt = _dt(rate_hz)
         self.clock = [0.0]  # the driver's clock (its staleness check), set to the sim time each tick
-        self._stuck = StuckLegs(faults or FaultSchedule())
+        schedule = faults or FaultSchedule()
+        self._stuck = StuckLegs(schedule)
+        # (a schedule without stuck_leg faults sets no leg stuck, ever: the controller's default)
+        self._any_stuck = any(f.kind == "stuck_leg" for f in schedule.faults)
         self._safe_stop = SafeStopHold()
 
     def step(self, t_ns: int, inputs: dict[str, Any]) -> dict[str, Any]:
@@ -450,7 +453,7 @@ class PlatformComponent(Component):
         t_s = t_ns / NS_PER_S
         self.clock[0] = t_s
         vehicle: Pose = inputs["vehicle_pose"]
-        offset = np.asarray(self.offset(t_s), dtype=float)
+        offset = np.asarray(self.offset(t_s), float)
         dx, dy, dz = offset.tolist()
         x, y, z = vehicle.position.tolist()
         cue = self.cueing.cue_floats((x + dx, y + dy, z + dz), vec3.mat(vehicle.rotation), t_s)
@@ -460,7 +463,8 @@ class PlatformComponent(Component):
         if self.controller is not None:  # the simulated controller (None: a real one, running itself)
             # in lockstep the twin answers within its step: the cycle's one read is the poll below
             self.driver.send_cycle()
-            self._stuck.apply(t_ns, self.controller)  # fault injection: stuck_leg
+            if self._any_stuck:
+                self._stuck.apply(t_ns, self.controller)  # fault injection: stuck_leg
             self.controller.step(self._dt)
         else:
             self.driver.tick()

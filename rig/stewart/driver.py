@@ -39,7 +39,6 @@ from rig.stewart.protocol import (
     StewartCanCodec,
     check_geometry_fits,
     pending_frames,
-    pose_floats_from_values,
     pose_values,
 )
 
@@ -97,10 +96,9 @@ class CanStewartPlatform:
         self._status_counter: int | None = None
         self._status_time: float | None = None
         self._reader = FrameReader(self.codec)
-        # the last leg and pose feedback as their decoded values (arrays and the Pose made when asked)
+        # the last leg and pose feedback as their decoded values (the array and the Pose made when asked)
         self._legs: tuple[float, ...] | None = None
         self._pose_values: tuple[float, ...] | None = None
-        self._pose: Pose | None = None
         self.counter_gaps = 0
         self.send_errors = 0
         self._background = BackgroundLoop.at_rate("stewart-driver", self.tick, self.rate_hz)
@@ -216,7 +214,7 @@ class CanStewartPlatform:
             elif name == "LegFeedback":
                 self._legs = values
             elif name == "PoseFeedback":
-                self._pose_values, self._pose = values, None
+                self._pose_values = values
 
     @property
     def malformed_frames(self) -> int:
@@ -226,14 +224,12 @@ class CanStewartPlatform:
     def read_status(self) -> PlatformStatus:
         with self._lock:
             age = float("inf") if self._status_time is None else self.clock() - self._status_time
-            if self._pose is None and self._pose_values is not None:
-                self._pose = vec3.pose(*pose_floats_from_values(self._pose_values))
             return PlatformStatus(
                 self._state,
                 self._fault,
                 self._clamped,
                 None if self._legs is None else np.array(self._legs),
-                self._pose,
+                self._pose_values,
                 self._status_counter,
                 self.counter_gaps,
                 self._reader.malformed_frames,

@@ -8,6 +8,7 @@ the other end of the same CAN bus, so the driver is the same on the simulated an
 from __future__ import annotations
 
 import enum
+import functools
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
@@ -15,6 +16,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hil.frames import Pose
+from rig import vec3
 
 
 class PlatformState(enum.IntEnum):
@@ -37,23 +39,32 @@ class PlatformFault(enum.IntEnum):
 class PlatformStatus:
     """What the host knows about the platform: the last feedback and the health of the link.
 
-    ``leg_lengths``/``pose`` are the last complete feedback (None before any); ``stale`` is True if no Status
-    frame arrived within the driver's stale time; ``counter_gaps`` counts Status frames missed (by the rolling
-    counter), ``malformed_frames`` frames of ours dropped for a bad length, checksum or content,
-    ``send_errors`` frames the bus refused to send.
+    ``leg_lengths``/``pose`` are the last complete feedback (None before any; the pose is made from
+    ``pose_values``, [x, y, z, roll, pitch, yaw] as the PoseFeedback frames carry them, when first asked);
+    ``stale`` is True if no Status frame arrived within the driver's stale time; ``counter_gaps`` counts
+    Status frames missed (by the rolling counter), ``malformed_frames`` frames of ours dropped for a bad
+    length, checksum or content, ``send_errors`` frames the bus refused to send.
     """
 
     state: PlatformState | None
     fault: PlatformFault | int
     setpoint_clamped: bool
     leg_lengths: NDArray[np.float64] | None
-    pose: Pose | None
+    pose_values: tuple[float, ...] | None
     counter: int | None
     counter_gaps: int
     malformed_frames: int
     stale: bool
     feedback_age_s: float
     send_errors: int = 0
+
+    @functools.cached_property
+    def pose(self) -> Pose | None:
+        """The platform pose in the base frame of ``pose_values`` (R = Rz(yaw) Ry(pitch) Rx(roll))."""
+        if self.pose_values is None:
+            return None
+        x, y, z, roll, pitch, yaw = self.pose_values
+        return vec3.pose((x, y, z), vec3.rpy_rows(roll, pitch, yaw))
 
 
 @runtime_checkable
