@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from operator import le
 
 import numpy as np
 from numpy.typing import NDArray
@@ -103,13 +104,16 @@ class MotionCueing:
         g = self.geometry
         requested = self._displacement(p, R)
         lows, highs = g._pose_limits  # type: ignore[attr-defined]
-        clipped = list(requested)
+        clipped = requested
         clips = []
-        for i, (axis, r, lo, hi) in enumerate(zip(POSE_AXES, requested, lows, highs, strict=True)):
-            # Beyond a limit by more than the workspace tolerance: clip (a round-off excess is not a clip).
-            if r < lo - WORKSPACE_TOLERANCE or r > hi + WORKSPACE_TOLERANCE:
-                clipped[i] = min(max(r, lo), hi)
-                clips.append(ClipRecord(t, axis, float(r), float(clipped[i])))
+        outer_lows, outer_highs = g._outer_pose_limits  # type: ignore[attr-defined]
+        if not (all(map(le, outer_lows, requested)) and all(map(le, requested, outer_highs))):
+            clipped = list(requested)
+            for i, (axis, r, lo, hi) in enumerate(zip(POSE_AXES, requested, lows, highs, strict=True)):
+                # Beyond a limit by more than the workspace tolerance: clip (a round-off excess is no clip).
+                if r < lo - WORKSPACE_TOLERANCE or r > hi + WORKSPACE_TOLERANCE:
+                    clipped[i] = min(max(r, lo), hi)
+                    clips.append(ClipRecord(t, axis, float(r), float(clipped[i])))
         pose = pose_floats_from_displacement(g, clipped)
         if not self._legs_fit(pose):
             lo, hi = 0.0, 1.0  # shrink factor: lo always fits (home), hi does not
@@ -126,5 +130,5 @@ class MotionCueing:
 
     def _legs_fit(self, pose: tuple[vec3.V3, vec3.M3]) -> bool:
         g = self.geometry
-        low, high = g.leg_min - WORKSPACE_TOLERANCE, g.leg_max + WORKSPACE_TOLERANCE
-        return all(low <= length <= high for length in leg_lengths_floats(g, *pose))
+        legs = leg_lengths_floats(g, *pose)  # (finite: the pose is; then min/max decide as all() would)
+        return g.leg_min - WORKSPACE_TOLERANCE <= min(legs) and max(legs) <= g.leg_max + WORKSPACE_TOLERANCE

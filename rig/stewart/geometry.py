@@ -127,6 +127,13 @@ class StewartGeometry:
         object.__setattr__(
             self, "_pose_limits", (tuple(self.pose_min.tolist()), tuple(self.pose_max.tolist()))
         )
+        # ... and widened by the workspace tolerance (the limits a value may reach before it is clipped)
+        lows, highs = self._pose_limits  # type: ignore[attr-defined]
+        outer = (
+            tuple(lo - WORKSPACE_TOLERANCE for lo in lows),
+            tuple(hi + WORKSPACE_TOLERANCE for hi in highs),
+        )
+        object.__setattr__(self, "_outer_pose_limits", outer)
         if not np.all(self.pose_min <= 0.0) or not np.all(self.pose_max >= 0.0):
             raise ValueError("pose_min must be <= 0 and pose_max >= 0 on every axis (home is inside)")
         for name in ("home_height", "leg_min", "leg_max", "leg_rate_max"):

@@ -68,6 +68,9 @@ class DecodedValues(NamedTuple):
     counter: int
 
 
+_decoded = DecodedValues._make  # (name, values, counter) -> DecodedValues: tuple.__new__, no Python frame
+
+
 @dataclass(frozen=True)
 class _SignalLayout:
     """One signal of a little-endian (Intel) message: where its raw bits sit in the payload read as a
@@ -590,7 +593,8 @@ class StewartCanCodec:
                     self._read.clear()
                 self._read[key] = decoded
             return decoded
-        return DecodedValues(layout.name, *layout.read_values(frame.data))
+        values, counter = layout.read_values(frame.data)
+        return _decoded((layout.name, values, counter))
 
     def decode(self, frame: can.Message) -> DecodedFrame | None:
         """:meth:`decode_values` with the values by signal name."""
@@ -706,7 +710,7 @@ class FrameReader:
         if first is None or second is None or first.counter != second.counter:
             return None
         halves[0] = halves[1] = None
-        return DecodedValues(pair, first.values + second.values, decoded.counter)
+        return _decoded((pair, first.values + second.values, decoded.counter))
 
     def read(self, frame: can.Message) -> DecodedFrame | None:
         """:meth:`read_values` with the values by signal name."""

@@ -154,7 +154,9 @@ class SimulatedStewartController:
 
     def _set_target(self, legs: list[float]) -> None:
         g = self.geometry
-        clamped = [min(max(length, g.leg_min), g.leg_max) for length in legs]
+        shortest, longest = g.leg_min, g.leg_max
+        # min(max(length, shortest), longest) written out (the same comparisons, the same floats)
+        clamped = [longest if longest < x else x for x in [shortest if shortest > v else v for v in legs]]
         self.setpoint_clamped = clamped != legs
         self._target = clamped
 
