@@ -190,31 +190,35 @@ class CanStewartPlatform:
     def poll(self, max_frames: int = MAX_FRAMES_PER_POLL) -> int:
         """Handle the frames waiting on the bus (at most ``max_frames``, no blocking); returns how many."""
         handled = 0
-        for frame in pending_frames(self.bus, max_frames):
-            handled += 1
-            self.handle_frame(frame)
+        with self._lock:  # (once for the poll: the bus's recv does not block)
+            for frame in pending_frames(self.bus, max_frames):
+                handled += 1
+                self._take(frame)
         return handled
 
     def handle_frame(self, frame: can.Message) -> None:
         """Take one received frame; malformed frames of ours are counted and dropped, never raised."""
         with self._lock:
-            decoded = self._reader.read_values(frame)
-            if decoded is None:
-                return
-            name, values, counter = decoded
-            if name == "Status":
-                if self._status_counter is not None:
-                    self.counter_gaps += (counter - self._status_counter - 1) % COUNTER_MODULO
-                self._status_counter = counter
-                self._status_time = self.clock()
-                state, _, clamped, fault = values  # State, Mode, SetpointClamped, Fault
-                self._state = _STATES.get(int(state))
-                self._fault = _FAULTS.get(int(fault), int(fault))
-                self._clamped = bool(clamped)
-            elif name == "LegFeedback":
-                self._legs = values
-            elif name == "PoseFeedback":
-                self._pose_values = values
+            self._take(frame)
+
+    def _take(self, frame: can.Message) -> None:
+        decoded = self._reader.read_values(frame)
+        if decoded is None:
+            return
+        name, values, counter = decoded
+        if name == "Status":
+            if self._status_counter is not None:
+                self.counter_gaps += (counter - self._status_counter - 1) % COUNTER_MODULO
+            self._status_counter = counter
+            self._status_time = self.clock()
+            state, _, clamped, fault = values  # State, Mode, SetpointClamped, Fault
+            self._state = _STATES.get(int(state))
+            self._fault = _FAULTS.get(int(fault), int(fault))
+            self._clamped = bool(clamped)
+        elif name == "LegFeedback":
+            self._legs = values
+        elif name == "PoseFeedback":
+            self._pose_values = values
 
     @property
     def malformed_frames(self) -> int:

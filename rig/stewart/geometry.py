@@ -14,6 +14,7 @@ import math
 import struct
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from operator import le
 
 import numpy as np
 from numpy.typing import NDArray
@@ -423,11 +424,23 @@ def workspace_violations_of(
     out: list[WorkspaceViolation] = []
     x, y, z, roll, pitch, yaw = pose_values
     d = (x, y, z - geometry.home_height, roll, pitch, yaw)
+    shortest, longest = geometry.leg_min - tolerance, geometry.leg_max + tolerance
+    if tolerance == WORKSPACE_TOLERANCE:
+        # the common case, nothing violated, checked at once: the pose limits as the geometry widened them
+        # (the same lo - tolerance), the legs by their min and max
+        lows, highs = geometry._outer_pose_limits  # type: ignore[attr-defined]
+        if (
+            all(map(le, lows, d))
+            and all(map(le, d, highs))
+            and math.isfinite(sum(legs))  # (min and max skip no NaN then)
+            and shortest <= min(legs)
+            and max(legs) <= longest
+        ):
+            return out
     lows, highs = geometry._pose_limits  # type: ignore[attr-defined]
     for axis, value, lo, hi in zip(POSE_AXES, d, lows, highs, strict=True):
         if not lo - tolerance <= value <= hi + tolerance:
             out.append(WorkspaceViolation(axis, float(value), float(lo), float(hi)))
-    shortest, longest = geometry.leg_min - tolerance, geometry.leg_max + tolerance
     for i, length in enumerate(legs):
         if not shortest <= length <= longest:
             out.append(WorkspaceViolation(f"leg{i + 1}", float(length), geometry.leg_min, geometry.leg_max))
