@@ -106,6 +106,7 @@ _SIGNATURES: dict[str, tuple[type | None, list[type]]] = {
     "stewart_forward_kinematics": (_I, [_P, _P, _P, _P, _D, _I, _P, _P]),
     "stewart_can_write": (_I, [_P, _I, _P, _I, _P]),
     "stewart_actuate": (_I, [_P, _P, _P, _I, _P, _P, _P, _D, _I, _P, _P]),
+    "stewart_pose_legs": (None, [_P, _P, _P]),
 }
 _library: ctypes.CDLL | None = None
 
@@ -811,6 +812,7 @@ class StewartKinematics:
             base + 6 * ctypes.sizeof(_D),
             base + 9 * ctypes.sizeof(_D),
         )
+        self._pose_legs = lib.stewart_pose_legs
         self._leg_fn = lib.stewart_legs
         legs = ctypes.addressof(self._legs)
         self._leg_args = (
@@ -818,6 +820,7 @@ class StewartKinematics:
             ctypes.addressof(self._vectors),
             legs + 18 * ctypes.sizeof(_D),
         )
+        self._lengths_out = legs + 18 * ctypes.sizeof(_D)
 
     def forward_kinematics(
         self,
@@ -857,6 +860,14 @@ class StewartKinematics:
                 *self._actuate_args, stuck, *self._actuate_pose, tol, max_iterations, *self._fk_out
             )
             return status, _ACTUATED.unpack_from(self._actuation_view)
+
+    def pose_lengths(self, pose: tuple[float, ...]) -> list[float]:
+        """The six leg lengths of the pose [x, y, z, roll, pitch, yaw] (R = Rz(yaw) Ry(pitch) Rx(roll) as
+        rig.vec3.rpy_rows makes it: those of :meth:`lengths` of that R)."""
+        with self._lock:
+            self._io[6:12] = pose
+            self._pose_legs(self._fk_args[0], self._fk_args[2], self._lengths_out)
+            return self._legs[18:24]
 
     def lengths(self, p: tuple[float, ...], R: tuple[float, ...]) -> list[float]:
         """The six leg lengths of the pose (p, R) (those of :meth:`legs`)."""

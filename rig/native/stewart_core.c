@@ -30,6 +30,19 @@ void stewart_legs(const double *anchors, const double p[3], const double R[9], d
     }
 }
 
+/* The legs' lengths of the pose given as [x, y, z, roll, pitch, yaw] (the DBC's pose signals): R =
+ * Rz(yaw) Ry(pitch) Rx(roll) written as rig.vec3.rpy_rows computes it (libm's cos and sin, its products in
+ * its order: the same R), then stewart_legs. */
+void stewart_pose_legs(const double *anchors, const double pose[6], double *lengths) {
+    double cr = cos(pose[3]), cp = cos(pose[4]), cy = cos(pose[5]);
+    double sr = sin(pose[3]), sp = sin(pose[4]), sy = sin(pose[5]);
+    double R[9] = {cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr,
+                   sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr,
+                   -sp,     cp * sr,                cp * cr};
+    double arms[18], vectors[18];
+    stewart_legs(anchors, pose, R, arms, vectors, lengths);
+}
+
 /* The leg-rate Jacobian's rows [n_i^T, ((R P_i) x n_i)^T], row-major 6x6 (geometry._jacobian). */
 static void stewart_jacobian(const double *arms, const double *vectors, const double *lengths, double *J) {
     for (int i = 0; i < STEWART_LEGS; ++i) {

@@ -30,7 +30,6 @@ from rig.stewart.geometry import (
     ForwardKinematicsError,
     StewartGeometry,
     forward_kinematics_floats,
-    leg_lengths_floats,
 )
 from rig.stewart.interface import PlatformFault, PlatformState
 from rig.stewart.protocol import (
@@ -39,7 +38,6 @@ from rig.stewart.protocol import (
     StewartCanCodec,
     check_geometry_fits,
     pending_frames,
-    pose_floats_from_values,
     pose_values,
 )
 
@@ -147,8 +145,8 @@ class SimulatedStewartController:
                 self._target = list(self._legs)  # hold where the legs are
             self.mode = int(mode)
         elif self.state == PlatformState.ENABLED:  # setpoints count only while enabled
-            if name == "PoseSetpoint":
-                self._set_target(leg_lengths_floats(self.geometry, *pose_floats_from_values(values)))
+            if name == "PoseSetpoint":  # (its legs in the core: rpy_rows and the legs, the same floats)
+                self._set_target(self.geometry.native_kinematics().pose_lengths(values))
             elif name == "LegSetpoint":
                 self._set_target(list(values))
 

@@ -240,3 +240,14 @@ def test_a_cycle_over_can_equals_the_reference_cycle_on_cantools_and_python_kine
         for end in (driver, controller):
             end.close()
         spy.shutdown()
+
+
+def test_the_cores_legs_of_a_pose_by_rpy_equal_rpy_rows_and_the_python_legs():
+    # the controller's target legs from the decoded [x, y, z, roll, pitch, yaw] (the core's cos, sin and
+    # products) against rig.vec3.rpy_rows and geometry._compute_legs, bit for bit, beyond the workspace too
+    rng = np.random.default_rng(8)
+    kinematics = G.native_kinematics()
+    for _ in range(300):
+        x, y, z = rng.uniform(-0.1, 0.1, 3).tolist()
+        pose = (x, y, 0.3 + z, *rng.uniform(-3.2, 3.2, 3).tolist())
+        assert kinematics.pose_lengths(pose) == _python_legs(pose[:3], rpy_to_rows(*pose[3:]))
