@@ -157,27 +157,21 @@ class MessageLayout:
             (s.shift, (1 << s.length) - 1, 1 << (s.length - 1) if s.signed else 1 << s.length, 1 << s.length)
             for s in values
         ]
-        # the one-comprehension paths (the cycle's): per value signal (scale, offset, encode range) and
-        # (scale, offset), an IdentityConversion as scale 1.0 and offset 0.0 (the same numbers for a signal
-        # of at most 52 bits: raw * 1.0 + 0.0 == float(raw), round((v - 0.0) / 1.0) == round(v)); only for
-        # messages whose values' raws always fit their bits and decode within range, else the loops
+        # the cycle's path: a message of signals whose raw values always fit their bits and decode within
+        # range, with no offsets and positive scales (every message of the DBC; an IdentityConversion taken
+        # as scale 1.0), is written and read with map(): round(v / scale) is round((v - 0.0) / scale) and
+        # round(v) (v / 1.0 == v), raw * scale is raw * scale + 0.0 (never -0.0 with scale > 0: the one
+        # float that + 0.0 changes) and float(raw) (raw * 1.0, exact up to 2^53: signals of <= 52 bits)
         unit = [(1.0, 0.0) if s.identity else (s.scale, s.offset) for s in values]
-        plain = all(s.length <= 52 for s in values)
-        self._encode_plan = [(*u, s.encode_low, s.encode_high) for u, s in zip(unit, values, strict=True)]
-        self._encode_plain = plain and not any(p[-1] for p in self._write_plan)
-        self._decode_plan = unit
-        self._decode_plain = plain and not any(p[-1] for p in self._read_plan)
-        # a message of plain signals with no offsets and positive scales (the pose and leg messages) is
-        # written and read with map(): round(v / scale) is round((v - 0.0) / scale), raw * scale is
-        # raw * scale + 0.0 (raw * scale is never -0.0 with scale > 0, the one float + 0.0 changes)
+        self._encode_plain = all(s.length <= 52 for s in values) and not any(p[-1] for p in self._write_plan)
         self.scaled = (
             self._encode_plain
-            and self._decode_plain
+            and not any(p[-1] for p in self._read_plan)
             and all(offset == 0.0 and scale > 0.0 for scale, offset in unit)
         )
         self.scales = tuple(scale for scale, _ in unit)
-        self.lows = tuple(low for _, _, low, _ in self._encode_plan)
-        self.highs = tuple(high for _, _, _, high in self._encode_plan)
+        self.lows = tuple(s.encode_low for s in values)
+        self.highs = tuple(s.encode_high for s in values)
         #: the compiled core's plan of the value signals (rig.native.StewartCanWriter), None unless plain
         self.plan: list[tuple[float, float, float, float, int, int, bool]] | None = (
             [(s.scale, s.offset, s.encode_low, s.encode_high, s.shift, s.length, s.identity) for s in values]
@@ -250,14 +244,6 @@ class MessageLayout:
             )
         if self.scaled and all(map(le, self.lows, values)) and all(map(le, values, self.highs)):
             return list(map(round, map(truediv, values, self.scales)))
-        if self._encode_plain:
-            raws = [
-                round((value - offset) / scale)
-                for value, (scale, offset, low, high) in zip(values, self._encode_plan, strict=True)
-                if low <= value <= high
-            ]
-            if len(raws) == len(plan):  # (else one is outside its range: the loop below checks it)
-                return raws
         raws = []
         for value, (name, identity, scale, offset, low, high, may_not_fit) in zip(values, plan, strict=True):
             raw = round(value) if identity else round((value - offset) / scale)
@@ -334,10 +320,6 @@ class MessageLayout:
         # (the unpacked raws end with the Counter and Checksum bytes: map and zip stop before them)
         if self.scaled:
             return tuple(map(mul, raws, self.scales)), counter
-        if self._decode_plain:
-            return tuple(
-                [raw * scale + offset for raw, (scale, offset) in zip(raws, self._decode_plan, strict=False)]
-            ), counter
         values = []
         for raw, (identity, scale, offset, low, high, may_be_outside) in zip(
             raws, self._read_plan, strict=False
