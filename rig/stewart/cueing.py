@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from operator import le
+from operator import le, mul
 
 import numpy as np
 from numpy.typing import NDArray
@@ -91,7 +91,7 @@ class MotionCueing:
             self._floats = (origin, scale, vec3.vec(origin.position), R0t, scale.tolist())
         _, _, p0, R0t, factors = self._floats
         relative = (*vec3.mv(R0t, vec3.sub(p, p0)), *rows_to_rpy(vec3.mm(R0t, R)))
-        return [s * d for s, d in zip(factors, relative, strict=True)]
+        return list(map(mul, factors, relative))  # (six of each: s * d per axis)
 
     def cue(self, vehicle: Pose, t: float = 0.0) -> CueResult:
         """The platform pose for ``vehicle`` at time ``t`` (s), clipped into the workspace."""
