@@ -23,6 +23,7 @@ import ctypes
 import hashlib
 import os
 import shutil
+import struct
 import subprocess
 import tempfile
 import threading
@@ -103,6 +104,9 @@ _SIGNATURES: dict[str, tuple[type | None, list[type]]] = {
     "fdc_pose_error": (None, [_P, _P, _P, _P, _D, _D, _P]),
     "stewart_legs": (None, [_P, _P, _P, _P, _P, _P]),
     "stewart_forward_kinematics": (_I, [_P, _P, _P, _P, _D, _I, _P, _P]),
+    "stewart_can_write": (_I, [_P, _I, _P, _I, _P]),
+    "stewart_actuate": (_I, [_P, _P, _P, _I, _P, _P, _P, _D, _I, _P, _P]),
+    "stewart_pose_legs": (None, [_P, _P, _P]),
 }
 _library: ctypes.CDLL | None = None
 
@@ -767,6 +771,9 @@ STEWART_ANCHORS = 36  # stewart_core.c's layout: per leg the platform anchor P_i
 FK_CONVERGED, FK_NOT_CONVERGED, FK_SINGULAR = 0, 1, 2  # stewart_forward_kinematics' status
 
 
+_ACTUATION, _ACTUATED = struct.Struct("28d"), struct.Struct("18d")  # StewartKinematics.actuate's buffer
+
+
 class StewartKinematics:
     """A Stewart platform's legs and forward kinematics in the core (stewart_core.c), for the 33 Hz cycle.
 
@@ -794,6 +801,18 @@ class StewartKinematics:
             io + 9 * ctypes.sizeof(_D),
         )
         self._fk_out = (ctypes.addressof(self._iterations), ctypes.addressof(self._worst))
+        # actuate's buffer: the legs (6), the pose p (3), R (9) (in and out), the targets (6), the limits (4)
+        self._actuation = (_D * 28)()
+        self._actuation_view = memoryview(self._actuation).cast("B")
+        base = ctypes.addressof(self._actuation)
+        self._actuate = lib.stewart_actuate
+        self._actuate_args = (anchors, base, base + 18 * ctypes.sizeof(_D))
+        self._actuate_pose = (
+            base + 24 * ctypes.sizeof(_D),
+            base + 6 * ctypes.sizeof(_D),
+            base + 9 * ctypes.sizeof(_D),
+        )
+        self._pose_legs = lib.stewart_pose_legs
         self._leg_fn = lib.stewart_legs
         legs = ctypes.addressof(self._legs)
         self._leg_args = (
@@ -801,6 +820,7 @@ class StewartKinematics:
             ctypes.addressof(self._vectors),
             legs + 18 * ctypes.sizeof(_D),
         )
+        self._lengths_out = legs + 18 * ctypes.sizeof(_D)
 
     def forward_kinematics(
         self,
@@ -819,6 +839,43 @@ class StewartKinematics:
             status = self._fk(*self._fk_args, tol, max_iterations, *self._fk_out)
             return status, self._iterations.value, self._worst.value, io[6:18]
 
+    def actuate(
+        self,
+        legs: list[float],
+        targets: list[float],
+        stuck: int,
+        limits: tuple[float, float, float, float],
+        p: tuple[float, ...],
+        R: tuple[float, ...],
+        tol: float,
+        max_iterations: int,
+    ) -> tuple[int, tuple[float, ...]]:
+        """The simulated controller's actuators over one cycle, then the forward kinematics from the pose
+        (p, R) (stewart_core.c ``stewart_actuate``): ``legs`` moved towards ``targets`` (limits: the lag's
+        gain, the largest step, the stroke's shortest and longest leg; bit i of ``stuck``: leg i holds).
+        Returns (FK status, the 18 floats: the new legs, then the pose reached, p then R)."""
+        with self._lock:
+            _ACTUATION.pack_into(self._actuation_view, 0, *legs, *p, *R, *targets, *limits)
+            status = self._actuate(
+                *self._actuate_args, stuck, *self._actuate_pose, tol, max_iterations, *self._fk_out
+            )
+            return status, _ACTUATED.unpack_from(self._actuation_view)
+
+    def pose_lengths(self, pose: tuple[float, ...]) -> list[float]:
+        """The six leg lengths of the pose [x, y, z, roll, pitch, yaw] (R = Rz(yaw) Ry(pitch) Rx(roll) as
+        rig.vec3.rpy_rows makes it: those of :meth:`lengths` of that R)."""
+        with self._lock:
+            self._io[6:12] = pose
+            self._pose_legs(self._fk_args[0], self._fk_args[2], self._lengths_out)
+            return self._legs[18:24]
+
+    def lengths(self, p: tuple[float, ...], R: tuple[float, ...]) -> list[float]:
+        """The six leg lengths of the pose (p, R) (those of :meth:`legs`)."""
+        with self._lock:
+            self._io[6:18] = (*p, *R)
+            self._leg_fn(self._fk_args[0], *self._fk_args[2:], *self._leg_args)
+            return self._legs[18:24]
+
     def legs(
         self, p: tuple[float, ...], R: tuple[float, ...]
     ) -> tuple[list[float], list[float], list[float]]:
@@ -829,3 +886,51 @@ class StewartKinematics:
             anchors, pose = self._fk_args[0], self._fk_args[2:]
             self._leg_fn(anchors, *pose, *self._leg_args)
             return self._legs[0:18], self._vectors[:], self._legs[18:24]
+
+
+#: stewart_core.c's plan of one signal: scale, offset, encode low, encode high, first bit, length, identity
+STEWART_CAN_SIGNAL = 7
+
+
+class StewartCanWriter:
+    """Writes the payloads of a fixed sequence of the platform's CAN messages in one call of the core
+    (stewart_core.c ``stewart_can_write``: rig.stewart.protocol.MessageLayout.write_values' arithmetic).
+
+    ``messages``: per message its frame id's byte sum and, per value signal, (scale, offset, encode low,
+    encode high, first bit, length, identity); the values of one call are the messages' value signals in that
+    order. Buffers are allocated once (a lock guards them: one writer may serve two threads)."""
+
+    def __init__(
+        self, messages: list[tuple[int, list[tuple[float, float, float, float, int, int, bool]]]]
+    ) -> None:
+        plan: list[float] = []
+        for id_sum, signals in messages:
+            plan += (float(len(signals)), float(id_sum))
+            for signal in signals:
+                if len(signal) != STEWART_CAN_SIGNAL:
+                    raise ValueError(f"messages: a signal is {STEWART_CAN_SIGNAL} numbers, got {signal!r}")
+                plan += (float(v) for v in signal)
+        self.count = len(messages)
+        self.values = sum(len(signals) for _, signals in messages)
+        self._plan = (_D * len(plan))(*plan)
+        self._values = (_D * max(self.values, 1))()
+        self._out = (ctypes.c_char * (8 * self.count))()
+        self._pack = struct.Struct(f"{self.values}d").pack_into
+        self._view = memoryview(self._values).cast("B")
+        self._write = library().stewart_can_write
+        self._args = (ctypes.addressof(self._plan), self.count)
+        self._out_address = ctypes.addressof(self._out)
+        self._values_address = ctypes.addressof(self._values)
+        self._lock = threading.Lock()
+
+    def write(self, values: tuple[float, ...] | list[float], counter: int) -> bytes | None:
+        """The payloads (8 bytes per message, one after the other) of ``values`` with ``counter``; None if a
+        value is outside its range or not a number (the caller encodes those messages itself)."""
+        with self._lock:
+            try:
+                self._pack(self._view, 0, *values)
+            except struct.error:  # not that many numbers
+                return None
+            if self._write(*self._args, self._values_address, counter, self._out_address):
+                return None
+            return self._out.raw

@@ -30,6 +30,19 @@ void stewart_legs(const double *anchors, const double p[3], const double R[9], d
     }
 }
 
+/* The legs' lengths of the pose given as [x, y, z, roll, pitch, yaw] (the DBC's pose signals): R =
+ * Rz(yaw) Ry(pitch) Rx(roll) written as rig.vec3.rpy_rows computes it (libm's cos and sin, its products in
+ * its order: the same R), then stewart_legs. */
+void stewart_pose_legs(const double *anchors, const double pose[6], double *lengths) {
+    double cr = cos(pose[3]), cp = cos(pose[4]), cy = cos(pose[5]);
+    double sr = sin(pose[3]), sp = sin(pose[4]), sy = sin(pose[5]);
+    double R[9] = {cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr,
+                   sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr,
+                   -sp,     cp * sr,                cp * cr};
+    double arms[18], vectors[18];
+    stewart_legs(anchors, pose, R, arms, vectors, lengths);
+}
+
 /* The leg-rate Jacobian's rows [n_i^T, ((R P_i) x n_i)^T], row-major 6x6 (geometry._jacobian). */
 static void stewart_jacobian(const double *arms, const double *vectors, const double *lengths, double *J) {
     for (int i = 0; i < STEWART_LEGS; ++i) {
@@ -106,4 +119,70 @@ int stewart_forward_kinematics(const double *anchors, const double *targets, dou
     }
     *worst = stewart_residual(anchors, targets, p, R, arms, vectors, lengths, residual);
     return *worst < tol ? 0 : 1;
+}
+
+/* The simulated controller's actuators over one cycle (rig.stewart.simulated's _move_actuators), then the
+ * forward kinematics of the legs reached: each leg i moves by the first-order lag step
+ * gain (target_i - length_i), clamped to [-max_step, max_step] (0 for a leg whose bit is set in `stuck`), and
+ * is held within [leg_min, leg_max] (limits: gain, max_step, leg_min, leg_max). The clamps compare as
+ * Python's min(max(x, low), high) does (max keeps x unless low > x, min keeps it unless high < it), so the
+ * legs are Python's to the bit. Then stewart_forward_kinematics from (p, R) to the new legs (its return
+ * value; the legs are written back to legs[6] first). */
+int stewart_actuate(const double *anchors, double *legs, const double *targets, int stuck, const double *limits,
+                    double p[3], double R[9], double tol, int max_iterations, int *iterations, double *worst) {
+    double gain = limits[0], max_step = limits[1], shortest = limits[2], longest = limits[3];
+    for (int i = 0; i < STEWART_LEGS; ++i) {
+        double step = 0.0;
+        if (!((stuck >> i) & 1)) {
+            double s = gain * (targets[i] - legs[i]);
+            s = -max_step > s ? -max_step : s;
+            step = max_step < s ? max_step : s;
+        }
+        double x = legs[i] + step;
+        x = shortest > x ? shortest : x;
+        legs[i] = longest < x ? longest : x;
+    }
+    return stewart_forward_kinematics(anchors, legs, p, R, tol, max_iterations, iterations, worst);
+}
+
+/* --- the platform's CAN payloads (rig.stewart.protocol) -------------------------------------------------- */
+
+/* Writes the 8-byte payloads of `messages` DBC messages of the platform's protocol (rig.stewart.protocol:
+ * MessageLayout.write_values, cantools' strict encode inlined) into out[8 * messages], from their physical
+ * values (the messages' value signals one after the other) and the rolling counter (0-15, the low nibble of
+ * byte 6); byte 7 is the checksum, (sum of bytes 0-6 + frame id low byte + high byte) mod 256, XOR 0xFF.
+ *
+ * `plan` describes the messages, per message: its value signal count n, its frame id's byte sum, then per
+ * signal STEWART_CAN_SIGNAL doubles: scale, offset, the encode range's low and high end, the signal's first
+ * bit and length (little endian), 1 for a plain integer (IdentityConversion: raw = round(value)). The raw
+ * value is round((value - offset) / scale), half to even as Python's round (nearbyint in the default
+ * rounding mode), its low `length` bits (two's complement) placed at the signal's bits. Only signals whose
+ * raw values fit their bits for every value in the range are planned (the caller's MessageLayout checks).
+ * Returns 0, or 1 + the index of the first value outside its range (NaN included): nothing is written
+ * after it, and the caller encodes those messages itself (cantools' error, or a value table's raw value). */
+enum { STEWART_CAN_SIGNAL = 7, STEWART_CAN_PAYLOAD = 8 };
+
+int stewart_can_write(const double *plan, int messages, const double *values, int counter, unsigned char *out) {
+    int k = 0;
+    for (int m = 0; m < messages; ++m) {
+        int n = (int)plan[0];
+        unsigned sum = (unsigned)plan[1];
+        unsigned long long bits = (unsigned long long)(counter & 0x0F) << 48;
+        plan += 2;
+        for (int i = 0; i < n; ++i, ++k, plan += STEWART_CAN_SIGNAL) {
+            double value = values[k];
+            if (!(plan[2] <= value && value <= plan[3])) return k + 1;
+            double raw = plan[6] != 0.0 ? nearbyint(value) : nearbyint((value - plan[1]) / plan[0]);
+            int shift = (int)plan[4], length = (int)plan[5];
+            unsigned long long mask = length >= 64 ? ~0ULL : (1ULL << length) - 1;
+            bits |= ((unsigned long long)(long long)raw & mask) << shift;
+        }
+        unsigned char *payload = out + STEWART_CAN_PAYLOAD * m;
+        for (int b = 0; b < 7; ++b) {
+            payload[b] = (unsigned char)(bits >> (8 * b));
+            sum += payload[b];
+        }
+        payload[7] = (unsigned char)((sum & 0xFF) ^ 0xFF);
+    }
+    return 0;
 }

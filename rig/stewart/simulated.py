@@ -23,12 +23,13 @@ from numpy.typing import NDArray
 from hil.frames import Pose
 from rig import vec3
 from rig._periodic import BackgroundLoop
+from rig.native import FK_CONVERGED
 from rig.stewart.geometry import (
     DEFAULT_GEOMETRY,
+    FK_MAX_ITERATIONS,
     ForwardKinematicsError,
     StewartGeometry,
     forward_kinematics_floats,
-    leg_lengths_floats,
 )
 from rig.stewart.interface import PlatformFault, PlatformState
 from rig.stewart.protocol import (
@@ -36,14 +37,14 @@ from rig.stewart.protocol import (
     FrameReader,
     StewartCanCodec,
     check_geometry_fits,
-    leg_floats_from_signals,
-    leg_signals,
     pending_frames,
-    pose_floats_from_signals,
-    pose_signals_floats,
+    pose_values,
 )
 
 MAX_FRAMES_PER_STEP = 256
+_FEEDBACK = ("LegFeedback", "PoseFeedback")  # the feedback pairs, encoded together
+#: The forward kinematics' tolerance on the legs (m): the measured pose's
+FK_TOLERANCE = 1e-10
 
 
 class SimulatedStewartController:
@@ -127,13 +128,13 @@ class SimulatedStewartController:
             self.bus.send(frame)
 
     def _handle(self, frame: can.Message) -> None:
-        decoded = self._reader.read(frame)
+        decoded = self._reader.read_values(frame)
         if decoded is None:
             return
-        s = decoded.signals
-        if decoded.name == "Command":
+        name, values, _ = decoded
+        if name == "Command":
             self._last_command_s = self.time_s
-            enable, stop = bool(s["Enable"]), bool(s["Stop"])
+            enable, stop, mode = values  # Enable, Stop, Mode
             if not enable:
                 self.state, self.fault = PlatformState.DISABLED, PlatformFault.NONE
             elif stop and self.state in (PlatformState.DISABLED, PlatformState.ENABLED):
@@ -142,16 +143,18 @@ class SimulatedStewartController:
                 self.state = PlatformState.ENABLED
             if self.state != PlatformState.ENABLED:
                 self._target = list(self._legs)  # hold where the legs are
-            self.mode = int(s["Mode"])
+            self.mode = int(mode)
         elif self.state == PlatformState.ENABLED:  # setpoints count only while enabled
-            if decoded.name == "PoseSetpoint":
-                self._set_target(leg_lengths_floats(self.geometry, *pose_floats_from_signals(s)))
-            elif decoded.name == "LegSetpoint":
-                self._set_target(leg_floats_from_signals(s))
+            if name == "PoseSetpoint":  # (its legs in the core: rpy_rows and the legs, the same floats)
+                self._set_target(self.geometry.native_kinematics().pose_lengths(values))
+            elif name == "LegSetpoint":
+                self._set_target(list(values))
 
     def _set_target(self, legs: list[float]) -> None:
         g = self.geometry
-        clamped = [min(max(length, g.leg_min), g.leg_max) for length in legs]
+        shortest, longest = g.leg_min, g.leg_max
+        # min(max(length, shortest), longest) written out (the same comparisons, the same floats)
+        clamped = [longest if longest < x else x for x in [shortest if shortest > v else v for v in legs]]
         self.setpoint_clamped = clamped != legs
         self._target = clamped
 
@@ -163,39 +166,40 @@ class SimulatedStewartController:
             self._target = list(self._legs)
 
     def _move_actuators(self, dt: float) -> None:
-        """First-order lag towards the target (exact discretisation), rate-limited, within the stroke."""
+        """First-order lag towards the target (exact discretisation), rate-limited, within the stroke; then
+        the pose by forward kinematics of the legs reached, from the last pose. Both in one call of the
+        compiled core (rig.native.StewartKinematics.actuate: Python's min/max and the FK's iterations, the
+        same numbers); an FK that does not converge there is taken again by forward_kinematics_floats
+        (its least-squares step at a singular Jacobian), from home if it fails."""
         g = self.geometry
         gain = 1.0 - math.exp(-dt / self.time_constant_s)
-        max_step = g.leg_rate_max * dt
-        shortest, longest, stuck = g.leg_min, g.leg_max, self.stuck_legs
-        legs = []
-        for i, (length, target) in enumerate(zip(self._legs, self._target, strict=True)):
-            step = 0.0 if i in stuck else min(max(gain * (target - length), -max_step), max_step)
-            legs.append(min(max(length + step, shortest), longest))
-        self._legs = legs
+        limits = (gain, g.leg_rate_max * dt, g.leg_min, g.leg_max)
+        stuck = sum(1 << i for i in self.stuck_legs if 0 <= i < 6) if self.stuck_legs else 0
         p, R = self._pose_floats
-        try:
-            self._pose_floats = forward_kinematics_floats(g, legs, p, R, tol=1e-10)
-        except ForwardKinematicsError:
-            home = g.home_pose()
-            self._pose_floats = forward_kinematics_floats(
-                g, legs, vec3.vec(home.position), vec3.mat(home.rotation), tol=1e-10
-            )
+        status, moved = g.native_kinematics().actuate(
+            self._legs, self._target, stuck, limits, p, R, FK_TOLERANCE, FK_MAX_ITERATIONS
+        )
+        self._legs = legs = list(moved[:6])
+        if status == FK_CONVERGED:
+            self._pose_floats = (moved[6:9], moved[9:18])  # type: ignore[assignment]
+        else:
+            try:
+                self._pose_floats = forward_kinematics_floats(g, legs, p, R, tol=FK_TOLERANCE)
+            except ForwardKinematicsError:
+                home = g.home_pose()
+                self._pose_floats = forward_kinematics_floats(
+                    g, legs, vec3.vec(home.position), vec3.mat(home.rotation), tol=FK_TOLERANCE
+                )
         self._pose = None  # made when asked (the pose property)
 
     def _feedback_frames(self) -> list[can.Message]:
         counter = self._tx_counter
         self._tx_counter = (counter + 1) % COUNTER_MODULO
-        status = {
-            "State": int(self.state),
-            "Mode": self.mode,
-            "SetpointClamped": int(self.setpoint_clamped),
-            "Fault": int(self.fault),
-        }
+        status = (int(self.state), self.mode, int(self.setpoint_clamped), int(self.fault))
+        codec = self.codec
         return [
-            self.codec.encode("Status", status, counter),
-            *self.codec.encode_pair("LegFeedback", leg_signals(self._legs), counter),
-            *self.codec.encode_pair("PoseFeedback", pose_signals_floats(*self._pose_floats), counter),
+            codec.encode_values("Status", status, counter),  # State, Mode, SetpointClamped, Fault
+            *codec.encode_frames(_FEEDBACK, (*self._legs, *pose_values(*self._pose_floats)), counter),
         ]
 
     def start(self) -> None:
