@@ -307,13 +307,22 @@ class _Run:
 
     def offload(self, i: int, t: int, inputs: dict[str, Any]) -> None:
         """Hand the work of the step at t of offloaded component i to its worker; its outputs are
-        delivered at t + latency."""
+        delivered at t + latency.
+
+        A step whose delivery falls at or after the run's end (the run covers [0, end)) is counted, and
+        keeps the component busy as it would, but its work is not started: nothing could ever see its
+        outputs. (A campaign's 2 s runs of valve-uvms-disturbed trigger the planner's ~0.35 s search at
+        first contact, delivered 2 s later, after their end; in a Dask worker that search ran inline.)"""
         worker = self.workers[i]
         assert worker is not None
-        worker.submit(t, self.order[i].work(t, inputs))
-        heapq.heappush(self.in_flight, (t + self.latency[i], i, t))
+        work = self.order[i].work(t, inputs)
         self.busy[i] = True
         self.steps[i] += 1
+        delivery = t + self.latency[i]
+        if delivery >= self.end_ns:
+            return
+        worker.submit(t, work)
+        heapq.heappush(self.in_flight, (delivery, i, t))
 
     def deliver(self, t: int) -> None:
         """Emit the offloaded outputs due at t, in (time, order) order, before any step at t: wait for

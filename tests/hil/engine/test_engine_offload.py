@@ -319,3 +319,27 @@ def test_a_process_worker_exits_when_its_loop_is_sigkilled():
     )
     child = sigkill_after_first_line(script)
     assert process_exited(child, within_s=5.0), "the worker outlived the SIGKILLed loop"
+
+
+CALLS: list[int] = []
+
+
+def counted_search(t_ns: int, inputs: dict) -> dict:
+    """seeded_search that notes each call (in this process: inline and thread workers only)."""
+    CALLS.append(t_ns)
+    return seeded_search(t_ns, inputs)
+
+
+@pytest.mark.parametrize("kind", ["inline", "thread"])
+def test_work_delivered_after_the_end_is_not_started(kind):
+    """Triggered at 8 ms with 20 ms latency: in a 28 ms run ([0, 28 ms)) the delivery at 28 ms is never
+    reached, so the work is not run (the step is still counted); in a 29 ms run it is run and delivered at
+    28 ms. The probe sees nothing in the short run either way."""
+    CALLS.clear()
+    s, probe = offload_system(counted_search, kind)
+    result = scheduler(s, kind).run(28 * MS)
+    assert CALLS == [] and result.steps["opt"] == 1
+    assert all(u is None for _, u in probe.seen) and probe.seen[-1][0] == 27 * MS
+    s, probe = offload_system(counted_search, kind)
+    scheduler(s, kind).run(29 * MS)
+    assert CALLS == [8 * MS] and dict(probe.seen)[28 * MS] is not None
