@@ -452,7 +452,8 @@ def plot_summary(records: list[RunRecord], swept_keys: list[str], path: Path) ->
         return None
     rows, cols = len(metrics), len(swept_keys)
     width, height = 3.2 * cols, 2.4 * rows
-    fig, axes = plt.subplots(rows, cols, figsize=(width, height), squeeze=False)
+    # a row is one metric (its y axis shared across the keys), a column one key (its x axis shared)
+    fig, axes = plt.subplots(rows, cols, figsize=(width, height), squeeze=False, sharex="col", sharey="row")
     # Fixed margins in inches (room for the 7-8 pt tick labels and axis labels) instead of tight_layout,
     # which draws the whole figure once more to measure it: half the plot's ~1 s, spent at the end of every
     # campaign on the driver after the workers are done.
