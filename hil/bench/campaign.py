@@ -3,9 +3,9 @@
 The example (hil/campaign/examples/disturbance-reset.toml, 16 runs of valve-uvms-disturbed) is run twice
 into fresh output directories, on a LocalCluster of 1 and then (scaled) 2 single-threaded worker processes,
 with the real run function (``execute_run`` -> ``run_scenario``). The cluster is started, and its workers
-import the scenario runner, before the clock starts: the figure is the campaign's throughput, not the
-cluster's start-up (reported separately). ``identical`` compares every run's result of the two campaigns
-except the wall-clock fields.
+import the scenario runner, and the driver imports matplotlib and pyarrow, before the clock starts: the
+figure is the campaign's throughput, not the cluster's start-up or the imports (reported separately).
+``identical`` compares every run's result of the two campaigns except the wall-clock fields.
 ``quick=True``: 4 runs (the first two values of each grid key) of 0.1 s.
 """
 
@@ -15,6 +15,7 @@ import dataclasses
 import os
 import tempfile
 import time
+from importlib import import_module
 from pathlib import Path
 from typing import Any
 
@@ -58,6 +59,12 @@ def run(quick: bool = False) -> dict[str, Any]:
         campaign = _quick(campaign)
     n_runs = len(expand(campaign))
     from distributed import Client
+
+    # the driver's own imports for the results table and the summary plot, once before either clock starts
+    # (else the 1-worker campaign alone would pay matplotlib's ~0.7 s import, flattering the speed-up)
+    import_module("matplotlib").use("Agg")
+    for module in ("matplotlib.pyplot", "pyarrow.csv", "pyarrow.parquet"):
+        import_module(module)
 
     # one LocalCluster, first with 1 worker, then scaled to 2 (one start-up instead of two)
     with tempfile.TemporaryDirectory(prefix="hil-bench-campaign-") as tmp:
