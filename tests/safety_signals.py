@@ -28,3 +28,15 @@ def nominal_tick(joint_speed: float = 0.0) -> dict:
         "fmu_error": None,
         "vehicle_fault": None,
     }
+
+
+def with_value(signals: dict, name: str, index: int | None, value: object) -> dict:
+    """``signals`` with signal ``name`` replaced by ``value`` (``index`` None), or with its entry ``index``
+    set to ``value`` in a copy of its array (the original's arrays are left as they are)."""
+    s = dict(signals)
+    if index is None:
+        s[name] = value
+    else:
+        s[name] = s[name].copy()
+        s[name][index] = value
+    return s

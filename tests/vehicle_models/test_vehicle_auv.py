@@ -121,6 +121,17 @@ class _NumpyStationKeeping:
         return clipped
 
 
+def _controller_and_numpy_reference() -> tuple[StationKeepingController, _NumpyStationKeeping]:
+    """The float controller (reset at the origin) and its numpy form, on the same inertia and gains."""
+    inertia, params = (
+        np.array([800.0, 900.0, 1000.0, 300.0, 400.0, 500.0]),
+        StationKeepingParams(1.5, 3e3, 1.5e3),
+    )
+    ctrl, ref = StationKeepingController(inertia, 12.0, params), _NumpyStationKeeping(inertia, 12.0, params)
+    ctrl.reset(Pose())
+    return ctrl, ref
+
+
 def test_controller_equals_its_numpy_expressions_to_the_bit():
     # 300 ticks of random setpoints and states (rotations of up to ~3 rad every fifth tick: errors that
     # saturate and so freeze the integrator; small ones between): the float implementation against the
@@ -128,12 +139,7 @@ def test_controller_equals_its_numpy_expressions_to_the_bit():
     from scipy.spatial.transform import Rotation
 
     rng = np.random.default_rng(5)
-    inertia, params = (
-        np.array([800.0, 900.0, 1000.0, 300.0, 400.0, 500.0]),
-        StationKeepingParams(1.5, 3e3, 1.5e3),
-    )
-    ctrl, ref = StationKeepingController(inertia, 12.0, params), _NumpyStationKeeping(inertia, 12.0, params)
-    ctrl.reset(Pose())
+    ctrl, ref = _controller_and_numpy_reference()
     saturated = 0
     for k in range(300):
         scale = 1.0 if k % 5 == 0 else 1e-3  # every fifth tick far off (saturating), the others close
@@ -156,12 +162,7 @@ def test_controller_with_held_setpoints_equals_its_numpy_expressions_to_the_bit(
     from scipy.spatial.transform import Rotation
 
     rng = np.random.default_rng(6)
-    inertia, params = (
-        np.array([800.0, 900.0, 1000.0, 300.0, 400.0, 500.0]),
-        StationKeepingParams(1.5, 3e3, 1.5e3),
-    )
-    ctrl, ref = StationKeepingController(inertia, 12.0, params), _NumpyStationKeeping(inertia, 12.0, params)
-    ctrl.reset(Pose())
+    ctrl, ref = _controller_and_numpy_reference()
     setpoint = Pose()
     for k in range(200):
         if k % 17 == 0:  # a new setpoint object

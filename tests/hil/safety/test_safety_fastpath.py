@@ -16,7 +16,7 @@ from hil.frames import Pose
 from hil.safety.limits import SafetyLimits
 from hil.safety.supervisor import LIMIT_RTOL, SafetySupervisor
 from rig.stewart.geometry import DEFAULT_GEOMETRY
-from tests.safety_signals import nominal_tick
+from tests.safety_signals import nominal_tick, with_value
 
 LIMITS = SafetyLimits()
 HOME = DEFAULT_GEOMETRY.home_pose()
@@ -138,13 +138,8 @@ def nominal() -> dict:
 
 
 def replaced(name: str, index: int | None, value: object) -> dict:
-    s = nominal()
-    if index is None:
-        s[name] = value
-    else:
-        s[name] = s[name].copy()
-        s[name][index] = value
-    return s
+    """A nominal tick with one signal (or one entry of it) replaced (tests.safety_signals.with_value)."""
+    return with_value(nominal(), name, index, value)
 
 
 def legs_at(index: int, value: float) -> dict:

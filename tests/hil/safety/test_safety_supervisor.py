@@ -20,7 +20,7 @@ from hil.safety.supervisor import (
     SafetySupervisorComponent,
 )
 from rig.stewart.geometry import DEFAULT_GEOMETRY
-from tests.safety_signals import nominal_tick
+from tests.safety_signals import nominal_tick, with_value
 
 MS = 1_000_000
 TICK = 8 * MS  # 125 Hz
@@ -32,14 +32,9 @@ def nominal() -> dict:
     return nominal_tick()
 
 
-def with_(name, index, value):
-    s = nominal()
-    if index is None:
-        s[name] = value
-    else:
-        s[name] = s[name].copy()
-        s[name][index] = value
-    return s
+def with_(name: str, index: int | None, value: object) -> dict:
+    """A nominal tick with one signal (or one entry of it) replaced (tests.safety_signals.with_value)."""
+    return with_value(nominal(), name, index, value)
 
 
 PI, TWO_PI = math.pi, 2 * math.pi
