@@ -69,6 +69,14 @@ def wait_for_message(conn: Connection, parent_pid: int) -> bool:
     return True
 
 
+def close_inherited(*ends: Connection) -> None:
+    """In a child, close its copies of the parent's ends of their pipes: a forked child inherits every file
+    descriptor, so while it holds a copy of the end the parent writes, the parent's death (a SIGKILL in the
+    middle of a message) never closes the pipe for it, and its read of the rest waits for ever."""
+    for end in ends:
+        end.close()
+
+
 def _timed(work: Work) -> tuple[Any, int]:
     start = time.perf_counter_ns()
     value = work()
@@ -159,9 +167,10 @@ class RemoteTraceback(Exception):
         return f"\n{self.text}"
 
 
-def _serve(conn: Connection, parent_pid: int) -> None:
+def _serve(conn: Connection, parent_pid: int, parent_end: Connection) -> None:
     """The child's loop: receive a work, run it, send back (ok, value or exception, duration, traceback);
     ends when the loop says so, closes its end, or dies."""
+    close_inherited(parent_end)
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the loop's: it ends this process
     while True:
         if not wait_for_message(conn, parent_pid):  # the loop's process died (e.g. SIGKILL)
@@ -204,7 +213,7 @@ class ProcessWorker:
         ctx = multiprocessing.get_context(self.start_method)
         parent, child = ctx.Pipe()
         process = ctx.Process(
-            target=_serve, args=(child, os.getpid()), name=f"hil-worker-{self.name}", daemon=True
+            target=_serve, args=(child, os.getpid(), parent), name=f"hil-worker-{self.name}", daemon=True
         )
         process.start()
         child.close()

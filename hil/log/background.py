@@ -36,7 +36,7 @@ from typing import Any
 
 import numpy as np
 
-from hil.engine.worker import default_start_method, may_have_children, wait_for_message
+from hil.engine.worker import close_inherited, default_start_method, may_have_children, wait_for_message
 from hil.frames import Pose
 from hil.log import schemas
 
@@ -181,7 +181,10 @@ class BackgroundWriter:
         batches_out, self._batches_in = ctx.Pipe(duplex=False)
         self._status, status_out = ctx.Pipe(duplex=False)
         self._process = ctx.Process(
-            target=_serve, args=(batches_out, status_out, os.getpid()), name="hil-log-writer", daemon=True
+            target=_serve,
+            args=(batches_out, status_out, os.getpid(), (self._batches_in, self._status)),
+            name="hil-log-writer",
+            daemon=True,
         )
         self._process.start()
         batches_out.close()
@@ -271,7 +274,10 @@ class BackgroundWriter:
 
 
 # --- the worker's side -------------------------------------------------------------------------------------
-def _serve(batches: Connection, status: Connection, parent_pid: int) -> None:
+def _serve(
+    batches: Connection, status: Connection, parent_pid: int, parent_ends: tuple[Connection, ...]
+) -> None:
+    close_inherited(*parent_ends)  # the parent's death (or its close) is then the pipe's end here
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the run's: it closes the log
     if WORKER_NICENESS and hasattr(os, "nice"):
         os.nice(WORKER_NICENESS)

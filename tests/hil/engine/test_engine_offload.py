@@ -343,3 +343,19 @@ def test_work_delivered_after_the_end_is_not_started(kind):
     s, probe = offload_system(counted_search, kind)
     scheduler(s, kind).run(29 * MS)
     assert CALLS == [8 * MS] and dict(probe.seen)[28 * MS] is not None
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="the worker forks on Linux")
+def test_a_process_worker_exits_on_a_message_cut_by_its_loop_s_death():
+    """A work's header and part of its body, then the loop's end closed (a SIGKILL while sending): the child
+    must see the pipe's end and exit, the loop's process alive. It could not while it held its own inherited
+    copy of the loop's end of the duplex pipe: its read of the rest waited for ever."""
+    from hil.engine.worker import ProcessWorker
+
+    worker = ProcessWorker("cut", start_method="fork")
+    worker.start()
+    conn, process = worker._conn, worker._process
+    os.write(conn.fileno(), (1000).to_bytes(4, "big") + b"\x80" * 10)  # 10 of the 1000 bytes announced
+    conn.close()
+    process.join(10.0)
+    assert process.exitcode is not None, "the worker waits on a pipe it holds open itself"

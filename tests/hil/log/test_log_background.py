@@ -3,7 +3,10 @@ writer gives (read back with the mcap library, record by record), checked at the
 exit path."""
 
 import json
+import os
+import struct
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -237,3 +240,23 @@ def test_the_writer_finalises_and_exits_when_the_run_is_sigkilled(tmp_path):
     assert process_exited(child, within_s=5.0), "the log writer outlived the SIGKILLed run"
     info = log_info(path)
     assert {c["topic"]: c["count"] for c in info["channels"]}["/control/error"] == 50
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="the writer forks on Linux")
+def test_the_writer_exits_on_a_message_cut_by_its_parent_s_death(tmp_path):
+    """What a SIGKILL in the middle of a batch leaves: a message's header and part of its body, then the
+    parent's end closed. The writer must see the pipe's end, finalise and exit (its parent alive here). It
+    could not while it held its own inherited copy of that end (fork copies every descriptor): its read of
+    the rest of the message waited for ever (an orphan found after the SIGKILL test)."""
+    log = RunLog(tmp_path / "cut.mcap", background=True)
+    log.open()
+    worker = log._worker
+    log.scalars("/control/error", 0, {"x": 0.0})
+    worker.flush()
+    time.sleep(0.2)  # the pump has sent that batch and waits for the next
+    os.write(worker._batches_in.fileno(), struct.pack("!i", 1000) + b"\x80" * 10)  # 10 of 1000 bytes
+    worker._batches_in.close()
+    worker._process.join(10.0)
+    assert worker._process.exitcode is not None, "the writer waits on a pipe it holds open itself"
+    worker._queue.put(None)  # the pump thread ends (its send fails on the closed end)
+    worker._pump.join(5.0)

@@ -82,6 +82,16 @@ def test_sigint_finalises_the_log(tmp_path: Path) -> None:
     assert abs(joints - (info["duration_s"] * ARM_RATE_HZ + 1)) <= 2
 
 
+def _finalised_info(log: Path, within_s: float) -> dict:
+    """log_info once the file reads as finalised (bounded in time), else the last reading."""
+    deadline = time.monotonic() + within_s
+    info = log_info(log)
+    while info["truncated"] and time.monotonic() < deadline:
+        time.sleep(0.05)
+        info = log_info(log)
+    return info
+
+
 def test_sigkill_keeps_everything_up_to_the_last_chunk(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -96,16 +106,19 @@ def test_sigkill_keeps_everything_up_to_the_last_chunk(
         _stop(proc)
     assert proc.returncode == -signal.SIGKILL
     reached_s = _last_progress_s(tmp_path)
-    info = log_info(log)
-    assert info["truncated"]
+    # The run cannot close its log, but its forked writer (hil.log.background) sees the pipe end with the
+    # run's death and finalises the file with what it received (before it held its own copy of the run's end
+    # of the pipe and could wait for ever in the middle of a batch, leaving the file truncated).
+    info = _finalised_info(log, within_s=10.0)
+    assert not info["truncated"], info["truncated_reason"]
     joints = {c["topic"]: c["count"] for c in info["channels"]}.get("/arm/joints", 0)
     assert joints > 0
     assert abs(joints - (info["duration_s"] * ARM_RATE_HZ + 1)) <= 2
-    # What is lost is the chunk being written when the process died: the issue bounds it at <= 1 s of data;
-    # the progress bar is a lower bound of the sim time reached (it updates every 0.2 sim s).
+    # What is lost is what the run had not yet handed to the writer when it died: the issue bounds it at
+    # <= 1 s of data; the progress bar is a lower bound of the sim time reached (it updates every 0.2 sim s).
     recovered_s = info["end_ns"] / 1e9
     assert reached_s > 0.0
     assert reached_s - recovered_s <= 1.2, (reached_s, recovered_s)
 
     assert main(["log", "info", str(log)]) == 0
-    assert "truncated" in capsys.readouterr().out.lower()
+    assert "/arm/joints" in capsys.readouterr().out
