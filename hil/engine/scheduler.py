@@ -315,13 +315,12 @@ class _Run:
         first contact, delivered 2 s later, after their end; in a Dask worker that search ran inline.)"""
         worker = self.workers[i]
         assert worker is not None
-        work = self.order[i].work(t, inputs)
         self.busy[i] = True
         self.steps[i] += 1
         delivery = t + self.latency[i]
         if delivery >= self.end_ns:
             return
-        worker.submit(t, work)
+        worker.submit(t, self.order[i].work(t, inputs))
         heapq.heappush(self.in_flight, (delivery, i, t))
 
     def deliver(self, t: int) -> None:

@@ -18,30 +18,11 @@ import numpy as np
 import pytest
 
 from hil.engine import NS_PER_S, Component, FunctionComponent, RealTime, Scheduler, System
+from tests.offload_parts import Probe, contact_once
 from tests.processes import process_exited, sigkill_after_first_line
 
 MS = 1_000_000
 KINDS = ["inline", "thread", "process"]
-
-
-class Probe(Component):
-    """Records (t, input u) at each of its ticks."""
-
-    def __init__(self, name: str, hz: float) -> None:
-        super().__init__(name, rate_hz=hz, inputs={"u": None})
-        self.seen: list[tuple[int, object]] = []
-
-    def reset(self) -> None:
-        self.seen = []
-
-    def step(self, t_ns: int, inputs: dict) -> dict:
-        self.seen.append((t_ns, inputs["u"]))
-        return {}
-
-
-def contact_once(t_ns: int, inputs: dict) -> dict:
-    """A 125 Hz source that emits one sample, its time, at its tick 1 (8 ms), like first contact."""
-    return {"contact": t_ns} if t_ns == 8 * MS else {}
 
 
 def seeded_search(t_ns: int, inputs: dict) -> dict:

@@ -8,12 +8,13 @@ import multiprocessing
 import numpy as np
 import pytest
 
-from hil.engine import Component, FunctionComponent, Scheduler, System
+from hil.engine import FunctionComponent, Scheduler, System
 from hil.planning.manipulability import DirectionalWeights
 from hil.planning.optimize import build_problem, optimize_base
 from hil.planning.pso import PsoParams
 from hil.planning.robust import DisturbanceEnvelope
 from hil.system.components import PlannerComponent
+from tests.offload_parts import Probe, contact_once
 
 MS = 1_000_000
 PSO = PsoParams(n_pop=12, l_max=6)  # small: the test is about where it runs, not how well it searches
@@ -23,31 +24,12 @@ R_WORLD_BASE = np.diag([-1.0, -1.0, 1.0])  # the mount turns the arm base by pi 
 SEED = 3
 
 
-class PlanProbe(Component):
-    """Records the plan it holds at each 1 kHz tick."""
-
-    def __init__(self) -> None:
-        super().__init__("probe", rate_hz=1000, inputs={"plan": None})
-        self.seen: list[tuple[int, object]] = []
-
-    def reset(self) -> None:
-        self.seen = []
-
-    def step(self, t_ns: int, inputs: dict) -> dict:
-        self.seen.append((t_ns, inputs["plan"]))
-        return {}
-
-
-def first_contact(t_ns: int, inputs: dict) -> dict:
-    return {"contact": t_ns} if t_ns == 8 * MS else {}
-
-
-def planner_run(workers: bool, envelope: DisturbanceEnvelope | None) -> tuple[PlanProbe, object]:
+def planner_run(workers: bool, envelope: DisturbanceEnvelope | None) -> tuple[Probe, object]:
     s = System()
-    s.add(FunctionComponent("contact", first_contact, rate_hz=125, outputs=("contact",)))
+    s.add(FunctionComponent("contact", contact_once, rate_hz=125, outputs=("contact",)))
     planner = s.add(PlannerComponent("valve", 3, 0.15, PSO, SEED, R_WORLD_BASE, 50 * MS, WEIGHTS, envelope))
     assert planner.offload == "process"
-    probe = s.add(PlanProbe())
+    probe = s.add(Probe("probe", 1000, port="plan"))
     s.connect("contact.contact", "planner.contact")
     s.connect("planner.plan", "probe.plan")
     result = Scheduler(s, workers=workers).run(80 * MS)
