@@ -57,7 +57,8 @@ def run(quick: bool = False) -> dict[str, Any]:
             "median": round(step["median"], 1),
             "p99": round(step["p99"], 1),
             "count": count,
-            "total_ms": round(count * step["median"] / 1e3, 1),
+            "mean": round(step["mean"], 1),
+            "total_ms": round(count * step["mean"] / 1e3, 1),
         }
     n = 300 if quick else 3000
     return {

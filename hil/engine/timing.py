@@ -27,7 +27,7 @@ class ComponentTiming:
     """One component over one window of sim time [start_ns, end_ns) (or over the whole run).
 
     ``count``: steps started in the window (periodic ticks, event triggers, offloaded starts);
-    ``step_us``: median, p99 (numpy's linear percentile) and max of the step durations measured in the
+    ``step_us``: median, p99 (numpy's linear percentile), max and mean of the step durations measured in the
     window (an offloaded step is measured where it runs - in its worker - and its duration
     falls in the window of its delivery; None when no duration was measured); ``lateness_us``: p50, p99,
     max of the wake-up lateness of the instants it was stepped at (real time only, else None);
@@ -51,16 +51,21 @@ class ComponentTiming:
 TimingObserver = Callable[[int, Sequence[ComponentTiming]], None]
 
 
-def _stats(samples_ns: array, keys: tuple[str, str, str]) -> dict[str, float] | None:
-    """(median or p50, p99, max) of integer-ns samples, in microseconds; None for no samples."""
+def _stats(samples_ns: array, keys: tuple[str, ...]) -> dict[str, float] | None:
+    """(median or p50, p99, max[, mean]) of integer-ns samples, in microseconds; None for no samples.
+    The mean is what a component costs a run (count x mean): a step that is cheap on most ticks and dear
+    on some (a reference that changes only while a task runs) has a median far below it."""
     if not samples_ns:
         return None
     us = np.frombuffer(samples_ns, dtype=np.int64) / 1e3
     p50, p99 = np.percentile(us, (50, 99))
-    return {keys[0]: float(p50), keys[1]: float(p99), keys[2]: float(us.max())}
+    stats = {keys[0]: float(p50), keys[1]: float(p99), keys[2]: float(us.max())}
+    if len(keys) > 3:
+        stats[keys[3]] = float(us.mean())
+    return stats
 
 
-_STEP_KEYS = ("median", "p99", "max")
+_STEP_KEYS = ("median", "p99", "max", "mean")
 _LATENESS_KEYS = ("p50", "p99", "max")
 
 

@@ -14,9 +14,9 @@ def test_quick_components_bench_reports_the_run_and_the_focused_timings(fmu_dir_
     assert counts == {"ft": 125, "estimator": 125, "safety": 125, "monitor": 125, "camera": 30, "vehicle": 33}
     for figures in result["run_us"].values():
         assert 0 < figures["median"] <= figures["p99"]
-        # total = count x the unrounded median, both printed to 0.1: they agree to the two roundings
+        # total = count x the unrounded mean, both printed to 0.1: they agree to the two roundings
         tolerance = figures["count"] * 0.05 / 1e3 + 0.05 + 1e-9
-        assert abs(figures["total_ms"] - figures["count"] * figures["median"] / 1e3) <= tolerance
+        assert abs(figures["total_ms"] - figures["count"] * figures["mean"] / 1e3) <= tolerance
     assert result["run_cpu_s"] > 0 and result["run_wall_s"] > 0
     expected_n = {"ft_record": 300, "camera_capture": 300, "vehicle_step": 100, "kalman_update": 100}
     for key, n in expected_n.items():

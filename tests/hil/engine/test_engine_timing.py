@@ -79,3 +79,13 @@ def test_timing_period_must_be_a_positive_integer(noisy_system):
         Scheduler(noisy_system(1), timing_period_ns=0)
     with pytest.raises(ValueError, match="period_ns"):
         TimingRecorder(["a"], realtime=False, period_ns=1.5)
+
+
+def test_step_statistics_by_hand():
+    # durations 1, 2, 3, 4 and 90 us: median 3, max 90, mean (1 + 2 + 3 + 4 + 90) / 5 = 20 (what the
+    # component costs the run: count x mean = 100 us), numpy's linear p99 at 4 + 0.96 * 86 = 86.56
+    rec = TimingRecorder(["a"], realtime=False)
+    rec.step_ns[0].extend([1000, 2000, 3000, 4000, 90000])
+    rec.window(NS_PER_S, steps=[5], overruns=[0], skipped=[0], summarise=False)
+    (total,) = rec.totals(NS_PER_S, steps=[5], overruns=[0], skipped=[0])
+    assert total.step_us == {"median": 3.0, "p99": pytest.approx(86.56), "max": 90.0, "mean": 20.0}

@@ -22,7 +22,7 @@ from tests.processes import process_exited, sigkill_after_first_line
 
 MS = 1_000_000
 # wall-clock figures of a timing window: they differ between any two runs (everything else must not)
-WALL_CLOCK_FIELDS = {"step_median_us", "step_p99_us", "step_max_us"}
+WALL_CLOCK_FIELDS = {"step_median_us", "step_p99_us", "step_max_us", "step_mean_us"}
 
 
 def read_log(path) -> dict:

@@ -42,6 +42,7 @@ def test_engine_timing_channel_schema_and_counts(tmp_path, noisy_system):
     for _, msg in messages:
         assert set(msg) == set(declared["properties"])  # every field of the schema, no other
         assert msg["step_median_us"] <= msg["step_p99_us"] <= msg["step_max_us"]
+        assert 0 < msg["step_mean_us"] <= msg["step_max_us"]
         assert msg["lateness_p50_us"] is None  # as fast as possible
     counts: dict[str, int] = {}
     for _, msg in messages:
