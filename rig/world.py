@@ -418,6 +418,8 @@ class World:
                 obj.state = self._hinge_written = HingeState(hinge[0], hinge[1], hinge[2] != 0.0)
         if n == 1:
             self.arm.stepped_by_core(span * 1e-9, self.grasp is not None)
+        elif span % n == 0:  # equal sub-steps (the 1 kHz world's spans): the same floats as below
+            self.arm.stepped_by_core([(span // n) * 1e-9] * n, self.grasp is not None)
         else:
             ends = [start + (span * k) // n for k in range(n + 1)]
             self.arm.stepped_by_core(

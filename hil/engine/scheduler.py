@@ -34,7 +34,7 @@ from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-from hil.engine.clock import NS_PER_S
+from hil.engine.clock import NS_PER_S, Rate
 from hil.engine.component import Component
 from hil.engine.pacing import AsFastAsPossible, RealTime
 from hil.engine.system import Connection, System
@@ -207,8 +207,6 @@ class _Run:
         ]
         self.pacer = pacer
         self.realtime = pacer.realtime
-        self.next_tick: list[int | None] = [0 if c.rate is not None else None for c in order]
-        self.tick_index = [0] * n
         self.latency = [c.latency_ns for c in order]
         self.busy = [False] * n
         self.steps = [0] * n
@@ -226,8 +224,25 @@ class _Run:
         # after the instant before it (the time the loop would otherwise sleep), its readers' instants keep
         # their deadlines
         self.batched = [i for i, c in enumerate(order) if c.name in batched]
-        periodic = [i for i in range(n) if self.next_tick[i] is not None]
-        self.unbatched_ticks = [i for i in periodic if i not in self.batched]
+        # the tick calendar: periodic components of the same rate tick together for ever (tick k at
+        # rate.time_ns(k), whatever happens), so the unbatched ones are grouped by rate and each group's
+        # next tick is kept once; a batched component is a group of its own (its spans move its tick)
+        by_rate: dict[object, list[int]] = {}
+        for i, c in enumerate(order):
+            if c.rate is not None:
+                by_rate.setdefault(("batched", i) if i in self.batched else c.rate, []).append(i)
+        self.group_members = [tuple(members) for members in by_rate.values()]
+        self.group_rate: list[Rate] = [order[members[0]].rate for members in self.group_members]  # type: ignore[misc]
+        self.group_of: list[int | None] = [None] * n
+        for g, members in enumerate(self.group_members):
+            for i in members:
+                self.group_of[i] = g
+        self.group_tick = [0] * len(self.group_rate)  # each group's next tick (ns) and its index
+        self.group_k = [0] * len(self.group_rate)
+        self.unbatched_groups = [g for g, m in enumerate(self.group_members) if m[0] not in self.batched]
+        # an instant's plan, by the set of groups due there (a bit each): the components to step in order,
+        # each with its trigger link (None: a periodic one, due), every event-triggered one to be checked
+        self.plans: dict[int, tuple[tuple[int, _Link | None], ...]] = {}
         # the batched components ordered before every other one: at an instant on their tick they are
         # stepped first, so nothing stepped there can change what their tick there sees (their inputs come
         # over queued links only, from samples emitted before the instant) or be seen by it
@@ -242,7 +257,18 @@ class _Run:
         self.trigger_links = [lk for lk in self.trigger if lk is not None]
         self.step_ns = self.timing.step_ns
         self.lateness_ns = self.timing.lateness_ns
-        self.indices = range(n)
+        self.groups = range(len(self.group_rate))
+        self.group_bit = [1 << g for g in self.groups]
+        self.group_time = [rate.time_ns for rate in self.group_rate]
+
+    def plan(self, due: int) -> tuple[tuple[int, _Link | None], ...]:
+        """The plan of an instant where the groups in the bit set ``due`` tick: their components and every
+        event-triggered one, in order (made once per set, then kept)."""
+        ticking = {i for g in self.groups if due & self.group_bit[g] for i in self.group_members[g]}
+        trigger = self.trigger
+        plan = tuple((i, trigger[i]) for i in range(len(trigger)) if i in ticking or trigger[i] is not None)
+        self.plans[due] = plan
+        return plan
 
     def step_due(self, t: int, late_ns: int | None) -> None:
         """Step every component due at t, in order: a periodic one whose next tick is t, an event-triggered
@@ -250,18 +276,21 @@ class _Run:
 
         ``late_ns``: the wake-up lateness of instant t (real time), else None. A step gets its held inputs
         (the queued links' samples visible at t taken first), is timed, and its outputs are emitted."""
-        next_tick, trigger, queued, held_inputs = self.next_tick, self.trigger, self.queued, self.held
-        latency, step_fns, step_ns, emit = self.latency, self.step_fns, self.step_ns, self.emit
-        steps, tick_index, rates, realtime = self.steps, self.tick_index, self.rates, self.realtime
-        for i in self.indices:
-            tick = next_tick[i]
-            if tick is not None:
-                if tick != t:
-                    continue
-            else:
-                trig = trigger[i]
-                if trig is None:
-                    continue
+        ticks, indices, times, bits = self.group_tick, self.group_k, self.group_time, self.group_bit
+        due = 0
+        for g in self.groups:  # the groups ticking at t (a bit each), moved on to their next tick
+            if ticks[g] == t:
+                due |= bits[g]
+                k = indices[g] + 1
+                indices[g] = k
+                ticks[g] = times[g](k)
+        plan = self.plans.get(due)
+        if plan is None:
+            plan = self.plan(due)
+        queued, held_inputs, latency, step_fns = self.queued, self.held, self.latency, self.step_fns
+        step_ns, emit, steps, realtime = self.step_ns, self.emit, self.steps, self.realtime
+        for i, trig in plan:
+            if trig is not None:  # event-triggered: due if a sample on its trigger port is visible at t
                 queue = trig.queue
                 if not queue or queue[0][0] > t:
                     continue
@@ -291,11 +320,8 @@ class _Run:
                 self.offload(i, t, inputs)
             if late_ns is not None:
                 self.lateness_ns[i].append(late_ns)
-            if tick is not None:
-                k = tick_index[i] + 1
-                tick_index[i] = k
-                tick = next_tick[i] = rates[i].time_ns(k)
-                if realtime and _now_ns() > self.pacer.deadline_wall_ns(tick):
+            if realtime and trig is None:  # a periodic step that ended after its next tick's deadline
+                if _now_ns() > self.pacer.deadline_wall_ns(ticks[self.group_of[i]]):  # type: ignore[index]
                     self.overruns[i] += 1
 
     def start_workers(self) -> None:
@@ -375,11 +401,15 @@ class _Run:
         the run), one ordered before all others through its tick at that instant too (unless a delivery
         falls there or a sample becomes visible to it there), so only the ticks where they cannot be
         batched remain instants of their own."""
-        next_tick = self.next_tick
-        unbatched = self.unbatched_ticks
-        earliest = min([next_tick[i] for i in unbatched]) if unbatched else _NEVER
-        if self.in_flight and self.in_flight[0][0] < earliest:
-            earliest = self.in_flight[0][0]
+        group_tick = self.group_tick
+        earliest = _NEVER
+        for g in self.unbatched_groups:
+            tick = group_tick[g]
+            if tick < earliest:
+                earliest = tick
+        in_flight = self.in_flight
+        if in_flight and in_flight[0][0] < earliest:
+            earliest = in_flight[0][0]
         for link in self.trigger_links:
             queue = link.queue
             if queue:
@@ -392,12 +422,14 @@ class _Run:
             # a batched component stepped first at an instant whose tick there nothing can have changed:
             # advanced through that tick too, unless a delivery (a finish() in the loop) comes first
             through = limit + 1 if earliest < bound and not self.delivery_at(earliest) else limit
+            group_of = self.group_of
             for i, first in zip(self.batched, self.first, strict=True):
                 stop = through if first else limit
-                while next_tick[i] < stop:  # a span ended by an arrival: the next one starts there
+                g = group_of[i]
+                while group_tick[g] < stop:  # a span ended by an arrival: the next one starts there
                     self.advance(i, stop)
-                if next_tick[i] < earliest:
-                    earliest = next_tick[i]
+                if group_tick[g] < earliest:
+                    earliest = group_tick[g]
         return earliest
 
     def delivery_at(self, t: int) -> bool:
@@ -410,8 +442,9 @@ class _Run:
         is earlier (only a queued link's sample can: an immediate one is visible when it is emitted, which
         is at an instant before the span). The inputs are read at the first tick (they hold over the span) and
         the outputs are emitted at the last; steps and timing count every tick."""
-        tick = self.next_tick[i]
-        assert tick is not None
+        g = self.group_of[i]
+        assert g is not None
+        tick = self.group_tick[g]
         horizon = limit
         queued = self.queued[i]
         for link in queued:
@@ -420,10 +453,8 @@ class _Run:
                 if seen_from > tick:  # a sample the first tick does not see yet: the span ends before it
                     horizon = min(horizon, seen_from)
                     break
-        comp = self.order[i]
-        rate = comp.rate
-        assert rate is not None
-        k = self.tick_index[i]
+        rate = self.group_rate[g]
+        k = self.group_k[g]
         ticks = rate.ticks_before(horizon) - k  # ticks k, k+1, ... before the horizon (tick k is: >= 1)
         last, after = rate.time_ns(k + ticks - 1), rate.time_ns(k + ticks)
         held = self.held[i]
@@ -432,15 +463,18 @@ class _Run:
                 _take_visible(link, held, tick)
         inputs = held.copy()
         start = _now_ns()
-        outputs = self.step_fns[i](tick, inputs) if ticks == 1 else comp.advance(tick, last, ticks, inputs)
+        if ticks == 1:
+            outputs = self.step_fns[i](tick, inputs)
+        else:
+            outputs = self.order[i].advance(tick, last, ticks, inputs)
         duration_ns = _now_ns() - start
         # one duration per tick (the span's mean): the window's durations and counts stay one per step
         self.step_ns[i].extend(array("q", [duration_ns // ticks]) * ticks)
         if outputs:
             self.emit(i, last, outputs)
         self.steps[i] += ticks
-        self.tick_index[i] = k + ticks
-        self.next_tick[i] = after
+        self.group_k[g] = k + ticks
+        self.group_tick[g] = after
 
     def close_windows(self, t: int, observers: list[TimingObserver]) -> None:
         """Close every timing window that ends by t (windows end on multiples of the period), and hand
@@ -482,7 +516,7 @@ class _Run:
             overruns={
                 name: self.overruns[i]
                 for i, name in enumerate(names)
-                if self.next_tick[i] is not None or self.latency[i] is not None
+                if self.rates[i] is not None or self.latency[i] is not None
             },
             lateness_us=self.pacer.lateness_us(),
             instants=self.instants,

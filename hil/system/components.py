@@ -100,6 +100,12 @@ class WorldComponent(Component):
         self._stopped = False
 
     def step(self, t_ns: int, inputs: dict[str, Any]) -> dict[str, Any]:
+        self._tick(t_ns, inputs)
+        arm = self.world.arm
+        return {"joints": (arm.q, arm.qd)}  # SimulatedArm.q and qd are copies
+
+    def _tick(self, t_ns: int, inputs: dict[str, Any]) -> None:
+        """The tick at t_ns: the physics advanced to t_ns, then the inputs that arrived applied."""
         world = self.world
         arm = world.arm
         if t_ns > world.t_ns:
@@ -120,16 +126,29 @@ class WorldComponent(Component):
                 world.platform.set_target(target)
             else:
                 world.platform.ramp_to(target, t_ns, self._period_ns)
-        return {"joints": (arm.q, arm.qd)}  # SimulatedArm.q and qd are copies
+
+    def _applies(self, inputs: dict[str, Any]) -> bool:
+        """Whether a tick with these inputs would apply any of them (a new set point, target or stop)."""
+        if inputs["stop_arm"]:
+            if not self._stopped:
+                return True
+        elif inputs["command"] is not None and inputs["command"] is not self._command:
+            return True
+        target = inputs["platform"]
+        return self._followed and target is not None and target is not self._platform
 
     def advance(self, t_from_ns: int, t_to_ns: int, ticks: int, inputs: dict[str, Any]) -> dict[str, Any]:
         """The ticks t_from_ns .. t_to_ns with the inputs held: the first applies them (as ``step``), the
-        others only advance the physics (their inputs are the ones already applied)."""
-        self.step(t_from_ns, inputs)
+        others only advance the physics (their inputs are the ones already applied). On the sub-step grid
+        a span whose first tick applies nothing is one ``advance_to`` from the world's time to t_to_ns: the
+        same sub-steps as to t_from_ns and on."""
         world = self.world
         if self._whole_substeps:
+            if self._applies(inputs):
+                self._tick(t_from_ns, inputs)
             world.advance_to(t_to_ns)
         else:  # tick by tick: each tick's span is split into sub-steps of its own
+            self._tick(t_from_ns, inputs)
             assert self.rate is not None
             k = self.rate.ticks_before(t_from_ns)
             for j in range(1, ticks):
