@@ -67,16 +67,18 @@ class _Link:
         self.queue: deque[tuple[int, Any]] = deque()
 
 
-def _take_visible(link: _Link, held: dict[str, Any], t_ns: int) -> None:
+def _take_visible(link: _Link, held: dict[str, Any], t_ns: int) -> int:
     """Hold the newest of ``link``'s samples visible at t_ns in ``held`` (zero-order hold), consuming
-    every sample visible by then."""
+    every sample visible by then; return the time from which its next sample in flight is visible
+    (_NEVER for none)."""
     queue = link.queue
     if link.strict:
         while queue and queue[0][0] < t_ns:
             held[link.input] = queue.popleft()[1]
-    else:
-        while queue and queue[0][0] <= t_ns:
-            held[link.input] = queue.popleft()[1]
+        return queue[0][0] + 1 if queue else _NEVER
+    while queue and queue[0][0] <= t_ns:
+        held[link.input] = queue.popleft()[1]
+    return queue[0][0] if queue else _NEVER
 
 
 def _observed(observer: Observer) -> frozenset[str] | None:
@@ -421,7 +423,8 @@ class _Run:
             limit = min(earliest, bound)
             # a batched component stepped first at an instant whose tick there nothing can have changed:
             # advanced through that tick too, unless a delivery (a finish() in the loop) comes first
-            through = limit + 1 if earliest < bound and not self.delivery_at(earliest) else limit
+            delivery = bool(in_flight) and in_flight[0][0] == earliest
+            through = limit + 1 if earliest < bound and not delivery else limit
             group_of = self.group_of
             for i, first in zip(self.batched, self.first, strict=True):
                 stop = through if first else limit
@@ -431,10 +434,6 @@ class _Run:
                 if group_tick[g] < earliest:
                     earliest = group_tick[g]
         return earliest
-
-    def delivery_at(self, t: int) -> bool:
-        """Whether an offloaded step's outputs are delivered at t."""
-        return bool(self.in_flight) and self.in_flight[0][0] == t
 
     def advance(self, i: int, limit: int) -> None:
         """Advance batched component i over its ticks in [next tick, horizon) in one call, the horizon
@@ -446,21 +445,16 @@ class _Run:
         assert g is not None
         tick = self.group_tick[g]
         horizon = limit
-        queued = self.queued[i]
-        for link in queued:
-            for visible, _ in link.queue:  # in order of visibility: one delay per link
-                seen_from = visible + 1 if link.strict else visible
-                if seen_from > tick:  # a sample the first tick does not see yet: the span ends before it
-                    horizon = min(horizon, seen_from)
-                    break
+        held = self.held[i]
+        for link in self.queued[i]:
+            if link.queue:  # the samples the first tick sees taken; the next one ends the span before it
+                seen_from = _take_visible(link, held, tick)
+                if seen_from < horizon:
+                    horizon = seen_from
         rate = self.group_rate[g]
         k = self.group_k[g]
         ticks = rate.ticks_before(horizon) - k  # ticks k, k+1, ... before the horizon (tick k is: >= 1)
         last, after = rate.time_ns(k + ticks - 1), rate.time_ns(k + ticks)
-        held = self.held[i]
-        for link in queued:
-            if link.queue:
-                _take_visible(link, held, tick)
         inputs = held.copy()
         start = _now_ns()
         if ticks == 1:

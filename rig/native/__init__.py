@@ -513,6 +513,11 @@ class WorldCore(_CState):
             raise MemoryError("world_new")
         self.handle = handle
         self._advance = self._lib.world_advance
+        # the accessors' output buffers, their addresses taken once (``ndarray.ctypes`` costs ~2 us a call)
+        self._tcp_out = np.empty(18)
+        self._tcp_address = _pointer(self._tcp_out)
+        self._pose_out = np.empty(HISTORY_ROW)
+        self._pose_address = _pointer(self._pose_out)
 
     def __del__(self) -> None:
         handle = getattr(self, "handle", None)
@@ -536,9 +541,8 @@ class WorldCore(_CState):
 
     def tcp(self) -> Vec:
         """The tcp in the world now: p (3), R (9, row-major), v (3), w (3)."""
-        out = np.empty(18)
-        self._lib.world_tcp(self.handle, _pointer(out))
-        return out
+        self._lib.world_tcp(self.handle, self._tcp_address)
+        return self._tcp_out.copy()
 
     def advance(self, t0_ns: int, span_ns: int, n: int) -> bool:
         """n sub-steps from t0_ns over span_ns, each end's platform pose recorded; True while the arm's state
@@ -553,8 +557,8 @@ class WorldCore(_CState):
         """(True, the recorded row (t, p (3), R (9)) nearest to t (s; the oldest of equally near ones)), or
         (False, [the oldest row's t, the newest's, ...]) if t is before the oldest row (less 1e-9 s) or more
         than ``lead`` s after the newest."""
-        out = np.empty(HISTORY_ROW)
-        return not self._lib.world_platform_pose(self.handle, t, lead, _pointer(out)), out
+        missing = self._lib.world_platform_pose(self.handle, t, lead, self._pose_address)
+        return not missing, self._pose_out.copy()
 
     def history(self) -> Vec:
         """The recorded rows (t, p (3), R (9)), oldest first: a copy."""

@@ -357,6 +357,28 @@ def test_the_core_s_platform_pose_is_the_nearest_recorded():
             world.platform_pose(t_ns)
 
 
+def test_the_core_s_accessors_return_arrays_of_their_own():
+    """WorldCore.tcp and World.platform_pose fill one buffer each, bound once: what a caller got must not
+    change when the world moves on and is read again (a Pose keeps the slices it was given). Each earlier
+    result is compared with a copy taken at once, and must differ from the later one (the platform and the
+    arm move: the target is not the start pose)."""
+    world = make_world("valve", "followed", python_path=False)
+    world.platform.set_target_floats(*platform_target(0.05))
+    world.step(1e-3)
+    tcp, _ = world.tcp_in_world()
+    platform = world.platform_pose(world.t_ns)
+    kept = (tcp.position.copy(), tcp.rotation.copy(), platform.position.copy(), platform.rotation.copy())
+    for _ in range(20):
+        world.step(1e-3)
+    tcp_later, _ = world.tcp_in_world()
+    platform_later = world.platform_pose(world.t_ns)
+    earlier = (tcp.position, tcp.rotation, platform.position, platform.rotation)
+    for got, saved in zip(earlier, kept, strict=True):
+        np.testing.assert_array_equal(got, saved)
+    assert not np.array_equal(platform_later.position, kept[2])
+    assert not np.array_equal(tcp_later.position, kept[0])
+
+
 def test_the_core_s_f_t_truth_equals_pinocchio_s_frames():
     """World.ft_wrench (rig.native.FtWrench) against the wrench transfer by hand with Pinocchio's frame
     placements (ArmModel.placement): f = f_c + m g, tau = tau_c + (p_t - p_s) x f_c + (c - p_s) x m g in
