@@ -454,6 +454,8 @@ class PlatformFilter:
         lib = library()
         self._follow, self._hold_at, self._ramp = lib.platform_follow, lib.platform_hold_at, lib.platform_ramp
         self._held = np.empty(12)
+        self._set_point = np.empty(12)  # ramp's argument: p (3), R (9); its addresses taken once
+        self._set_point_addresses = (_pointer(self._set_point), _pointer(self._set_point[3:]))
 
     def advance(self, t: float, t_ns: int | None = None) -> bool:
         """Advance the state to time t (s; t_ns the same in integer ns, default round(t 1e9)); True if it
@@ -467,7 +469,8 @@ class PlatformFilter:
         if period_ns <= 0:
             raise ValueError(f"period_ns must be > 0, got {period_ns}")
         p, R = _doubles(position, (3,)), _doubles(rotation, (3, 3))
-        self._ramp(self._address, t_ns, _pointer(p), _pointer(R), period_ns)
+        self._set_point[:3], self._set_point[3:] = p, R.ravel()
+        self._ramp(self._address, t_ns, *self._set_point_addresses, period_ns)
 
     def held(self, t_ns: int) -> tuple[Vec, Vec] | None:
         """The ramp's set point at t_ns as (p, R 3x3) arrays, or None when no ramp is active."""
