@@ -27,18 +27,33 @@ PEAK_ACCELERATION = 6.0
 """max |d2s/dtau2| of the two-piece quartic."""
 
 
+def _first_piece(u: Vec | float) -> Vec | float:
+    """s of the first piece, 8 u^3 - 8 u^4 (u in [0, 1/2]), on an array or a float: the one formula of both
+    `quartic_profile` and `quartic_progress` (numpy's power and Python's are libm's pow, the same numbers)."""
+    return 8.0 * u**3 - 8.0 * u**4
+
+
 def quartic_profile(tau: Vec) -> tuple[Vec, Vec, Vec]:
     """s, ds/dtau, d2s/dtau2 of the symmetric two-piece quartic at tau (clipped to [0, 1])."""
     tau = np.clip(np.asarray(tau, dtype=float), 0.0, 1.0)
     first = tau <= 0.5
     u = np.where(first, tau, 1.0 - tau)  # the first piece, mirrored for the second half
-    s_u = 8.0 * u**3 - 8.0 * u**4
+    s_u = _first_piece(u)
     ds_u = 24.0 * u**2 - 32.0 * u**3
     dds_u = 48.0 * u - 96.0 * u**2
     s = np.where(first, s_u, 1.0 - s_u)
     ds = ds_u  # s'(tau) = s'(1 - tau) by point symmetry
     dds = np.where(first, dds_u, -dds_u)
     return s, ds, dds
+
+
+def quartic_progress(tau: float) -> float:
+    """s of `quartic_profile` at one tau (clipped to [0, 1]) on Python floats, the same numbers: the path
+    parameter of a 125 Hz tick, where numpy's per-call cost on a 1-element array was ~40 us."""
+    tau = min(max(tau, 0.0), 1.0)
+    if tau <= 0.5:
+        return _first_piece(tau)
+    return 1.0 - _first_piece(1.0 - tau)
 
 
 class QuarticSplinePath:
@@ -73,11 +88,12 @@ class QuarticSplinePath:
             duration = max(duration, float(np.sqrt(PEAK_ACCELERATION * length / acceleration_limit)))
         self.length = length
         self.duration = duration
+        self._delta = self.goal - self.start
 
     def sample(self, t: Vec) -> tuple[Vec, Vec, Vec]:
         """Position, velocity, acceleration at times t (n,) -> three (n, d) arrays; held at the ends."""
         t = np.atleast_1d(np.asarray(t, dtype=float))
-        delta = self.goal - self.start
+        delta = self._delta
         if self.duration == 0.0:
             zeros = np.zeros((len(t), len(delta)))
             return np.broadcast_to(self.start, zeros.shape).copy(), zeros, zeros.copy()
@@ -90,5 +106,7 @@ class QuarticSplinePath:
         return position, velocity, acceleration
 
     def position(self, t: float) -> Vec:
-        """The position at one time t (d,)."""
-        return self.sample(np.array([t]))[0][0]
+        """The position at one time t (d,): ``sample``'s, with the progress on floats (the same numbers)."""
+        if self.duration == 0.0:
+            return self.start.copy()
+        return self.start + quartic_progress(t / self.duration) * self._delta

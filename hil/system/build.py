@@ -39,7 +39,7 @@ from hil.engine import System
 from hil.errors import BadInputError
 from hil.estimation.kalman import BaseMotionFilter, BaseMotionFilterParams
 from hil.estimation.tuning import matched_accel_psd
-from hil.frames import Pose
+from hil.frames import Pose, skew
 from hil.planning.ik import tcp_target_to_tool0, ur_ik
 from hil.planning.manipulability import DirectionalWeights
 from hil.planning.placement import DEFAULT_BRANCH, first_contact_configuration
@@ -254,22 +254,36 @@ def valve_wall(valve_centre: np.ndarray, approach: np.ndarray, standoff: float =
     return Wall((float(centre[0]), float(centre[1])), yaw=yaw, length=2.0, thickness=thickness)
 
 
-def _axis_rotation(axis: np.ndarray, angle: float) -> np.ndarray:
-    """Rodrigues: the rotation by ``angle`` about the unit ``axis``."""
-    k = np.asarray(axis, dtype=float)
-    K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
-    return np.eye(3) + math.sin(angle) * K + (1.0 - math.cos(angle)) * (K @ K)
+class AxisRotation:
+    """Rodrigues' rotations about one unit ``axis``: R(angle) = I + sin(angle) K + (1 - cos(angle)) K^2 with
+    K = [axis]x, at a task reference's every tick.
+
+    K and K^2 (numpy's product) are made once; each R is computed on the 9 entries' floats with the
+    operations numpy's array expression does, in its order ((I + sin K) + (1 - cos) K^2): the same numbers
+    as that expression (tested), without its ~20 us of per-call cost."""
+
+    __slots__ = ("_terms",)
+
+    def __init__(self, axis: np.ndarray) -> None:
+        K = skew(np.asarray(axis, dtype=float))
+        identity, k, k2 = np.eye(3).ravel().tolist(), K.ravel().tolist(), (K @ K).ravel().tolist()
+        self._terms = tuple(zip(identity, k, k2, strict=True))
+
+    def __call__(self, angle: float) -> np.ndarray:
+        sin, versine = math.sin(angle), 1.0 - math.cos(angle)
+        return np.array([i + sin * k + versine * kk for i, k, kk in self._terms]).reshape(3, 3)
 
 
 def valve_reference(trajectory: TaskTrajectory, centre: np.ndarray, turn: float) -> Any:
     """The valve's contact reference at progress s: the first contact pose turned by s * turn about the valve
     axis (+x of the nominal arm_base, hil.planning.tasks) through its centre."""
     first = Pose.from_matrix(trajectory.contact_poses[0])
-    axis = np.array([1.0, 0.0, 0.0])
+    rotation = AxisRotation(np.array([1.0, 0.0, 0.0]))
+    arm = first.position - centre  # the contact point from the centre, turned at each s
 
     def at(s: float) -> Pose:
-        R = _axis_rotation(axis, s * turn)
-        return Pose(centre + R @ (first.position - centre), R @ first.rotation)
+        R = rotation(s * turn)
+        return Pose(centre + R.dot(arm), R.dot(first.rotation))  # the method: @'s numbers, less fixed cost
 
     return at
 
@@ -280,11 +294,13 @@ def pendulum_reference(length: float, offset: float, bob: np.ndarray) -> Any:
     first = pendulum_task(n_points=2, bob=bob, length=length, displacement=offset).contact_poses[0]
     first_pose = Pose.from_matrix(first)
     pivot = bob + np.array([0.0, 0.0, length])
+    rotation = AxisRotation(np.array([0.0, 1.0, 0.0]))
+    arm = first_pose.position - pivot  # the contact point from the pivot, turned at each s
 
     def at(s: float) -> Pose:
         phi = math.asin(s * offset / length)
-        R = _axis_rotation(np.array([0.0, 1.0, 0.0]), -phi)  # turns the bob's (0, 0, -l) towards +x
-        return Pose(pivot + R @ (first_pose.position - pivot), R @ first_pose.rotation)
+        R = rotation(-phi)  # turns the bob's (0, 0, -l) towards +x
+        return Pose(pivot + R.dot(arm), R.dot(first_pose.rotation))
 
     return at
 

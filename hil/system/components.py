@@ -35,7 +35,7 @@ from hil.planning.manipulability import DirectionalWeights, directional_index
 from hil.planning.optimize import OptimizationResult, build_problem, optimize_base
 from hil.planning.pso import PsoParams
 from hil.planning.robust import DisturbanceEnvelope
-from hil.planning.spline import QuarticSplinePath, quartic_profile
+from hil.planning.spline import QuarticSplinePath, quartic_progress
 from hil.safety.faults import FaultSchedule
 from hil.safety.inject import LossyUdpRelay, SignalFaults, StuckLegs
 from hil.safety.supervisor import SafeStopHold
@@ -639,7 +639,7 @@ class TaskReferenceComponent(Component):
     """The task's contact-pose reference for the arm controller, at the arm rate, in the nominal arm_base.
 
     ``poses(s) -> Pose`` gives the reference at task progress s in [0, 1] (s = 0: the first contact pose);
-    the progress follows the quartic timing law (hil.planning.spline.quartic_profile) over ``duration_s``
+    the progress follows the quartic timing law (hil.planning.spline.quartic_progress) over ``duration_s``
     from the instant of the ``start`` input (a time in ns: the vehicle's arrival at the optimum, or first
     contact for a fixed base), or from t = 0 when ``start_at_zero``. Outputs ``reference`` (Pose, while it
     changes) and ``progress`` (s).
@@ -671,7 +671,7 @@ class TaskReferenceComponent(Component):
             self._done = True
             s = 1.0
         else:
-            s = float(quartic_profile(np.array([tau]))[0][0])
+            s = quartic_progress(tau)
         return {"reference": self.poses(s), "progress": s}
 
 

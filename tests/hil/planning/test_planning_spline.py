@@ -58,3 +58,26 @@ def test_bad_input_raises():
         QuarticSplinePath(np.zeros(3), np.ones(3), speed_limit=1.0, acceleration_limit=-1.0)
     with pytest.raises(ValueError, match="finite"):
         QuarticSplinePath(np.zeros(3), np.array([np.nan, 0.0, 0.0]), speed_limit=1.0)
+
+
+def test_the_scalar_progress_is_the_vectorised_profile_to_the_bit():
+    """quartic_progress (floats, a 125 Hz tick's path) against quartic_profile (numpy) on the same taus,
+    compared bit for bit: random taus across both pieces and outside [0, 1] (clipped), and the joins."""
+    from hil.planning.spline import quartic_progress
+
+    rng = np.random.default_rng(3)
+    tau = np.r_[rng.uniform(-0.5, 1.5, 20_000), 0.0, 0.25, 0.5, np.nextafter(0.5, 1.0), 0.75, 1.0]
+    expected = quartic_profile(tau)[0]
+    got = np.array([quartic_progress(t) for t in tau.tolist()])
+    np.testing.assert_array_equal(got, expected)
+    assert np.isnan(quartic_progress(float("nan")))  # as np.clip and the comparisons propagate it
+
+
+def test_position_at_one_time_is_the_sampled_position_to_the_bit():
+    rng = np.random.default_rng(4)
+    path = QuarticSplinePath(np.array([0.3, -0.2, 1.1]), np.array([0.19, -0.17, 1.13]), 0.05, 0.02)
+    times = np.r_[rng.uniform(-1.0, path.duration + 1.0, 2000), 0.0, path.duration / 2, path.duration]
+    for t in times.tolist():
+        np.testing.assert_array_equal(path.position(t), path.sample(np.array([t]))[0][0])
+    still = QuarticSplinePath(np.ones(3), np.ones(3), speed_limit=1.0)
+    np.testing.assert_array_equal(still.position(0.3), still.sample(np.array([0.3]))[0][0])

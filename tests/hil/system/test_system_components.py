@@ -8,7 +8,7 @@ import pytest
 from hil.control.arm_controller import ArmController, ArmControlParams
 from hil.frames import Pose
 from hil.planning.tasks import TASK_POINT, pendulum_task, valve_task
-from hil.system.build import pendulum_reference, valve_reference
+from hil.system.build import AxisRotation, pendulum_reference, valve_reference
 from hil.system.components import ArmControllerComponent, FtSensorComponent, WorldComponent
 from rig.arm.model import ArmModel
 from rig.world import FollowedPlatform, World, valve_at_tcp
@@ -29,6 +29,48 @@ def test_pendulum_reference_follows_the_arc_of_the_planner_s_task():
     at = pendulum_reference(0.26, 0.05, TASK_POINT)
     for k, T in enumerate(task.contact_poses):
         np.testing.assert_allclose(at(k / 18).matrix(), T, atol=1e-12)
+
+
+def _rodrigues_numpy(axis: np.ndarray, angle: float) -> np.ndarray:
+    """The references' rotation as the array expression it was written as (the numbers to keep)."""
+    k = axis
+    K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+    return np.eye(3) + math.sin(angle) * K + (1.0 - math.cos(angle)) * (K @ K)
+
+
+def test_axis_rotation_is_the_rodrigues_array_expression_to_the_bit_and_scipy_s_rotation():
+    from scipy.spatial.transform import Rotation
+
+    rng = np.random.default_rng(5)
+    axes = [np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0])]
+    axes += [a / np.linalg.norm(a) for a in rng.standard_normal((20, 3))]
+    for axis in axes:
+        rotation = AxisRotation(axis)
+        for angle in rng.uniform(-4.0, 4.0, 50).tolist():
+            R = rotation(angle)
+            np.testing.assert_array_equal(R, _rodrigues_numpy(axis, angle))
+            np.testing.assert_allclose(R, Rotation.from_rotvec(angle * axis).as_matrix(), atol=1e-15)
+
+
+def test_the_references_are_their_array_expressions_to_the_bit():
+    # the poses the arm and the monitor read at every tick of the turn: the floats' rotation and the
+    # precomputed lever arm give the numbers of R @ (first - centre) + centre and R @ R_first, R by numpy
+    rng = np.random.default_rng(6)
+    task = valve_task(turn=math.pi / 2)
+    first = Pose.from_matrix(task.contact_poses[0])
+    valve = valve_reference(task, TASK_POINT, math.pi / 2)
+    pend_first = Pose.from_matrix(pendulum_task(n_points=2, length=0.26, displacement=0.05).contact_poses[0])
+    pivot = TASK_POINT + np.array([0.0, 0.0, 0.26])
+    pendulum = pendulum_reference(0.26, 0.05, TASK_POINT)
+    for s in np.r_[rng.uniform(0.0, 1.0, 300), 0.0, 1.0].tolist():
+        R = _rodrigues_numpy(np.array([1.0, 0.0, 0.0]), s * math.pi / 2)
+        pose = valve(s)
+        np.testing.assert_array_equal(pose.position, TASK_POINT + R @ (first.position - TASK_POINT))
+        np.testing.assert_array_equal(pose.rotation, R @ first.rotation)
+        R = _rodrigues_numpy(np.array([0.0, 1.0, 0.0]), -math.asin(s * 0.05 / 0.26))
+        pose = pendulum(s)
+        np.testing.assert_array_equal(pose.position, pivot + R @ (pend_first.position - pivot))
+        np.testing.assert_array_equal(pose.rotation, R @ pend_first.rotation)
 
 
 def test_the_world_component_ramps_the_platform_from_the_previous_set_point_over_one_period():
