@@ -18,6 +18,11 @@ last posterior before t_c, predicting to t_c, updating, and re-fusing any later-
 equals the filter that received every measurement on time, including measurements that arrive out of
 order. Measurements captured more than ``history_s`` before the filter's time are rejected and counted.
 A chi-square gate on the innovation rejects outliers (e.g. a flipped tag pose).
+
+filterpy's KalmanFilter is the library of record: `predict` and `update_position` are its predict and its
+(Joseph-form) update for this model, the same numpy products on the same operands, so the same numbers
+(tests compare them with filterpy's on random inputs bit for bit), without its per-call bookkeeping (prior
+and posterior copies, a deep copy of z, the products by H's ones and zeros): ~70 -> ~30 us a camera frame.
 """
 
 from __future__ import annotations
@@ -28,7 +33,6 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
-from filterpy.kalman import KalmanFilter
 from scipy.linalg.lapack import dgesv
 from scipy.stats import chi2
 
@@ -148,13 +152,8 @@ class BaseMotionFilter:
             self._R = np.array(p.measurement_covariance, dtype=float)
         else:
             self._R = np.diag(np.r_[np.full(3, p.meas_std_linear**2), np.full(3, p.meas_std_angular**2)])
-        self._H = np.hstack([np.eye(N_AXES), np.zeros((N_AXES, N_AXES))])
         self._gate = chi2.ppf(p.gate_probability, N_AXES) if p.gate_probability < 1 else np.inf
         self._history_ns = round(p.history_s * 1e9)
-        self._kf = KalmanFilter(dim_x=2 * N_AXES, dim_z=N_AXES)
-        self._kf.H = self._H
-        self._kf.R = self._R
-        self._kf.inv = _inverse  # filterpy's hook for the inverse of S (default np.linalg.inv)
         self._models: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self.accepted = 0
         self.rejected_stale = 0
@@ -281,41 +280,41 @@ class BaseMotionFilter:
 
     def _predicted(self, state: _Posterior, dt_ns: int) -> tuple[np.ndarray, np.ndarray]:
         """(x, P) of ``state`` predicted over ``dt_ns`` >= 0 (filterpy's predict)."""
-        kf = self._kf
-        kf.x, kf.P = state.x, state.P
         if dt_ns > 0:
-            kf.F, kf.Q = self.transition(dt_ns)  # set, not passed: predict(Q=Q) tests Q for a scalar
-            kf.predict()
-        return kf.x, kf.P
+            return predict(state.x, state.P, *self.transition(dt_ns))
+        return state.x, state.P
+
+    def _fused(self, state: _Posterior, t_c: int, z: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+        """``state`` predicted to t_c and updated with z (filterpy's predict and update), or None if z fails
+        the chi-square gate on the innovation."""
+        x, P = self._predicted(state, t_c - state.t_ns)
+        innovation = z - x[:N_AXES, 0]
+        S = P[:N_AXES, :N_AXES] + self._R  # H P H^T + R for H = [I, 0] (exact: H's entries are 1 and 0)
+        _, _, solution, info = dgesv(S, innovation)  # np.linalg.solve's LAPACK routine, without its overhead
+        if info != 0:
+            raise np.linalg.LinAlgError("the innovation covariance is singular")
+        if innovation @ solution > self._gate:
+            return None
+        return update_position(x, P, innovation.reshape(N_AXES, 1), S, self._R)
 
     def _fuse_from(self, state: _Posterior, t_c: int, z: np.ndarray) -> _Posterior | None:
         """``state`` predicted to t_c and updated with z (counted as accepted), or None (counted as an
         outlier) if z fails the gate."""
-        x, P = self._predicted(state, t_c - state.t_ns)
-        if not self._passes_gate(x, P, z):
+        fused = self._fused(state, t_c, z)
+        if fused is None:
             self.rejected_outlier += 1
             return None
-        self._kf.update(z.reshape(N_AXES, 1))
         self.accepted += 1
-        return _Posterior(t_c, self._kf.x, self._kf.P, z.copy())
+        return _Posterior(t_c, *fused, z.copy())
 
     def _refuse(self, state: _Posterior, old: _Posterior) -> _Posterior:
         """A measurement fused before, fused again after an earlier-captured one (gated again, not counted
         again); if it now fails the gate, the state is carried over without it (a later re-run retries it)."""
         assert old.z is not None
-        x, P = self._predicted(state, old.t_ns - state.t_ns)
-        if self._passes_gate(x, P, old.z):
-            self._kf.update(old.z.reshape(N_AXES, 1))
-            x, P = self._kf.x, self._kf.P
-        return _Posterior(old.t_ns, x, P, old.z)
-
-    def _passes_gate(self, x: np.ndarray, P: np.ndarray, z: np.ndarray) -> bool:
-        innovation = z - x[:N_AXES, 0]
-        S = P[:N_AXES, :N_AXES] + self._R  # H P H^T + R for H = [I, 0]
-        _, _, x, info = dgesv(S, innovation)  # np.linalg.solve's LAPACK routine, without its overhead
-        if info != 0:
-            raise np.linalg.LinAlgError("the innovation covariance is singular")
-        return not innovation @ x > self._gate
+        fused = self._fused(state, old.t_ns, old.z)
+        if fused is None:
+            fused = self._predicted(state, old.t_ns - state.t_ns)
+        return _Posterior(old.t_ns, *fused, old.z)
 
     def _prune(self) -> None:
         # Sorted by time, losing entries only at the front: keep the last posterior before the horizon (the
@@ -330,6 +329,35 @@ class BaseMotionFilter:
 
 
 _IDENTITY6 = np.eye(N_AXES)
+_IDENTITY12 = np.eye(2 * N_AXES)
+
+
+def predict(x: np.ndarray, P: np.ndarray, F: np.ndarray, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """filterpy's ``KalmanFilter.predict`` without a control input: x = F x, P = alpha^2 F P F^T + Q with
+    filterpy's default alpha = 1 (a product by 1.0 changes no bit). Its products on the same operands (the
+    same numbers, tested), without its prior copies."""
+    return F.dot(x), F.dot(P).dot(F.T) + Q
+
+
+def update_position(
+    x: np.ndarray, P: np.ndarray, y: np.ndarray, S: np.ndarray, R: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """filterpy's ``KalmanFilter.update`` (the Joseph form) of a measurement of the position half of x,
+    H = [I, 0]: the posterior (x, P) from the prior x (12x1), P (12x12), the innovation y = z - H x (6x1)
+    and its covariance S = H P H^T + R, with the measurement noise R.
+
+        K = P H^T S^-1,  x+ = x + K y,  P+ = (I - K H) P (I - K H)^T + K R K^T
+
+    filterpy's products by H (H x, P H^T, H P H^T, K H) pick entries of x, P and K: H's ones and zeros make
+    them exact, so they are taken as slices here; the other products are filterpy's numpy products on the
+    same operands (P H^T a strided view: BLAS packs its operands, so the product is the one of filterpy's
+    contiguous P H^T), and S^-1 is `_inverse`, equal to filterpy's default np.linalg.inv: the same numbers
+    (tested against filterpy on random inputs)."""
+    PHT = P[:, :N_AXES]
+    K = PHT.dot(_inverse(S))
+    I_KH = _IDENTITY12.copy()
+    I_KH[:, :N_AXES] -= K  # I - K H, with K H = [K, 0]
+    return x + K.dot(y), I_KH.dot(P).dot(I_KH.T) + K.dot(R).dot(K.T)
 
 
 def _capture_time(state: _Posterior) -> int:
@@ -343,8 +371,8 @@ def _all_finite(v: np.ndarray) -> bool:
 
 
 def _inverse(S: np.ndarray) -> np.ndarray:
-    """The inverse of the 6x6 innovation covariance S, as np.linalg.inv computes it (LAPACK's gesv against
-    the identity: the same numbers, tested) without its ~10 us of Python checks, at each camera frame."""
+    """The inverse of the 6x6 innovation covariance S, as np.linalg.inv (filterpy's default) computes it
+    (LAPACK's gesv against the identity: the same numbers, tested) without its ~10 us of Python checks."""
     _, _, inverse, info = dgesv(S, _IDENTITY6)
     if info != 0:
         raise np.linalg.LinAlgError("the innovation covariance is singular")

@@ -164,27 +164,80 @@ def test_filter_beats_the_held_delayed_camera_on_the_paper_disturbance(camera_ty
     assert kf.accepted >= 25 * duration_s and kf.rejected_outlier == 0  # ~29 frames/s arrive in time
 
 
-def test_the_gesv_inverse_gives_filterpys_default_inverse_to_the_bit():
-    # The filter hands filterpy its own inverse of S (LAPACK gesv against the identity, without
-    # np.linalg.inv's Python checks). The reference is the same filter with filterpy's default inverse,
-    # np.linalg.inv, put back: 60 on-time updates of random measurements (with the camera's full R) must
-    # give the same estimates and covariances bit for bit; and the inverse itself equals np.linalg.inv on
-    # random SPD matrices.
-    from hil.estimation.kalman import _inverse
+def _random_spd(rng: np.random.Generator, n: int, scale: float) -> np.ndarray:
+    B = rng.normal(size=(n, n + 3)) * scale * rng.uniform(0.05, 1.0, size=(n, 1))
+    return B @ B.T + np.diag(rng.uniform(1e-3, 1e-1, n)) * scale**2
+
+
+def test_predict_and_update_are_filterpys_to_the_bit_on_random_inputs():
+    # The reference is filterpy's KalmanFilter itself (its predict, and its update with H = [I, 0] and its
+    # default inverse np.linalg.inv) on random states: random x, SPD covariances P, R and the model's F, Q
+    # over random intervals; the filter's predict and update_position must give the same floats.
+    from filterpy.kalman import KalmanFilter
+
+    from hil.estimation.kalman import predict, update_position
 
     rng = np.random.default_rng(8)
-    A = rng.normal(size=(6, 6)) * 1e-3
-    params = BaseMotionFilterParams(measurement_covariance=A @ A.T + np.eye(6) * 1e-6, gate_probability=1.0)
-    fast, reference = BaseMotionFilter(params), BaseMotionFilter(params)
-    reference._kf.inv = np.linalg.inv
-    for k in range(60):
-        t = (k + 1) * FRAME_NS
-        z = rng.normal(0.0, 0.003, 6)
-        assert fast.update(t, z) == reference.update(t, z)
-        a, b = fast.predict(t + TICK_NS), reference.predict(t + TICK_NS)
-        assert a.position.tolist() == b.position.tolist()
-        assert a.covariance.tolist() == b.covariance.tolist()
-    assert fast.accepted == 60
+    kf = BaseMotionFilter()
+    H = np.hstack([np.eye(6), np.zeros((6, 6))])
+    for trial in range(300):
+        x = rng.normal(0.0, 0.05, (12, 1))
+        P = _random_spd(rng, 12, 10.0 ** rng.uniform(-4, 0))
+        full_R = _random_spd(rng, 6, 10.0 ** rng.uniform(-4, -1))
+        R = full_R if trial % 2 else np.diag(rng.uniform(1e-7, 1e-3, 6))
+        F, Q = kf.transition(int(rng.integers(1, 200_000_000)))
+        ref = KalmanFilter(dim_x=12, dim_z=6)
+        ref.x, ref.P, ref.F, ref.Q, ref.H, ref.R = x, P, F, Q, H, R
+        ref.predict()
+        xp, Pp = predict(x, P, F, Q)
+        assert xp.tolist() == ref.x.tolist() and Pp.tolist() == ref.P.tolist()
+        z = xp[:6, 0] + rng.normal(0.0, 0.01, 6)
+        ref.update(z.reshape(6, 1))
+        y = (z - xp[:6, 0]).reshape(6, 1)
+        xu, Pu = update_position(xp, Pp, y, Pp[:6, :6] + R, R)
+        assert xu.tolist() == ref.x.tolist() and Pu.tolist() == ref.P.tolist()
+
+
+def test_the_filter_is_filterpys_filter_to_the_bit_on_time_and_late():
+    # filterpy's KalmanFilter stepped from frame to frame (predict over the interval, update) against the
+    # filter fed the same random frames, with the camera's full R: on time, the posterior at each frame is
+    # the same floats (the estimate at the capture time is the posterior); late (each frame fused one frame
+    # after the next, by the replay), the same floats once both have seen the same frames.
+    from filterpy.kalman import KalmanFilter
+
+    rng = np.random.default_rng(9)
+    params = BaseMotionFilterParams(measurement_covariance=_random_spd(rng, 6, 1e-3), gate_probability=1.0)
+    on_time, late = BaseMotionFilter(params), BaseMotionFilter(params)
+    ref = KalmanFilter(dim_x=12, dim_z=6)
+    ref.x = np.zeros((12, 1))
+    ref.P = np.diag([params.initial_std_position**2] * 6 + [params.initial_std_velocity**2] * 6)
+    ref.H, ref.R = np.hstack([np.eye(6), np.zeros((6, 6))]), params.measurement_covariance
+    captures = [(k + 1) * FRAME_NS + int(rng.integers(0, 2_000_000)) for k in range(60)]
+    frames = [rng.normal(0.0, 0.003, 6) for _ in captures]
+    t_ref = 0
+    for k, (t, z) in enumerate(zip(captures, frames, strict=True)):
+        ref.F, ref.Q = on_time.transition(t - t_ref)
+        ref.predict()
+        ref.update(z.reshape(6, 1))
+        t_ref = t
+        assert on_time.update(t, z)
+        estimate = on_time.predict(t)
+        assert estimate.position.tolist() == ref.x[:6, 0].tolist()
+        assert estimate.velocity.tolist() == ref.x[6:, 0].tolist()
+        assert estimate.covariance.tolist() == ref.P.tolist()
+        if k % 2:  # the pair swapped: the later frame first, the earlier one replayed under it
+            assert late.update(t, z) and late.update(captures[k - 1], frames[k - 1])
+            assert late.predict(t).covariance.tolist() == ref.P.tolist()
+            assert late.estimate.position.tolist() == ref.x[:6, 0].tolist()
+    assert on_time.accepted == late.accepted == 60
+
+
+def test_the_gesv_inverse_is_numpys_inverse_to_the_bit():
+    # The filter's inverse of S (LAPACK gesv against the identity, without np.linalg.inv's Python checks)
+    # against np.linalg.inv (filterpy's default) on random SPD matrices.
+    from hil.estimation.kalman import _inverse
+
+    rng = np.random.default_rng(10)
     for _ in range(200):
         B = rng.normal(size=(6, 9)) * rng.uniform(1e-4, 1.0, size=(6, 1))
         S = B @ B.T + np.diag(rng.uniform(1e-8, 1e-2, 6))
