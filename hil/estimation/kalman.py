@@ -132,8 +132,8 @@ class _Posterior:
     velocity: list[float] = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
-        self.position = self.x[:N_AXES, 0].tolist()
-        self.velocity = self.x[N_AXES:, 0].tolist()
+        values = self.x[:, 0].tolist()
+        self.position, self.velocity = values[:N_AXES], values[N_AXES:]
 
 
 class BaseMotionFilter:

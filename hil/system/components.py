@@ -677,14 +677,17 @@ class TaskReferenceComponent(Component):
 
 class _WorldReference:
     """The task reference in the world, ``nominal_base @ task_reference``: its position at once (every tick's
-    error), as ``nominal_base.apply`` computes it (Pose composition's own position, the same numbers); the
-    Pose when first read (the log reads it, the metrics do not), once for all the samples that share it."""
+    error), as ``nominal_base.apply`` computes it (Pose composition's own position; the matrix product by
+    the ndarray method, @'s numbers with less fixed cost); the Pose when first read (the log reads it, the
+    metrics do not), once for all the samples that share it."""
 
     __slots__ = ("nominal_base", "task_reference", "position", "_pose")
 
     def __init__(self, nominal_base: Pose, task_reference: Pose) -> None:
         self.nominal_base, self.task_reference = nominal_base, task_reference
-        self.position: list[float] = nominal_base.apply(task_reference.position).tolist()
+        self.position: list[float] = (
+            nominal_base.rotation.dot(task_reference.position) + nominal_base.position
+        ).tolist()
         self._pose: Pose | None = None
 
     @property

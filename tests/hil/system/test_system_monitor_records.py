@@ -3,6 +3,7 @@ directly: the tcp error as numpy computes it from World.tcp_in_world and the wor
 ``nominal_base @ reference``, the wrenches and the in-task flags as given."""
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from hil.frames import Pose
 from hil.planning.manipulability import DirectionalWeights
@@ -17,7 +18,8 @@ def test_monitor_records_equal_numpy_s_error_of_the_world_s_tcp_at_every_tick():
     # not on others (a hold): every tick's error is the numpy difference of the positions (to the bit), the
     # sample carries the same tcp and reference poses, and the lists hold one entry per tick.
     world = World()
-    nominal = Pose(np.array([0.4, -0.1, 0.9]), np.diag([-1.0, -1.0, 1.0]))
+    # a general rotation: products whose rounding depends on how they are summed
+    nominal = Pose(np.array([0.4, -0.1, 0.9]), Rotation.from_rotvec([0.3, -0.2, 2.9]).as_matrix())
     monitor = MonitorComponent(world, nominal, 125.0, DirectionalWeights(), n_points=19)
     q0 = world.arm.q
     target = q0 + np.array([0.2, -0.15, 0.1, 0.05, -0.1, 0.2])
