@@ -329,7 +329,7 @@ class BaseMotionFilter:
 
 
 _IDENTITY6 = np.eye(N_AXES)
-_IDENTITY12 = np.eye(2 * N_AXES)
+_IDENTITY12_LEFT, _IDENTITY12_RIGHT = np.hsplit(np.eye(2 * N_AXES), 2)  # the 12x12 identity's column halves
 
 
 def predict(x: np.ndarray, P: np.ndarray, F: np.ndarray, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -355,8 +355,7 @@ def update_position(
     (tested against filterpy on random inputs)."""
     PHT = P[:, :N_AXES]
     K = PHT.dot(_inverse(S))
-    I_KH = _IDENTITY12.copy()
-    I_KH[:, :N_AXES] -= K  # I - K H, with K H = [K, 0]
+    I_KH = np.concatenate((_IDENTITY12_LEFT - K, _IDENTITY12_RIGHT), axis=1)  # I - K H, with K H = [K, 0]
     return x + K.dot(y), I_KH.dot(P).dot(I_KH.T) + K.dot(R).dot(K.T)
 
 
