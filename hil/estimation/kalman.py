@@ -22,7 +22,8 @@ A chi-square gate on the innovation rejects outliers (e.g. a flipped tag pose).
 filterpy's KalmanFilter is the library of record: `predict` and `update_position` are its predict and its
 (Joseph-form) update for this model, the same numpy products on the same operands, so the same numbers
 (tests compare them with filterpy's on random inputs bit for bit), without its per-call bookkeeping (prior
-and posterior copies, a deep copy of z, the products by H's ones and zeros): ~70 -> ~30 us a camera frame.
+and posterior copies, a deep copy of z, the products by H's ones and zeros): a frame's fusion 95 -> 68 us
+in a loop of its own (docs/perf.md, round 7).
 """
 
 from __future__ import annotations
