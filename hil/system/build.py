@@ -260,7 +260,7 @@ class AxisRotation:
 
     K and K^2 (numpy's product) are made once; each R is computed on the 9 entries' floats with the
     operations numpy's array expression does, in its order ((I + sin K) + (1 - cos) K^2): the same numbers
-    as that expression (tested), without its ~20 us of per-call cost."""
+    as that expression (tested), without its per-call cost (17 -> 3.6 us a rotation)."""
 
     __slots__ = ("_terms",)
 
