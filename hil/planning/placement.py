@@ -27,7 +27,12 @@ from hil.planning.ik import (
     ur_ik,
     ur_ik_components,
 )
-from hil.planning.manipulability import directional_index_screened, sigma_min_at_least
+from hil.planning.manipulability import (
+    _velocity_last,
+    directional_index_screened,
+    sigma_min_at_least,
+)
+from hil.planning.native import N_PARAMS, PlacementKernel
 from hil.planning.tasks import TaskTrajectory
 from rig.arm.dh import UR3_DH, DHParams
 
@@ -83,6 +88,7 @@ class BasePlacementProblem:
         q_max: Vec,
         sigma_floor: float = SIGMA_FLOOR,
         dh: DHParams = UR3_DH,
+        native: bool = True,
     ) -> None:
         if not (np.isfinite(sigma_floor) and sigma_floor >= 0.0):
             raise ValueError(f"sigma_floor must be >= 0, got {sigma_floor!r}")
@@ -108,13 +114,60 @@ class BasePlacementProblem:
         check_ur_structure(dh)
         if self.q_min.shape != (6,) or self.q_max.shape != (6,) or np.any(self.q_min >= self.q_max):
             raise ValueError("q_min and q_max must be shape (6,) with q_min < q_max")
+        # the compiled path (hil.planning.native), kept only where it gives the numpy path's bits
+        self._kernel: PlacementKernel | None = None
+        if native:
+            kernel = self._make_kernel()
+            if _kernel_agrees(self, kernel):
+                self._kernel = kernel
+
+    @property
+    def native(self) -> bool:
+        """Whether evaluate and feasible run the compiled kernel (rig/native/pso_core.c) rather than numpy
+        (the same results to the bit; numpy where no C compiler is found or the kernel's check failed)."""
+        return self._kernel is not None
+
+    def _make_kernel(self) -> PlacementKernel:
+        """This problem's constants in pso_core.c's layouts (the values the numpy path computes with)."""
+        m = self.task.n_points
+        points = np.concatenate(
+            [
+                np.moveaxis(self._axes06[:, :, 0, :], -1, 0).reshape(m, 9),  # x6, y6, z6 per point
+                self._p06[:, 0, :].T,
+                self._tcp_in_tool0_axes[:, 0, :].T,
+                self._R_contact.reshape(m, 9),  # R[b][a], row-major
+            ],
+            axis=1,
+        )
+        weights = self.task.weights
+        L2 = weights.length_scale**2
+        linear = np.array([1.0 / L2] * 3 + [1.0] * 3)  # as manipulability._index_from_gram
+        order, selected = _velocity_last(weights)
+        velocity_scale = np.zeros(6)
+        velocity_scale[: int(selected.sum())] = (1.0 / linear)[selected]
+        params = np.concatenate(
+            [
+                [self.dh.d[0], self.dh.a[1], self.dh.a[2], self.dh.d[3], self.dh.d[4], self.dh.d[5]],
+                np.asarray(self.branch, dtype=float),
+                [self.q_contact[5]],
+                self.q_contact,
+                self.q_min,
+                self.q_max,
+                [self.sigma_floor**2],
+                weights._force_mask * linear,
+                order.astype(float),
+                [float(selected.sum())],
+                velocity_scale,
+                [weights.f_w, weights.v_w],
+            ]
+        )
+        assert params.shape == (N_PARAMS,)
+        return PlacementKernel(points, params)
 
     def _postures(self, offsets: Vec) -> tuple[Vec, BoolVec, Vec]:
         """IK along the task for displacements (n, 3) -> (q (6, n, m), IK-feasible (n, m), J (6, 6, k) at
         the k IK-feasible points, batch-last)."""
-        offsets = np.atleast_2d(np.asarray(offsets, dtype=float))
-        if offsets.shape[-1] != 3:
-            raise ValueError(f"offsets must have shape (n, 3), got {offsets.shape}")
+        offsets = _offsets(offsets)
         finite = np.all(np.isfinite(offsets), axis=-1)
         # A base shift by p shifts the targets by -p in the base frame; the tool0 axes stay (batch-last
         # components: positions (3, n, m), axes (3, 1, m)). Non-finite offsets: zero here, masked out below.
@@ -133,6 +186,14 @@ class BasePlacementProblem:
 
     def evaluate(self, offsets: Vec) -> PlacementEvaluation:
         """Evaluate vehicle displacements (n, 3) (world = nominal-base axes, m) -> PlacementEvaluation."""
+        if self._kernel is not None:
+            out = self._kernel.evaluate(_offsets(offsets))
+            if out is not None:
+                return PlacementEvaluation(o_points=out[0], point_feasible=out[1], q=out[2])
+        return self.evaluate_numpy(offsets)
+
+    def evaluate_numpy(self, offsets: Vec) -> PlacementEvaluation:
+        """``evaluate`` on the numpy path (the reference the compiled kernel reproduces)."""
         q, ok, J = self._postures(offsets)
         o = np.zeros(ok.shape)
         if np.any(ok):
@@ -145,6 +206,14 @@ class BasePlacementProblem:
     def feasible(self, offsets: Vec) -> BoolVec:
         """Whether the whole task is feasible (reach, joint limits, sigma_min floor at every point) from
         displacements (n, 3) -> (n,): ``evaluate(offsets).feasible`` without computing the index."""
+        if self._kernel is not None:
+            out = self._kernel.feasible(_offsets(offsets))
+            if out is not None:
+                return out
+        return self.feasible_numpy(offsets)
+
+    def feasible_numpy(self, offsets: Vec) -> BoolVec:
+        """``feasible`` on the numpy path."""
         _, ok, J = self._postures(offsets)
         if np.any(ok):
             ok[ok] = sigma_min_at_least(J, self.sigma_floor)
@@ -154,6 +223,47 @@ class BasePlacementProblem:
         """o_total for displacements (n, 3); NaN where the candidate is infeasible."""
         ev = self.evaluate(offsets)
         return np.where(ev.feasible, ev.o_total, np.nan)
+
+
+def _offsets(offsets: Vec) -> Vec:
+    """Displacements as a float array (n, 3); ValueError otherwise."""
+    offsets = np.atleast_2d(np.asarray(offsets, dtype=float))
+    if offsets.ndim != 2 or offsets.shape[-1] != 3:
+        raise ValueError(f"offsets must have shape (n, 3), got {offsets.shape}")
+    return offsets
+
+
+def _same_bits(a: Vec, b: Vec) -> bool:
+    """Equal shapes and equal bits (any NaN equal to any NaN)."""
+    a, b = np.asarray(a), np.asarray(b)
+    if a.shape != b.shape or a.dtype != b.dtype:
+        return False
+    if a.dtype != np.float64:
+        return bool(np.array_equal(a, b))
+    return bool(np.all((a.view(np.int64) == b.view(np.int64)) | (np.isnan(a) & np.isnan(b))))
+
+
+def _kernel_agrees(problem: BasePlacementProblem, kernel: PlacementKernel) -> bool:
+    """Whether the kernel gives the numpy path's bits on a sample of displacements: reachable and not,
+    within the joint limits and not, near-singular, non-finite. Guards the premises of the equality
+    (numpy calling the same libm as the C code, numpy's summation order) on the machine at hand."""
+    rng = np.random.default_rng(20240607)
+    direction = rng.standard_normal((61, 3))
+    direction /= np.linalg.norm(direction, axis=-1, keepdims=True)
+    sample = np.concatenate(
+        [np.zeros((1, 3)), direction * (0.5 * rng.random(61) ** (1.0 / 3.0))[:, None], [[np.nan, 0.0, 0.0]]]
+    )
+    out = kernel.evaluate(sample)
+    feasible = kernel.feasible(sample)
+    if out is None or feasible is None:
+        return False
+    reference = problem.evaluate_numpy(sample)
+    return (
+        _same_bits(out[0], reference.o_points)
+        and _same_bits(out[1], reference.point_feasible)
+        and _same_bits(out[2], np.ascontiguousarray(reference.q))
+        and _same_bits(feasible, problem.feasible_numpy(sample))
+    )
 
 
 def first_contact_configuration(

@@ -1,0 +1,129 @@
+"""The compiled evaluation of base-placement candidates (rig/native/pso_core.c), bit for bit the numpy path.
+
+``BasePlacementProblem.evaluate`` and ``feasible`` run the closed-form IK, the Jacobian, the sigma_min screen
+and the directional index of eq. (8) on (candidates x trajectory points) small arrays: in numpy that is a few
+hundred operations of ~1 us overhead each per call, on batches of a few hundred points. ``PlacementKernel``
+runs the same expressions point by point in C (one call per batch). The C code repeats the numpy expressions
+operation for operation (IEEE double, no fused multiply-adds, the libm functions numpy calls, the sums in
+the order numpy accumulates them), so its results are the numpy path's to the bit; the problem confirms it
+on a sample before it uses the kernel (``BasePlacementProblem``), and falls back to numpy where it differs
+or where no C compiler is found.
+
+The library is compiled at first use like rig.native's core (``$CC``, default gcc; -O2, -ffp-contract=off,
+and -fno-builtin so that sin, cos, acos, atan2 and hypot are libm's calls, as in numpy) into rig.native's
+build directory, named by the digest of its source and this module.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import os
+import shutil
+import subprocess
+import tempfile
+import threading
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+import rig.native
+
+Vec = NDArray[np.float64]
+BoolVec = NDArray[np.bool_]
+
+SOURCE = Path(rig.native.__file__).parent / "pso_core.c"
+N_PARAMS = 50  # pso_core.c's N_PARAMS
+N_POINT = 24  # pso_core.c's N_POINT
+_P, _I = ctypes.c_void_p, ctypes.c_int
+_lock = threading.Lock()
+_library: ctypes.CDLL | None = None
+_unavailable = False
+
+
+def _library_path() -> Path:
+    h = hashlib.sha256(SOURCE.read_bytes())
+    h.update(Path(__file__).read_bytes())
+    return rig.native.build_dir() / f"pso-core-{h.hexdigest()[:12]}.so"
+
+
+def _compile_command(cc: str, output: Path) -> list[str]:
+    return [
+        cc, "-std=c99", "-O2", "-ffp-contract=off", "-fno-builtin", "-fPIC", "-shared", "-Wall", "-Wextra",
+        str(SOURCE), "-o", str(output), "-lm",
+    ]  # fmt: skip
+
+
+def library() -> ctypes.CDLL | None:
+    """The loaded kernel library (compiled at first use), or None when it cannot be built (no compiler)."""
+    global _library, _unavailable
+    with _lock:
+        if _library is None and not _unavailable:
+            path = _library_path()
+            cc = os.environ.get("CC", "gcc")
+            if not path.is_file():
+                if shutil.which(cc) is None:
+                    _unavailable = True
+                    return None
+                path.parent.mkdir(parents=True, exist_ok=True)
+                with tempfile.TemporaryDirectory(prefix="pso-core-", dir=path.parent) as tmp:
+                    built = Path(tmp) / path.name
+                    result = subprocess.run(
+                        _compile_command(cc, built), capture_output=True, text=True, timeout=120
+                    )
+                    if result.returncode != 0:
+                        _unavailable = True
+                        return None
+                    built.replace(path)  # atomic: a concurrent process never loads a half-written library
+            lib = ctypes.CDLL(str(path))
+            lib.placement_batch.restype = _I
+            lib.placement_batch.argtypes = [_I, _I, _P, _P, _P, _I, _P, _P, _P, _P]
+            _library = lib
+    return _library
+
+
+class PlacementKernel:
+    """One problem's constants for pso_core.c's ``placement_batch``: ``points`` (m, 24) per trajectory
+    point, ``params`` (50,) (the layouts of pso_core.c). Picklable (it holds arrays only; the library is
+    loaded in whichever process calls it)."""
+
+    def __init__(self, points: Vec, params: Vec) -> None:
+        self.points = np.ascontiguousarray(points, dtype=float)
+        self.params = np.ascontiguousarray(params, dtype=float)
+        if self.points.ndim != 2 or self.points.shape[1] != N_POINT or self.params.shape != (N_PARAMS,):
+            raise ValueError(f"points must be (m, {N_POINT}) and params ({N_PARAMS},)")
+
+    def _call(self, offsets: Vec, mode: int) -> tuple[int, Vec, BoolVec, Vec, BoolVec] | None:
+        lib = library()
+        if lib is None:
+            return None
+        offsets = np.ascontiguousarray(offsets, dtype=float)
+        n, m = len(offsets), len(self.points)
+        if mode == 0:
+            o, ok, q = np.empty((n, m)), np.empty((n, m), dtype=np.uint8), np.empty((n, m, 6))
+            feasible = np.empty(0, dtype=np.uint8)
+        else:
+            o, ok, q = np.empty(0), np.empty(0, dtype=np.uint8), np.empty(0)
+            feasible = np.empty(n, dtype=np.uint8)
+        count = lib.placement_batch(
+            n, m, offsets.ctypes.data, self.points.ctypes.data, self.params.ctypes.data, mode,
+            o.ctypes.data, ok.ctypes.data, q.ctypes.data, feasible.ctypes.data,
+        )  # fmt: skip
+        return count, o, ok.view(np.bool_), q, feasible.view(np.bool_)
+
+    def evaluate(self, offsets: Vec) -> tuple[Vec, BoolVec, Vec] | None:
+        """(o (n, m), point feasible (n, m), q (n, m, 6)) of displacements (n, 3); None where the numpy path
+        must answer: no library, or a single IK-feasible point in the batch (numpy's einsum then sums a
+        1-column batch in another order)."""
+        out = self._call(offsets, 0)
+        if out is None or out[0] == 1:
+            return None
+        return out[1], out[2], out[3]
+
+    def feasible(self, offsets: Vec) -> BoolVec | None:
+        """Whether each displacement (n, 3) is feasible along the whole task (n,); None as in evaluate."""
+        out = self._call(offsets, 1)
+        if out is None or out[0] == 1:
+            return None
+        return out[4]
