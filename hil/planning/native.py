@@ -50,14 +50,16 @@ def _library_path() -> Path:
 
 def _compile_command(cc: str, output: Path) -> list[str]:
     return [
-        cc, "-std=c99", "-O2", "-ffp-contract=off", "-fno-builtin", "-fPIC", "-shared", "-Wall", "-Wextra",
-        str(SOURCE), "-o", str(output), "-lm",
+        cc, "-std=c99", "-O2", "-ffp-contract=off", "-fno-builtin", "-fno-math-errno", "-fPIC", "-shared",
+        "-Wall", "-Wextra", str(SOURCE), "-o", str(output), "-lm",
     ]  # fmt: skip
 
 
 def library() -> ctypes.CDLL | None:
     """The loaded kernel library (compiled at first use), or None when it cannot be built (no compiler)."""
     global _library, _unavailable
+    if _library is not None:
+        return _library
     with _lock:
         if _library is None and not _unavailable:
             path = _library_path()
@@ -93,6 +95,13 @@ class PlacementKernel:
         self.params = np.ascontiguousarray(params, dtype=float)
         if self.points.ndim != 2 or self.points.shape[1] != N_POINT or self.params.shape != (N_PARAMS,):
             raise ValueError(f"points must be (m, {N_POINT}) and params ({N_PARAMS},)")
+        self._points_at, self._params_at = self.points.ctypes.data, self.params.ctypes.data
+
+    def __getstate__(self) -> dict[str, Vec]:
+        return {"points": self.points, "params": self.params}  # the addresses are the process's own
+
+    def __setstate__(self, state: dict[str, Vec]) -> None:
+        self.__init__(state["points"], state["params"])  # type: ignore[misc]
 
     def _call(self, offsets: Vec, mode: int) -> tuple[int, Vec, BoolVec, Vec, BoolVec] | None:
         lib = library()
@@ -101,16 +110,15 @@ class PlacementKernel:
         offsets = np.ascontiguousarray(offsets, dtype=float)
         n, m = len(offsets), len(self.points)
         if mode == 0:
-            o, ok, q = np.empty((n, m)), np.empty((n, m), dtype=np.uint8), np.empty((n, m, 6))
-            feasible = np.empty(0, dtype=np.uint8)
+            o, ok, q = np.empty((n, m)), np.empty((n, m), dtype=np.bool_), np.empty((n, m, 6))
+            feasible = None
+            out = (o.ctypes.data, ok.ctypes.data, q.ctypes.data, None)
         else:
-            o, ok, q = np.empty(0), np.empty(0, dtype=np.uint8), np.empty(0)
-            feasible = np.empty(n, dtype=np.uint8)
-        count = lib.placement_batch(
-            n, m, offsets.ctypes.data, self.points.ctypes.data, self.params.ctypes.data, mode,
-            o.ctypes.data, ok.ctypes.data, q.ctypes.data, feasible.ctypes.data,
-        )  # fmt: skip
-        return count, o, ok.view(np.bool_), q, feasible.view(np.bool_)
+            o = ok = q = None
+            feasible = np.empty(n, dtype=np.bool_)
+            out = (None, None, None, feasible.ctypes.data)
+        count = lib.placement_batch(n, m, offsets.ctypes.data, self._points_at, self._params_at, mode, *out)
+        return count, o, ok, q, feasible  # type: ignore[return-value]
 
     def evaluate(self, offsets: Vec) -> tuple[Vec, BoolVec, Vec] | None:
         """(o (n, m), point feasible (n, m), q (n, m, 6)) of displacements (n, 3); None where the numpy path

@@ -21,7 +21,7 @@ zero amplitude nothing changes (same radius, no corner checks, the same PSO run)
 from __future__ import annotations
 
 import itertools
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
@@ -38,12 +38,16 @@ class DisturbanceEnvelope:
     about its planned position that the disturbance can cause."""
 
     amplitude_m: Vec
+    _corners: Vec = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         amplitude = np.asarray(self.amplitude_m, dtype=float)
         if amplitude.shape != (3,) or not np.all(np.isfinite(amplitude)) or np.any(amplitude < 0.0):
             raise ValueError(f"amplitude_m must be three finite values >= 0 (m), got {self.amplitude_m!r}")
         object.__setattr__(self, "amplitude_m", amplitude)
+        # the corners once: the planner checks them on every confirmation (np.unique costs ~30 us a call)
+        signs = np.array(list(itertools.product((-1.0, 1.0), repeat=3)))
+        object.__setattr__(self, "_corners", np.unique(signs * amplitude, axis=0))
 
     @property
     def is_zero(self) -> bool:
@@ -57,8 +61,7 @@ class DisturbanceEnvelope:
 
     def corners(self) -> Vec:
         """The box's distinct corners (k, 3), k = 2^(number of non-zero axes); the origin when zero."""
-        signs = np.array(list(itertools.product((-1.0, 1.0), repeat=3)))
-        return np.unique(signs * self.amplitude_m, axis=0)
+        return self._corners.copy()
 
 
 def tightened_radius(radius: float, envelope: DisturbanceEnvelope) -> float:
@@ -80,6 +83,6 @@ def envelope_feasible(problem: BasePlacementProblem, offsets: Vec, envelope: Dis
     """Whether the whole task is feasible from every corner p + d of the envelope around each displacement
     p (n, 3): reach, joint limits and the sigma_min floor at every trajectory point, for all corners."""
     offsets = np.atleast_2d(np.asarray(offsets, dtype=float))
-    corners = envelope.corners()
+    corners = envelope._corners
     shifted = (offsets[:, None, :] + corners[None, :, :]).reshape(-1, 3)
     return np.all(problem.feasible(shifted).reshape(len(offsets), len(corners)), axis=-1)

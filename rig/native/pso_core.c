@@ -12,6 +12,9 @@
 
 #include <math.h>
 
+/* sqrt is correctly rounded (IEEE 754), in libm as in numpy's SIMD loops: the instruction, not the call */
+#define sqrt __builtin_sqrt
+
 static const double PI = 3.141592653589793;
 static const double SINGULAR_S5 = 1e-9;
 
