@@ -8,7 +8,10 @@ optimise the same prebuilt problem; wall times are per full optimisation (time.p
 p99 over the runs (ours: every seed twice; pyswarms: every seed once); ``cpu_s`` is the process CPU time of
 the same runs (what one idle core would take on a loaded machine). ``ours_tightened`` is the planner of the
 disturbed scenario (valve-uvms-disturbed): the same search tightened by the paper's disturbance envelope
-(A = 0.02 m per axis, hil.planning.robust). ``load_average`` is os.getloadavg() before and after.
+(A = 0.02 m per axis, hil.planning.robust). ``ours_tightened_numpy`` is that search on the numpy path
+(``BasePlacementProblem(native=False)``) beside the compiled candidate evaluation (hil.planning.native,
+``native``: whether it is in use), with ``same_plan``: whether both give the same plan to the bit.
+``load_average`` is os.getloadavg() before and after.
 """
 
 from __future__ import annotations
@@ -25,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from hil.planning.optimize import DEFAULT_RADIUS, build_problem, optimize_base, placement_objective
+from hil.planning.placement import BasePlacementProblem
 from hil.planning.pso import TABLE1_PSO, PsoParams, penalized_cost, sphere_constraint
 from hil.planning.robust import DisturbanceEnvelope
 
@@ -110,10 +114,14 @@ def run(quick: bool = False) -> dict[str, Any]:
     build_start = time.perf_counter_ns()
     problem = build_problem("valve")
     build_s = (time.perf_counter_ns() - build_start) * 1e-9
+    numpy_problem = BasePlacementProblem(
+        problem.task, problem.q_contact, problem.tcp, problem.q_min, problem.q_max, native=False
+    )
     optimize_base("valve", 3, radius, 0, params=PsoParams(l_max=2), problem=problem)  # warm-up
 
     ours_wall, ours_cpu, ours_o, ours_evals, ours_candidates = [], [], [], [], []
     tight_wall, tight_cpu, tight_o, tight_confirmations = [], [], [], []
+    numpy_wall, numpy_cpu, same_plan = [], [], []
     theirs_cpu, theirs_evals = [], []
     theirs_wall, theirs_o, theirs_feasible = [], [], []
     for seed in seeds:
@@ -129,6 +137,14 @@ def run(quick: bool = False) -> dict[str, Any]:
         tight_cpu.append(cpu)
         tight_o.append(tight.o_total)
         tight_confirmations.append(tight.pso.confirmations)
+        reference, wall, cpu = _timed_ours(numpy_problem, seed, params, radius, PAPER_ENVELOPE)
+        numpy_wall.append(wall)
+        numpy_cpu.append(cpu)
+        same_plan.append(
+            reference.best_offset_m == tight.best_offset_m
+            and reference.o_total == tight.o_total
+            and reference.pso.history == tight.pso.history
+        )
         # Same budget of candidate positions (pyswarms evaluates the whole swarm once per iteration; ours
         # skips the candidates outside the ball, which is why its evaluation count is lower).
         iters = math.ceil(result.pso.candidates / params.n_pop)
@@ -142,6 +158,7 @@ def run(quick: bool = False) -> dict[str, Any]:
     wall_ours, cpu_ours = _summary(ours_wall), _summary(ours_cpu)
     wall_theirs, cpu_theirs = _summary(theirs_wall), _summary(theirs_cpu)
     wall_tight, cpu_tight = _summary(tight_wall), _summary(tight_cpu)
+    wall_numpy, cpu_numpy = _summary(numpy_wall), _summary(numpy_cpu)
     return {
         "name": "optimize",
         "ours": {
@@ -166,6 +183,14 @@ def run(quick: bool = False) -> dict[str, Any]:
             "cpu_p99_s": cpu_tight["p99"],
             "envelope_m": [float(a) for a in PAPER_ENVELOPE.amplitude_m],
             "confirmations": tight_confirmations,
+        },
+        "ours_tightened_numpy": {
+            "wall_s": wall_numpy["median"],
+            "wall_p99_s": wall_numpy["p99"],
+            "cpu_s": cpu_numpy["median"],
+            "cpu_p99_s": cpu_numpy["p99"],
+            "native": problem.native,
+            "same_plan": all(same_plan),
         },
         "cpu_s": {"ours": cpu_ours["median"], "pyswarms": cpu_theirs["median"]},
         "task": "valve",

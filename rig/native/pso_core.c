@@ -8,7 +8,8 @@
  * order (compiled with -ffp-contract=off, so no fused multiply-adds, and -fno-builtin, so that libm's sin,
  * cos, acos, atan2 and hypot are called as numpy calls them); sums run in the order numpy's einsum and
  * matmul accumulate batch-last operands (an accumulator from 0, term by term). The caller checks the
- * equality on its problem before it trusts this path (hil.planning.native). */
+ * equality on its problem before it trusts this path (hil.planning.placement, built by
+ * hil.planning.native with -O3: the vectoriser only puts independent lanes side by side). */
 
 #include <math.h>
 
@@ -37,56 +38,68 @@ enum {
  * the tcp offset in tool0 axes, the contact rotation R (row-major, R[b][a]) */
 enum { PT_X6 = 0, PT_Y6 = 3, PT_Z6 = 6, PT_P06 = 9, PT_TCP = 12, PT_R = 15, N_POINT = 24 };
 
-/* P A P^T = L L^T of a symmetric 6x6 A (row-major), P the axis order; returns positive definiteness.
- * batched_cholesky: a failed pivot is replaced by 1. */
-static int cholesky6(const double A[36], const int order[6], double L[36]) {
-    int positive = 1;
+/* The matrix work runs on blocks of BLOCK IK-feasible points, structure of arrays: entry e of point b is
+ * X[e][b]. Every lane computes exactly the scalar expressions (lanes never mix), so the blocks change the
+ * speed (independent chains of sqrt and division in flight, SIMD lanes), not the bits. */
+#define BLOCK 8
+typedef double Mat[36][BLOCK];
+
+/* P A P^T = L L^T of symmetric 6x6 matrices, P the axis order (batched_cholesky: a failed pivot is
+ * replaced by 1); positive[b] &= the positive definiteness of A[b]. */
+static void cholesky_block(const Mat A, const int order[6], Mat L, int positive[BLOCK]) {
     for (int j = 0; j < 6; ++j) {
-        double pivot = A[order[j] * 6 + order[j]];
-        for (int k = 0; k < j; ++k) pivot = pivot - L[j * 6 + k] * L[j * 6 + k];
-        int ok = pivot > 0.0;
-        positive &= ok;
-        double l_jj = sqrt(ok ? pivot : 1.0);
-        double inv_ljj = 1.0 / l_jj;
-        L[j * 6 + j] = l_jj;
-        for (int i = j + 1; i < 6; ++i) {
-            double s = A[order[i] * 6 + order[j]];
-            for (int k = 0; k < j; ++k) s = s - L[i * 6 + k] * L[j * 6 + k];
-            L[i * 6 + j] = s * inv_ljj;
+        double inv_ljj[BLOCK];
+        for (int b = 0; b < BLOCK; ++b) {
+            double pivot = A[order[j] * 6 + order[j]][b];
+            for (int k = 0; k < j; ++k) pivot = pivot - L[j * 6 + k][b] * L[j * 6 + k][b];
+            int ok = pivot > 0.0;
+            positive[b] &= ok;
+            double l_jj = sqrt(ok ? pivot : 1.0);
+            inv_ljj[b] = 1.0 / l_jj;
+            L[j * 6 + j][b] = l_jj;
         }
+        for (int i = j + 1; i < 6; ++i)
+            for (int b = 0; b < BLOCK; ++b) {
+                double s = A[order[i] * 6 + order[j]][b];
+                for (int k = 0; k < j; ++k) s = s - L[i * 6 + k][b] * L[j * 6 + k][b];
+                L[i * 6 + j][b] = s * inv_ljj[b];
+            }
     }
-    return positive;
 }
 
-/* the last `trailing` entries of diag(A^-1) from A's factor L (inverse_diagonal) */
-static void inverse_diagonal6(const double L[36], int trailing, double out[6]) {
-    double M[36];
+/* the last `trailing` entries of diag(A^-1) from A's factor L (inverse_diagonal): out[k][b] */
+static void inverse_diagonal_block(const Mat L, int trailing, double out[6][BLOCK]) {
+    Mat M;
     int first = 6 - trailing;
     for (int i = first; i < 6; ++i) {
-        double inv_lii = 1.0 / L[i * 6 + i];
-        for (int k = first; k < i; ++k) {
-            double s = L[i * 6 + k] * M[k * 6 + k];
-            for (int j = k + 1; j < i; ++j) s = s + L[i * 6 + j] * M[j * 6 + k];
-            M[i * 6 + k] = -s * inv_lii;
+        double inv_lii[BLOCK];
+        for (int b = 0; b < BLOCK; ++b) inv_lii[b] = 1.0 / L[i * 6 + i][b];
+        for (int k = first; k < i; ++k)
+            for (int b = 0; b < BLOCK; ++b) {
+                double s = L[i * 6 + k][b] * M[k * 6 + k][b];
+                for (int j = k + 1; j < i; ++j) s = s + L[i * 6 + j][b] * M[j * 6 + k][b];
+                M[i * 6 + k][b] = -s * inv_lii[b];
+            }
+        for (int b = 0; b < BLOCK; ++b) M[i * 6 + i][b] = inv_lii[b];
+    }
+    for (int k = first; k < 6; ++k)
+        for (int b = 0; b < BLOCK; ++b) {
+            double s = M[k * 6 + k][b] * M[k * 6 + k][b];
+            for (int i = k + 1; i < 6; ++i) s = s + M[i * 6 + k][b] * M[i * 6 + k][b];
+            out[k - first][b] = s;
         }
-        M[i * 6 + i] = inv_lii;
-    }
-    for (int k = first; k < 6; ++k) {
-        double s = M[k * 6 + k] * M[k * 6 + k];
-        for (int i = k + 1; i < 6; ++i) s = s + M[i * 6 + k] * M[i * 6 + k];
-        out[k - first] = s;
-    }
 }
 
-/* G = X X^T of a 6x6 X (row-major): einsum("ikn,jkn->ijn"), whose (i, j) and (j, i) sums are the same
- * products in the same order, so one triangle is computed and mirrored */
-static void gram6(const double X[36], double G[36]) {
+/* G = X X^T: einsum("ikn,jkn->ijn"), whose (i, j) and (j, i) sums are the same products in the same order,
+ * so one triangle is computed and mirrored */
+static void gram_block(const Mat X, Mat G) {
     for (int i = 0; i < 6; ++i)
-        for (int j = 0; j <= i; ++j) {
-            double s = 0.0;
-            for (int k = 0; k < 6; ++k) s += X[i * 6 + k] * X[j * 6 + k];
-            G[i * 6 + j] = G[j * 6 + i] = s;
-        }
+        for (int j = 0; j <= i; ++j)
+            for (int b = 0; b < BLOCK; ++b) {
+                double s = 0.0;
+                for (int k = 0; k < 6; ++k) s += X[i * 6 + k][b] * X[j * 6 + k][b];
+                G[i * 6 + j][b] = G[j * 6 + i][b] = s;
+            }
 }
 
 /* One target: the IK (q, reachable, within the limits), and where feasible the tcp Jacobian J (row-major).
@@ -172,73 +185,119 @@ static int posture(const double *pt, const double off[3], const double *prm, dou
     return 1;
 }
 
-/* Eq. (8) where sigma_min(J) >= floor (directional_index_screened); returns regularity, o in *o_out. */
-static int screened_index(const double J[36], const double R[9], const double *prm, double *o_out) {
-    double Jc[36], A[36], S[36], L[36], inv_diag[6];
-    int order[6];
+/* The points gathered for the matrix work: their Jacobians, contact rotations and output index. */
+typedef struct {
+    Mat J;
+    const double *R[BLOCK];
+    int index[BLOCK];
+    int n;
+} Block;
+
+/* Eq. (8) where sigma_min(J) >= floor (directional_index_screened): regular[b], o[b] (0 where irregular) */
+static void screened_index_block(const Block *blk, const double *prm, int regular[BLOCK], double o[BLOCK]) {
+    Mat Jc, A, S, L;
+    double inv_diag[6][BLOCK];
+    int order[6], unused[BLOCK];
     for (int k = 0; k < 6; ++k) order[k] = (int)prm[P_ORDER + k];
     /* J_c = blockdiag(R, R)^T J: row h*3+a is sum_b R[b][a] J[h*3+b] (contact_gram's first einsum) */
     for (int h = 0; h < 2; ++h)
         for (int a = 0; a < 3; ++a)
-            for (int c = 0; c < 6; ++c) {
-                double s = 0.0;
-                for (int b = 0; b < 3; ++b) s += R[b * 3 + a] * J[(h * 3 + b) * 6 + c];
-                Jc[(h * 3 + a) * 6 + c] = s;
-            }
-    gram6(Jc, A);
-    for (int k = 0; k < 36; ++k) S[k] = A[k];
-    for (int k = 0; k < 6; ++k) S[k * 6 + k] -= prm[P_FLOOR2];
-    int regular = cholesky6(S, order, L);
+            for (int c = 0; c < 6; ++c)
+                for (int b = 0; b < BLOCK; ++b) {
+                    const double *R = blk->R[b];
+                    double s = 0.0;
+                    for (int r = 0; r < 3; ++r) s += R[r * 3 + a] * blk->J[(h * 3 + r) * 6 + c][b];
+                    Jc[(h * 3 + a) * 6 + c][b] = s;
+                }
+    gram_block(Jc, A);
+    for (int e = 0; e < 36; ++e)
+        for (int b = 0; b < BLOCK; ++b) S[e][b] = A[e][b];
+    for (int k = 0; k < 6; ++k)
+        for (int b = 0; b < BLOCK; ++b) S[k * 6 + k][b] -= prm[P_FLOOR2];
+    for (int b = 0; b < BLOCK; ++b) regular[b] = 1, unused[b] = 1;
+    cholesky_block(S, order, L, regular);
     int n_velocity = (int)prm[P_N_VELOCITY];
-    cholesky6(A, order, L);
-    inverse_diagonal6(L, n_velocity, inv_diag);
-    double force_term = 0.0;
-    for (int k = 0; k < 6; ++k) force_term += A[k * 6 + k] * prm[P_FORCE_W + k];
-    double velocity_term = 0.0;
-    for (int k = 0; k < n_velocity; ++k) velocity_term += prm[P_VELOCITY_SCALE + k] * inv_diag[k];
-    *o_out = regular ? prm[P_F_W] * force_term + prm[P_V_W] * velocity_term : 0.0;
-    return regular;
+    cholesky_block(A, order, L, unused);
+    inverse_diagonal_block(L, n_velocity, inv_diag);
+    for (int b = 0; b < BLOCK; ++b) {
+        double force_term = 0.0;
+        for (int k = 0; k < 6; ++k) force_term += A[k * 6 + k][b] * prm[P_FORCE_W + k];
+        double velocity_term = 0.0;
+        for (int k = 0; k < n_velocity; ++k) velocity_term += prm[P_VELOCITY_SCALE + k] * inv_diag[k][b];
+        o[b] = regular[b] ? prm[P_F_W] * force_term + prm[P_V_W] * velocity_term : 0.0;
+    }
+}
+
+/* sigma_min(J) >= floor (sigma_min_at_least): positive[b] */
+static void sigma_floor_block(const Block *blk, const double *prm, int positive[BLOCK]) {
+    static const int identity[6] = {0, 1, 2, 3, 4, 5};
+    Mat A, L;
+    gram_block(blk->J, A);
+    for (int k = 0; k < 6; ++k)
+        for (int b = 0; b < BLOCK; ++b) A[k * 6 + k][b] -= prm[P_FLOOR2];
+    for (int b = 0; b < BLOCK; ++b) positive[b] = 1;
+    cholesky_block(A, identity, L, positive);
+}
+
+/* the matrix work of a block's points; the lanes past blk->n repeat its first point (results unused) */
+static void flush(Block *blk, int m, const double *prm, int mode, double *o, unsigned char *ok,
+                  unsigned char *feasible) {
+    if (blk->n == 0) return;
+    for (int b = blk->n; b < BLOCK; ++b) {
+        for (int e = 0; e < 36; ++e) blk->J[e][b] = blk->J[e][0];
+        blk->R[b] = blk->R[0];
+    }
+    int regular[BLOCK];
+    double o_b[BLOCK];
+    if (mode == 0) {
+        screened_index_block(blk, prm, regular, o_b);
+        for (int b = 0; b < blk->n; ++b) {
+            o[blk->index[b]] = o_b[b];
+            ok[blk->index[b]] = (unsigned char)regular[b];
+        }
+    } else {
+        sigma_floor_block(blk, prm, regular);
+        for (int b = 0; b < blk->n; ++b)
+            if (!regular[b]) feasible[blk->index[b] / m] = 0;
+    }
+    blk->n = 0;
 }
 
 /* n candidates (offsets (n, 3)) along m points (points (m, N_POINT)).
  * mode 0 (BasePlacementProblem.evaluate): o (n, m), ok (n, m) (IK-feasible and regular), q (n, m, 6) (NaN
- * where ok is 0 because the IK failed; kept where only the sigma_min screen failed).
+ * where the IK failed; kept where only the sigma_min screen failed).
  * mode 1 (BasePlacementProblem.feasible): feasible (n,) = every point IK-feasible and regular.
  * Returns the number of IK-feasible (candidate, point) pairs. */
 int placement_batch(int n, int m, const double *offsets, const double *points, const double *prm, int mode,
                     double *o, unsigned char *ok, double *q, unsigned char *feasible) {
     int ik_feasible = 0;
+    Block blk;
+    blk.n = 0;
     for (int i = 0; i < n; ++i) {
         double off[3] = {offsets[i * 3], offsets[i * 3 + 1], offsets[i * 3 + 2]};
         int finite = isfinite(off[0]) && isfinite(off[1]) && isfinite(off[2]);
         if (!finite) off[0] = off[1] = off[2] = 0.0;
-        int all_ok = 1;
+        if (mode == 1) feasible[i] = 1;
         for (int j = 0; j < m; ++j) {
             const double *pt = points + j * N_POINT;
-            double qj[6], J[36], o_j = 0.0;
+            double qj[6], J[36];
             int point_ok = posture(pt, off, prm, qj, J) && finite;
-            if (!point_ok)
-                for (int k = 0; k < 6; ++k) qj[k] = NAN;
-            else {
-                ++ik_feasible;
-                if (mode == 0)
-                    point_ok = screened_index(J, pt + PT_R, prm, &o_j);
-                else {
-                    double A[36], L[36];
-                    static const int identity[6] = {0, 1, 2, 3, 4, 5};
-                    gram6(J, A);
-                    for (int k = 0; k < 6; ++k) A[k * 6 + k] -= prm[P_FLOOR2];
-                    point_ok = cholesky6(A, identity, L);
-                }
-            }
-            all_ok &= point_ok;
             if (mode == 0) {
-                o[i * m + j] = o_j;
-                ok[i * m + j] = (unsigned char)point_ok;
-                for (int k = 0; k < 6; ++k) q[(i * m + j) * 6 + k] = qj[k];
+                for (int k = 0; k < 6; ++k) q[(i * m + j) * 6 + k] = point_ok ? qj[k] : NAN;
+                o[i * m + j] = 0.0;
+                ok[i * m + j] = 0;
             }
+            if (!point_ok) {
+                if (mode == 1) feasible[i] = 0;
+                continue;
+            }
+            ++ik_feasible;
+            for (int e = 0; e < 36; ++e) blk.J[e][blk.n] = J[e];
+            blk.R[blk.n] = pt + PT_R;
+            blk.index[blk.n] = i * m + j;
+            if (++blk.n == BLOCK) flush(&blk, m, prm, mode, o, ok, feasible);
         }
-        if (mode == 1) feasible[i] = (unsigned char)all_ok;
     }
+    flush(&blk, m, prm, mode, o, ok, feasible);
     return ik_feasible;
 }

@@ -20,4 +20,7 @@ def test_quick_run_reports_both_optimisers(tmp_path, monkeypatch):
     # bests only); pyswarms' best after 10 iterations may be infeasible (reported as o_total 0), so only the
     # type of its figure is checked above.
     assert result["ours"]["o_total"] > result["o_total_fixed"]
+    # the compiled candidate evaluation and the numpy path plan the disturbed scenario's search alike
+    assert result["ours_tightened_numpy"]["same_plan"] is True
+    assert result["ours_tightened_numpy"]["cpu_s"] > 0.0
     assert list(tmp_path.iterdir()) == []

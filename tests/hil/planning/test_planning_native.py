@@ -40,6 +40,7 @@ def _batches(rng: np.random.Generator) -> list[np.ndarray]:
     for n in (1, 2, 3, 5, 27, 50, 200):
         for radius in (0.05, 0.15, 0.4, 1.0):
             batches.append(rng.uniform(-radius, radius, (n, 3)))
+    batches.append(rng.uniform(-0.15, 0.15, (600, 3)))  # 11400 points: more than numpy's iterator buffer
     with_nan = rng.uniform(-0.1, 0.1, (6, 3))
     with_nan[1, 0], with_nan[3, 2], with_nan[4, 1] = np.nan, np.inf, -np.inf
     batches.append(with_nan)
