@@ -103,23 +103,30 @@ def _inverse_diagonal_eigh(A: Vec) -> Vec:
     return np.sum(terms, axis=-1)
 
 
-def _velocity_last(weights: DirectionalWeights) -> tuple[NDArray[np.intp], BoolVec]:
+def velocity_last_order(weights: DirectionalWeights) -> tuple[NDArray[np.intp], BoolVec]:
     """The axis order with the velocity axes last (only the trailing block of L^-1 is then needed), and
     the velocity-axis mask."""
     selected = weights._velocity_mask > 0.0
     return np.concatenate([np.flatnonzero(~selected), np.flatnonzero(selected)]), selected
 
 
-def _index_from_gram(A: Vec, velocity_inverse_diagonal: Vec, weights: DirectionalWeights) -> Vec:
-    """Eq. (8) from the SI Gram matrix in contact axes A (6, 6, n) batch-last and diag(A^-1) at the velocity
-    axes (k, n). The length scale enters as (A_L)_kk = A_kk / L^2 and (A_L^-1)_kk = L^2 (A^-1)_kk on the
-    linear axes (J_L = D J_c with D = diag(I/L, I), so A_L = D A D)."""
+def index_axis_factors(weights: DirectionalWeights) -> tuple[Vec, Vec]:
+    """Eq. (8)'s factors per contact axis: on diag(A) (6,), the force selection over L^2 on the linear
+    axes; on diag(A^-1) at the velocity axes (k,), L^2 on the linear axes and 1 on the angular ones. The
+    length scale enters so: (A_L)_kk = A_kk / L^2 and (A_L^-1)_kk = L^2 (A^-1)_kk on the linear axes
+    (J_L = D J_c with D = diag(I/L, I), so A_L = D A D)."""
     L2 = weights.length_scale**2
     linear = np.array([1.0 / L2] * 3 + [1.0] * 3)
-    force_term = np.einsum("kkn,k->n", A, weights._force_mask * linear)
-    # Sum the selected axes only: an unselected singular axis (inf) must not turn into 0 * inf = NaN.
-    velocity_scale = (1.0 / linear)[weights._velocity_mask > 0.0]
-    velocity_term = velocity_scale @ velocity_inverse_diagonal
+    # the selected velocity axes only: an unselected singular axis (inf) must not turn into 0 * inf = NaN
+    return weights._force_mask * linear, (1.0 / linear)[weights._velocity_mask > 0.0]
+
+
+def _index_from_gram(A: Vec, velocity_inverse_diagonal: Vec, weights: DirectionalWeights) -> Vec:
+    """Eq. (8) from the SI Gram matrix in contact axes A (6, 6, n) batch-last and diag(A^-1) at the velocity
+    axes (k, n) (:func:`index_axis_factors`)."""
+    force_factors, velocity_factors = index_axis_factors(weights)
+    force_term = np.einsum("kkn,k->n", A, force_factors)
+    velocity_term = velocity_factors @ velocity_inverse_diagonal
     return weights.f_w * force_term + weights.v_w * velocity_term
 
 
@@ -138,7 +145,7 @@ def directional_index(J: Vec, R_base_contact: Vec, weights: DirectionalWeights |
     J_t = np.moveaxis(np.broadcast_to(J, batch + (6, 6)).reshape(-1, 6, 6), 0, -1)
     R_t = np.moveaxis(np.broadcast_to(R, batch + (3, 3)).reshape(-1, 3, 3), 0, -1)
     A = contact_gram(J_t, R_t)
-    order, selected = _velocity_last(weights)
+    order, selected = velocity_last_order(weights)
     if A.shape[-1] == 1:  # one configuration (the monitor's tick): two LAPACK calls beat the batched loops
         try:
             np.linalg.cholesky(A[..., 0])  # positive definite; a singular A takes the batched path below
@@ -173,13 +180,15 @@ def directional_index_screened(
     The screen is the positive definiteness of J J^T - sigma_floor^2 I (its eigenvalues are sigma_i^2 -
     floor^2; the rotation into contact axes does not change them), decided by the same batched Cholesky
     pass that factors J J^T for the index; it differs from ">=" only on the set sigma_min = floor.
+    The planner runs a compiled mirror of this function (rig/native/pso_core.c, hil.planning.native) that
+    gives its results to the bit.
     """
     A = contact_gram(J, R_base_contact)
     n = A.shape[-1]
     stacked = np.concatenate([A, A], axis=-1)
     diagonal = np.arange(6)
     stacked[diagonal, diagonal, :n] -= sigma_floor**2
-    order, selected = _velocity_last(weights)
+    order, selected = velocity_last_order(weights)
     L, positive = batched_cholesky(stacked, order)
     regular = positive[:n]  # implies positive[n:]: A >= floor^2 I
     inv_diag = inverse_diagonal([[entry[n:] for entry in row] for row in L], int(selected.sum()))

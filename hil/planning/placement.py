@@ -28,9 +28,10 @@ from hil.planning.ik import (
     ur_ik_components,
 )
 from hil.planning.manipulability import (
-    _velocity_last,
     directional_index_screened,
+    index_axis_factors,
     sigma_min_at_least,
+    velocity_last_order,
 )
 from hil.planning.native import N_PARAMS, PlacementKernel
 from hil.planning.tasks import TaskTrajectory
@@ -140,11 +141,10 @@ class BasePlacementProblem:
             axis=1,
         )
         weights = self.task.weights
-        L2 = weights.length_scale**2
-        linear = np.array([1.0 / L2] * 3 + [1.0] * 3)  # as manipulability._index_from_gram
-        order, selected = _velocity_last(weights)
+        force_factors, velocity_factors = index_axis_factors(weights)
+        order, selected = velocity_last_order(weights)
         velocity_scale = np.zeros(6)
-        velocity_scale[: int(selected.sum())] = (1.0 / linear)[selected]
+        velocity_scale[: len(velocity_factors)] = velocity_factors
         params = np.concatenate(
             [
                 [self.dh.d[0], self.dh.a[1], self.dh.a[2], self.dh.d[3], self.dh.d[4], self.dh.d[5]],
@@ -154,7 +154,7 @@ class BasePlacementProblem:
                 self.q_min,
                 self.q_max,
                 [self.sigma_floor**2],
-                weights._force_mask * linear,
+                force_factors,
                 order.astype(float),
                 [float(selected.sum())],
                 velocity_scale,
