@@ -19,7 +19,7 @@ from hil.planning.robust import DisturbanceEnvelope
 from hil.planning.tasks import TaskTrajectory, valve_task
 from rig.arm.model import DEFAULT_TOOL
 
-pytestmark = pytest.mark.skipif(library() is None, reason="no C compiler: the numpy path runs alone")
+needs_compiler = pytest.mark.skipif(library() is None, reason="no C compiler: the numpy path runs alone")
 
 
 @pytest.fixture(scope="module")
@@ -47,6 +47,7 @@ def _batches(rng: np.random.Generator) -> list[np.ndarray]:
     return batches
 
 
+@needs_compiler
 @pytest.mark.parametrize("name", ["valve", "pendulum", "valve weighted, L = 0.5 m"])
 def test_kernel_gives_the_numpy_bits(problems, name):
     """o, the point feasibility and q of evaluate, and feasible, equal the numpy path bit for bit."""
@@ -64,6 +65,7 @@ def test_kernel_gives_the_numpy_bits(problems, name):
     assert np.any(np.isnan(far.q[..., 0])) and np.any(~far.point_feasible & ~np.isnan(far.q[..., 0]))
 
 
+@needs_compiler
 def test_single_feasible_point_falls_back_to_numpy():
     """With one IK-feasible point in a batch numpy's einsum sums in another order: the kernel declines
     (None) and the problem answers on the numpy path."""
@@ -79,6 +81,7 @@ def test_single_feasible_point_falls_back_to_numpy():
     assert _same_bits(problem.feasible(offsets), problem.feasible_numpy(offsets))
 
 
+@needs_compiler
 def test_numpy_only_problem_and_pickling(problems):
     """native=False keeps the numpy path; a pickled problem (the planner's work crosses to a worker process
     so) keeps its kernel and its results."""
@@ -94,6 +97,17 @@ def test_numpy_only_problem_and_pickling(problems):
     assert _same_bits(clone.evaluate(offsets).o_points, numpy_only.evaluate(offsets).o_points)
 
 
+def test_without_the_library_the_problem_runs_numpy(problems, monkeypatch):
+    """No compiler (the library cannot be built): the problem keeps the numpy path, and its results."""
+    monkeypatch.setattr("hil.planning.native.library", lambda: None)
+    task, problem = valve_task(), problems["valve"]
+    fallback = BasePlacementProblem(task, problem.q_contact, DEFAULT_TOOL.tcp, problem.q_min, problem.q_max)
+    assert not fallback.native
+    offsets = np.random.default_rng(5).uniform(-0.15, 0.15, (30, 3))
+    assert _same_bits(fallback.evaluate(offsets).o_points, problem.evaluate(offsets).o_points)
+    assert _same_bits(fallback.feasible(offsets), problem.feasible(offsets))
+
+
 def test_kernel_rejects_bad_layouts():
     with pytest.raises(ValueError, match="points must be"):
         PlacementKernel(np.zeros((19, 23)), np.zeros(50))
@@ -101,6 +115,7 @@ def test_kernel_rejects_bad_layouts():
         PlacementKernel(np.zeros((19, 24)), np.zeros(49))
 
 
+@needs_compiler
 @pytest.mark.parametrize(
     ("dims", "envelope"), [(3, None), (2, None), (3, DisturbanceEnvelope(np.full(3, 0.02)))]
 )
