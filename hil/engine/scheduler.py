@@ -151,7 +151,9 @@ class _Run:
     holds its inputs in one dict (``held``): the input defaults, then each connection's initial value,
     then every sample it has seen (an immediate connection's written into it when emitted, a queued
     one's taken from its link when visible); a step gets a copy of it (a component may keep its inputs:
-    an offloaded one's work holds them until it runs).
+    an offloaded one's work holds them until it runs). The ticks are kept per *group*: the unbatched
+    periodic components of one rate (their ticks coincide for ever), or one batched component; an instant
+    steps the plan of the groups due there (``plan``).
     """
 
     def __init__(
@@ -229,12 +231,13 @@ class _Run:
         # the tick calendar: periodic components of the same rate tick together for ever (tick k at
         # rate.time_ns(k), whatever happens), so the unbatched ones are grouped by rate and each group's
         # next tick is kept once; a batched component is a group of its own (its spans move its tick)
-        by_rate: dict[object, list[int]] = {}
+        by_rate: dict[object, tuple[Rate, list[int]]] = {}
         for i, c in enumerate(order):
             if c.rate is not None:
-                by_rate.setdefault(("batched", i) if i in self.batched else c.rate, []).append(i)
-        self.group_members = [tuple(members) for members in by_rate.values()]
-        self.group_rate: list[Rate] = [order[members[0]].rate for members in self.group_members]  # type: ignore[misc]
+                key = ("batched", i) if i in self.batched else c.rate
+                by_rate.setdefault(key, (c.rate, []))[1].append(i)
+        self.group_rate = [rate for rate, _ in by_rate.values()]
+        self.group_members = [tuple(members) for _, members in by_rate.values()]
         self.group_of: list[int | None] = [None] * n
         for g, members in enumerate(self.group_members):
             for i in members:
