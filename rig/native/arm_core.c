@@ -11,6 +11,7 @@
  * Compiled at first use by rig/native/__init__.py (gcc -O2 -ffp-contract=off: no fused multiply-adds, so
  * the results are the same double-precision operations on every x86-64 machine).
  */
+#pragma GCC optimize("O3")
 #include <math.h>
 #include <stdlib.h>
 #include <string.h>
