@@ -93,6 +93,18 @@ chain_t *chain_new(int n, const int *parent, const double *joint_R, const double
                 c->inertia[i][3 * r + s] =
                     inertia_com[9 * i + 3 * r + s] + m * ((r == s ? xx : 0.0) - x[r] * x[s]);
     }
+    /* crba_local's constants: the composite masses summed in its order (children before parents), and the
+       products with the fixed joint translations it moves them by */
+    memcpy(c->composite_mass, c->mass, sizeof c->mass);
+    for (int i = n - 1; i >= 0; --i) {
+        double m = c->composite_mass[i];
+        const double *pp = c->joint[i].p;
+        double P[9] = {0, -pp[2], pp[1], pp[2], 0, -pp[0], -pp[1], pp[0], 0}, PP[9];
+        mm(P, P, PP);
+        for (int k = 0; k < 3; ++k) c->composite_mp[i][k] = m * pp[k];
+        for (int k = 0; k < 9; ++k) c->composite_mPP[i][k] = m * PP[k];
+        if (c->parent[i] >= 0) c->composite_mass[c->parent[i]] += m;
+    }
     return c;
 }
 
@@ -194,14 +206,16 @@ static void gravity_local(const chain_t *c, const placement_t *local, const doub
     backward_pass(c, local, f, tau);
 }
 
-/* CRBA on given local placements: the joint-space inertia M(q), n x n row-major, full. Featherstone (2008),
- * table 6.2, with the composite inertias as (m, h, I about the origin). */
+/* CRBA on given local placements (chain_kinematics': each translation the joint's fixed one): the
+ * joint-space inertia M(q), n x n row-major, full. Featherstone (2008), table 6.2, with the composite inertias
+ * as (m, h, I about the origin); their masses and the terms of the fixed translations are the chain's
+ * constants (chain_new). */
 void crba_local(const chain_t *c, const placement_t *local, double *M) {
     int n = c->n;
-    double m[MAX_DOF], h[MAX_DOF][3], I[MAX_DOF][9];
-    memcpy(m, c->mass, sizeof m);
-    memcpy(h, c->h, sizeof h);
-    memcpy(I, c->inertia, sizeof I);
+    const double *m = c->composite_mass;
+    double h[MAX_DOF][3], I[MAX_DOF][9];
+    memcpy(h, c->h, (size_t)n * sizeof h[0]);
+    memcpy(I, c->inertia, (size_t)n * sizeof I[0]);
     memset(M, 0, (size_t)n * (size_t)n * sizeof *M); /* joints on different branches: 0 (a tree) */
     for (int i = n - 1; i >= 0; --i) {
         /* F = I_c S: the composite inertia's force for a unit rate of joint i */
@@ -220,22 +234,18 @@ void crba_local(const chain_t *c, const placement_t *local, double *M) {
         if (p >= 0) { /* the composite inertia moved into the parent frame:
                          h_p = R h + m p, I_p = R I R^T - [p]x[Rh]x - [Rh]x[p]x - m [p]x[p]x */
             const placement_t *X = &local[i];
-            double Rh[3], RI[9], RIRt[9], Rt[9];
+            double Rh[3], RI[9], RIRt[9];
             mv(X->R, h[i], Rh);
-            for (int r = 0; r < 3; ++r)
-                for (int s = 0; s < 3; ++s) Rt[3 * r + s] = X->R[3 * s + r];
             mm(X->R, I[i], RI);
-            mm(RI, Rt, RIRt);
+            mmt(RI, X->R, RIRt);
             const double *pp = X->p;
             double P[9] = {0, -pp[2], pp[1], pp[2], 0, -pp[0], -pp[1], pp[0], 0};
             double H[9] = {0, -Rh[2], Rh[1], Rh[2], 0, -Rh[0], -Rh[1], Rh[0], 0};
-            double PH[9], HP[9], PP[9];
+            double PH[9], HP[9];
             mm(P, H, PH);
             mm(H, P, HP);
-            mm(P, P, PP);
-            m[p] += m[i];
-            for (int k = 0; k < 3; ++k) h[p][k] += Rh[k] + m[i] * pp[k];
-            for (int k = 0; k < 9; ++k) I[p][k] += RIRt[k] - PH[k] - HP[k] - m[i] * PP[k];
+            for (int k = 0; k < 3; ++k) h[p][k] += Rh[k] + c->composite_mp[i][k];
+            for (int k = 0; k < 9; ++k) I[p][k] += RIRt[k] - PH[k] - HP[k] - c->composite_mPP[i][k];
         }
     }
 }
@@ -262,6 +272,19 @@ int cholesky_factor(int n, double *M, const double *armature) {
 /* Solve L L^T x = b in place with a factor of cholesky_factor; b has m columns (n x m row-major), each solved
  * with the same operations in the same order as a single one. */
 void cholesky_substitute(int n, const double *L, double *b, int m) {
+    if (m == 1) { /* one column: the same operations without the column loops */
+        for (int i = 0; i < n; ++i) {
+            double s = b[i];
+            for (int k = 0; k < i; ++k) s -= L[i * n + k] * b[k];
+            b[i] = s / L[i * n + i];
+        }
+        for (int i = n - 1; i >= 0; --i) {
+            double s = b[i];
+            for (int k = i + 1; k < n; ++k) s -= L[k * n + i] * b[k];
+            b[i] = s / L[i * n + i];
+        }
+        return;
+    }
     for (int i = 0; i < n; ++i) { /* L y = b */
         double *bi = b + i * m;
         for (int k = 0; k < i; ++k)

@@ -69,6 +69,11 @@ typedef struct {
     double mass[MAX_DOF];
     double h[MAX_DOF][3];        /* first moment of mass, mass * com, joint frame */
     double inertia[MAX_DOF][9];  /* rotational inertia about the joint origin, joint frame */
+    /* constants of crba_local's composite inertias (a revolute joint's translation is fixed), computed once
+       with crba_local's own operations: the subtree's mass, m p and m [p]x[p]x of each joint */
+    double composite_mass[MAX_DOF];
+    double composite_mp[MAX_DOF][3];
+    double composite_mPP[MAX_DOF][9];
 } chain_t;
 
 /* The kinematics of one configuration: each joint's placement in its parent and in the base. */
