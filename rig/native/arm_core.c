@@ -37,7 +37,7 @@ static void joint_placement(const chain_t *c, int i, double q, placement_t *out)
 
 /* A motion of the parent frame seen in the child frame (Pinocchio's SE3::actInv on a Motion):
  * w_c = R^T w_p, v_c = R^T (v_p + w_p x p). */
-static void motion_to_child(const placement_t *X, const double m[6], double out[6]) {
+static inline __attribute__((always_inline)) void motion_to_child(const placement_t *X, const double m[6], double out[6]) {
     double t[3];
     cross(m + 3, X->p, t);
     t[0] += m[0];
@@ -49,7 +49,7 @@ static void motion_to_child(const placement_t *X, const double m[6], double out[
 
 /* A force of the child frame seen in the parent frame (SE3::act on a Force):
  * f_p = R f_c, n_p = R n_c + p x f_p. */
-static void force_to_parent(const placement_t *X, const double f[6], double out[6]) {
+static inline __attribute__((always_inline)) void force_to_parent(const placement_t *X, const double f[6], double out[6]) {
     double fp[3], np[3], t[3];
     mv(X->R, f, fp);
     mv(X->R, f + 3, np);
@@ -133,8 +133,9 @@ void chain_kinematics(const chain_t *c, const double *q, kinematics_t *k) {
  * Dynamics Algorithms (2008), table 5.1. */
 /* RNEA's backward pass: each body's spatial force f_i projected on its joint axis (tau_i = S_i^T f_i) and
  * carried to its parent (f_p += X_i^* f_i); f is consumed. */
-static void backward_pass(const chain_t *c, const placement_t *local, double f[][6], double *tau) {
-    for (int i = c->n - 1; i >= 0; --i) {
+static inline __attribute__((always_inline)) void backward_pass(const chain_t *c, int n, const placement_t *local, double f[][6],
+                                                       double *tau) {
+    for (int i = n - 1; i >= 0; --i) {
         tau[i] = dot(c->axis[i], f[i] + 3);
         int p = c->parent[i];
         if (p >= 0) {
@@ -145,9 +146,11 @@ static void backward_pass(const chain_t *c, const placement_t *local, double f[]
     }
 }
 
-static void rnea_local(const chain_t *c, const placement_t *local, const double *qd, const double *qdd,
-                       const double gravity[3], const double *fext, double *tau) {
-    int n = c->n;
+/* n: the chain's (a constant where the caller specialises it); fext_row: the one joint whose fext row is
+ * given (the others are zero: subtracting +0 leaves every value as it is), or -1: all n rows. */
+static inline __attribute__((always_inline)) void rnea_n(const chain_t *c, int n, const placement_t *local, const double *qd,
+                                               const double *qdd, const double gravity[3], const double *fext,
+                                               int fext_row, double *tau) {
     double v[MAX_DOF][6], a[MAX_DOF][6], f[MAX_DOF][6];
     for (int i = 0; i < n; ++i) {
         int p = c->parent[i];
@@ -183,10 +186,15 @@ static void rnea_local(const chain_t *c, const placement_t *local, const double 
             f[i][k] = Ia[k] + c1[k];
             f[i][3 + k] = Ia[3 + k] + c2[k] + c3[k];
         }
-        if (fext)
+        if (fext && (fext_row < 0 || fext_row == i))
             for (int k = 0; k < 6; ++k) f[i][k] -= fext[6 * i + k];
     }
-    backward_pass(c, local, f, tau);
+    backward_pass(c, n, local, f, tau);
+}
+
+static void rnea_local(const chain_t *c, const placement_t *local, const double *qd, const double *qdd,
+                       const double gravity[3], const double *fext, double *tau) {
+    rnea_n(c, c->n, local, qd, qdd, gravity, fext, -1, tau);
 }
 
 /* RNEA at rest: the generalised gravity g(q) (a_i = X_i a_parent from the base's -g, f_i = I_i a_i). */
@@ -203,15 +211,14 @@ static void gravity_local(const chain_t *c, const placement_t *local, const doub
         motion_to_child(&local[i], ap, a[i]);
         inertia_times(c->mass[i], c->h[i], c->inertia[i], a[i], f[i]);
     }
-    backward_pass(c, local, f, tau);
+    backward_pass(c, n, local, f, tau);
 }
 
 /* CRBA on given local placements (chain_kinematics': each translation the joint's fixed one): the
  * joint-space inertia M(q), n x n row-major, full. Featherstone (2008), table 6.2, with the composite inertias
  * as (m, h, I about the origin); their masses and the terms of the fixed translations are the chain's
  * constants (chain_new). */
-void crba_local(const chain_t *c, const placement_t *local, double *M) {
-    int n = c->n;
+static inline __attribute__((always_inline)) void crba_n(const chain_t *c, int n, const placement_t *local, double *M) {
     const double *m = c->composite_mass;
     double h[MAX_DOF][3], I[MAX_DOF][9];
     memcpy(h, c->h, (size_t)n * sizeof h[0]);
@@ -250,9 +257,11 @@ void crba_local(const chain_t *c, const placement_t *local, double *M) {
     }
 }
 
+void crba_local(const chain_t *c, const placement_t *local, double *M) { crba_n(c, c->n, local, M); }
+
 /* Factor M + diag(armature) = L L^T in place (M symmetric positive definite, n x n row-major; L in its lower
  * triangle, the strict upper triangle untouched); -1 if it is not positive definite. */
-int cholesky_factor(int n, double *M, const double *armature) {
+static inline __attribute__((always_inline)) int cholesky_factor_n(int n, double *M, const double *armature) {
     for (int i = 0; i < n; ++i) M[i * n + i] += armature ? armature[i] : 0.0;
     for (int j = 0; j < n; ++j) {
         double d = M[j * n + j];
@@ -269,20 +278,27 @@ int cholesky_factor(int n, double *M, const double *armature) {
     return 0;
 }
 
+int cholesky_factor(int n, double *M, const double *armature) { return cholesky_factor_n(n, M, armature); }
+
+/* One column of cholesky_substitute. */
+static inline __attribute__((always_inline)) void cholesky_substitute1(int n, const double *L, double *b) {
+    for (int i = 0; i < n; ++i) {
+        double s = b[i];
+        for (int k = 0; k < i; ++k) s -= L[i * n + k] * b[k];
+        b[i] = s / L[i * n + i];
+    }
+    for (int i = n - 1; i >= 0; --i) {
+        double s = b[i];
+        for (int k = i + 1; k < n; ++k) s -= L[k * n + i] * b[k];
+        b[i] = s / L[i * n + i];
+    }
+}
+
 /* Solve L L^T x = b in place with a factor of cholesky_factor; b has m columns (n x m row-major), each solved
  * with the same operations in the same order as a single one. */
 void cholesky_substitute(int n, const double *L, double *b, int m) {
     if (m == 1) { /* one column: the same operations without the column loops */
-        for (int i = 0; i < n; ++i) {
-            double s = b[i];
-            for (int k = 0; k < i; ++k) s -= L[i * n + k] * b[k];
-            b[i] = s / L[i * n + i];
-        }
-        for (int i = n - 1; i >= 0; --i) {
-            double s = b[i];
-            for (int k = i + 1; k < n; ++k) s -= L[k * n + i] * b[k];
-            b[i] = s / L[i * n + i];
-        }
+        cholesky_substitute1(n, L, b);
         return;
     }
     for (int i = 0; i < n; ++i) { /* L y = b */
@@ -299,23 +315,27 @@ void cholesky_substitute(int n, const double *L, double *b, int m) {
     }
 }
 
-/* Solve (M + diag(armature)) x = b in place (Cholesky, M symmetric positive definite); -1 if it is not. */
-static int cholesky_solve(int n, double *M, const double *armature, double *b) {
-    if (cholesky_factor(n, M, armature) != 0) return -1;
-    cholesky_substitute(n, M, b, 1);
+/* Forward dynamics on given local placements: qdd = (M + diag(armature))^-1 (tau - b(q, qd, fext)), with
+ * M + diag(armature) = L L^T (Cholesky); -1 if it is not positive definite. n and fext_row as rnea_n's. */
+static inline __attribute__((always_inline)) int forward_dynamics_n(const chain_t *c, int n, const placement_t *local,
+                                                          const double *qd, const double *tau,
+                                                          const double gravity[3], const double *fext,
+                                                          int fext_row, const double *armature, double *qdd) {
+    double M[MAX_DOF * MAX_DOF], bias[MAX_DOF];
+    rnea_n(c, n, local, qd, NULL, gravity, fext, fext_row, bias);
+    crba_n(c, n, local, M);
+    for (int i = 0; i < n; ++i) qdd[i] = tau[i] - bias[i];
+    if (cholesky_factor_n(n, M, armature) != 0) return -1;
+    cholesky_substitute1(n, M, qdd);
     return 0;
 }
 
-/* Forward dynamics on given local placements: qdd = (M + diag(armature))^-1 (tau - b(q, qd, fext)). */
 static int forward_dynamics_local(const chain_t *c, const placement_t *local, const double *qd,
                                   const double *tau, const double gravity[3], const double *fext,
-                                  const double *armature, double *qdd) {
-    int n = c->n;
-    double M[MAX_DOF * MAX_DOF], bias[MAX_DOF];
-    rnea_local(c, local, qd, NULL, gravity, fext, bias);
-    crba_local(c, local, M);
-    for (int i = 0; i < n; ++i) qdd[i] = tau[i] - bias[i];
-    return cholesky_solve(n, M, armature, qdd);
+                                  int fext_row, const double *armature, double *qdd) {
+    /* six joints (the UR3): the loops' bounds constants, the same operations */
+    if (c->n == 6) return forward_dynamics_n(c, 6, local, qd, tau, gravity, fext, fext_row, armature, qdd);
+    return forward_dynamics_n(c, c->n, local, qd, tau, gravity, fext, fext_row, armature, qdd);
 }
 
 /* The public entry points (ctypes): arrays of the chain's n joints; fext n x 6 or NULL. */
@@ -337,7 +357,7 @@ int chain_forward_dynamics(const chain_t *c, const double *q, const double *qd, 
                            const double *gravity, const double *fext, const double *armature, double *qdd) {
     kinematics_t k;
     chain_kinematics(c, q, &k);
-    return forward_dynamics_local(c, k.local, qd, tau, gravity, fext, armature, qdd);
+    return forward_dynamics_local(c, k.local, qd, tau, gravity, fext, -1, armature, qdd);
 }
 
 /* The joints' velocities (n x 6, local frames) for rates qd: v_i = X_i v_parent + S_i qd_i. */
@@ -557,7 +577,7 @@ void arm_step(arm_t *a, double h, const double *wrench) {
             armature[i] = fabs(t) >= m ? 0.0 : h * a->kd[i];
         }
     }
-    double fext[MAX_DOF * 6] = {0}, *fx = NULL;
+    double fext[MAX_DOF * 6], *fx = NULL; /* only the tcp joint's row is read */
     if (wrench) { /* [f; tau] at the tcp, base axes -> the tcp joint's axes, the moment moved to its origin */
         int j = a->tcp_joint;
         const placement_t *B = &k->base[j];
@@ -569,7 +589,7 @@ void arm_step(arm_t *a, double h, const double *wrench) {
         fx = fext;
     }
     double qdd[MAX_DOF];
-    if (forward_dynamics_local(a->plant, k->local, qd, tau, a->gravity, fx, armature, qdd) != 0)
+    if (forward_dynamics_local(a->plant, k->local, qd, tau, a->gravity, fx, a->tcp_joint, armature, qdd) != 0)
         for (int i = 0; i < n; ++i) qdd[i] = NAN;
     for (int i = 0; i < n; ++i) {
         a->tau[i] = tau[i] - armature[i] * qdd[i]; /* what the servo applied */
