@@ -147,27 +147,33 @@ static inline __attribute__((always_inline)) void backward_pass(const chain_t *c
 }
 
 /* n: the chain's (a constant where the caller specialises it); fext_row: the one joint whose fext row is
- * given (the others are zero: subtracting +0 leaves every value as it is), or -1: all n rows. */
+ * given (the others are zero: subtracting +0 leaves every value as it is), or -1: all n rows; given_v: the
+ * joints' velocities at these placements and qd (`velocities`, the same operations), or NULL. */
 static inline __attribute__((always_inline)) void rnea_n(const chain_t *c, int n, const placement_t *local, const double *qd,
                                                const double *qdd, const double gravity[3], const double *fext,
-                                               int fext_row, double *tau) {
-    double v[MAX_DOF][6], a[MAX_DOF][6], f[MAX_DOF][6];
+                                               int fext_row, const double (*given_v)[6],
+                                               double *tau) {
+    double own_v[MAX_DOF][6], a[MAX_DOF][6], f[MAX_DOF][6];
+    const double(*v)[6] = given_v != NULL ? given_v : (const double(*)[6])own_v;
     for (int i = 0; i < n; ++i) {
         int p = c->parent[i];
         const double *ax = c->axis[i];
-        double vp[6] = {0}, ap[6] = {0};
+        double ap[6] = {0};
         if (p < 0) {
             ap[0] = -gravity[0], ap[1] = -gravity[1], ap[2] = -gravity[2]; /* the base accelerates at -g */
         } else {
-            memcpy(vp, v[p], sizeof vp);
             memcpy(ap, a[p], sizeof ap);
         }
-        motion_to_child(&local[i], vp, v[i]);
         motion_to_child(&local[i], ap, a[i]);
         double wq = qd[i], aq = qdd ? qdd[i] : 0.0;
         double s_qd[3] = {ax[0] * wq, ax[1] * wq, ax[2] * wq};
         /* v_i = X v_p + S qd; a_i = X a_p + S qdd + v_i x S qd (spatial cross: [v x w_s; w x w_s]) */
-        for (int k = 0; k < 3; ++k) v[i][3 + k] += s_qd[k];
+        if (given_v == NULL) {
+            double vp[6] = {0};
+            if (p >= 0) memcpy(vp, own_v[p], sizeof vp);
+            motion_to_child(&local[i], vp, own_v[i]);
+            for (int k = 0; k < 3; ++k) own_v[i][3 + k] += s_qd[k];
+        }
         double t1[3], t2[3];
         cross(v[i], s_qd, t1);
         cross(v[i] + 3, s_qd, t2);
@@ -194,7 +200,7 @@ static inline __attribute__((always_inline)) void rnea_n(const chain_t *c, int n
 
 static void rnea_local(const chain_t *c, const placement_t *local, const double *qd, const double *qdd,
                        const double gravity[3], const double *fext, double *tau) {
-    rnea_n(c, c->n, local, qd, qdd, gravity, fext, -1, tau);
+    rnea_n(c, c->n, local, qd, qdd, gravity, fext, -1, NULL, tau);
 }
 
 /* RNEA at rest: the generalised gravity g(q) (a_i = X_i a_parent from the base's -g, f_i = I_i a_i). */
@@ -320,9 +326,10 @@ void cholesky_substitute(int n, const double *L, double *b, int m) {
 static inline __attribute__((always_inline)) int forward_dynamics_n(const chain_t *c, int n, const placement_t *local,
                                                           const double *qd, const double *tau,
                                                           const double gravity[3], const double *fext,
-                                                          int fext_row, const double *armature, double *qdd) {
+                                                          int fext_row, const double (*given_v)[6],
+                                                          const double *armature, double *qdd) {
     double M[MAX_DOF * MAX_DOF], bias[MAX_DOF];
-    rnea_n(c, n, local, qd, NULL, gravity, fext, fext_row, bias);
+    rnea_n(c, n, local, qd, NULL, gravity, fext, fext_row, given_v, bias);
     crba_n(c, n, local, M);
     for (int i = 0; i < n; ++i) qdd[i] = tau[i] - bias[i];
     if (cholesky_factor_n(n, M, armature) != 0) return -1;
@@ -332,10 +339,12 @@ static inline __attribute__((always_inline)) int forward_dynamics_n(const chain_
 
 static int forward_dynamics_local(const chain_t *c, const placement_t *local, const double *qd,
                                   const double *tau, const double gravity[3], const double *fext,
-                                  int fext_row, const double *armature, double *qdd) {
+                                  int fext_row, const double (*given_v)[6], const double *armature,
+                                  double *qdd) {
     /* six joints (the UR3): the loops' bounds constants, the same operations */
-    if (c->n == 6) return forward_dynamics_n(c, 6, local, qd, tau, gravity, fext, fext_row, armature, qdd);
-    return forward_dynamics_n(c, c->n, local, qd, tau, gravity, fext, fext_row, armature, qdd);
+    if (c->n == 6)
+        return forward_dynamics_n(c, 6, local, qd, tau, gravity, fext, fext_row, given_v, armature, qdd);
+    return forward_dynamics_n(c, c->n, local, qd, tau, gravity, fext, fext_row, given_v, armature, qdd);
 }
 
 /* The public entry points (ctypes): arrays of the chain's n joints; fext n x 6 or NULL. */
@@ -357,7 +366,7 @@ int chain_forward_dynamics(const chain_t *c, const double *q, const double *qd, 
                            const double *gravity, const double *fext, const double *armature, double *qdd) {
     kinematics_t k;
     chain_kinematics(c, q, &k);
-    return forward_dynamics_local(c, k.local, qd, tau, gravity, fext, -1, armature, qdd);
+    return forward_dynamics_local(c, k.local, qd, tau, gravity, fext, -1, NULL, armature, qdd);
 }
 
 /* The joints' velocities (n x 6, local frames) for rates qd: v_i = X_i v_parent + S_i qd_i. */
@@ -372,10 +381,9 @@ static void velocities(const chain_t *c, const placement_t *local, const double 
 
 /* A frame fixed to joint j at placement F: its pose in the base and its velocity [v; w] in base axes at its
  * origin (Pinocchio's LOCAL_WORLD_ALIGNED). out: p (3), R (9, row-major), v (3), w (3). */
-static void frame_motion(const chain_t *c, const kinematics_t *k, const double *qd, int j,
-                         const placement_t *F, double out[18]) {
-    double v[MAX_DOF][6], t[3], lin[3];
-    velocities(c, k->local, qd, v);
+static void frame_motion(const kinematics_t *k, const double (*v)[6], int j, const placement_t *F,
+                         double out[18]) {
+    double t[3], lin[3];
     const placement_t *B = &k->base[j];
     mv(B->R, F->p, t);
     for (int i = 0; i < 3; ++i) out[i] = B->p[i] + t[i];
@@ -393,7 +401,9 @@ void chain_frame_motion(const chain_t *c, const double *q, const double *qd, int
     memcpy(F.p, frame_p, sizeof F.p);
     kinematics_t k;
     chain_kinematics(c, q, &k);
-    frame_motion(c, &k, qd, joint, &F, out);
+    double v[MAX_DOF][6];
+    velocities(c, k.local, qd, v);
+    frame_motion(&k, (const double(*)[6])v, joint, &F, out);
 }
 
 /* --- servoJ's reference (rig.arm.sim.ServoJTracker) ----------------------------------------------------- */
@@ -476,6 +486,11 @@ struct arm {
     kinematics_t kinematics;
     double kinematics_q[MAX_DOF];
     int kinematics_valid;
+    /* the joints' velocities at those kinematics and velocities_qd (the tcp's motion computes them, the
+       step's RNEA at the same state reads them) */
+    double velocities[MAX_DOF][6];
+    double velocities_qd[MAX_DOF];
+    int velocities_valid;
 };
 
 /* The plant's kinematics at the arm's q, computed once per configuration. */
@@ -485,8 +500,29 @@ static const kinematics_t *arm_kinematics(arm_t *a) {
         chain_kinematics(a->plant, a->q, &a->kinematics);
         memcpy(a->kinematics_q, a->q, size);
         a->kinematics_valid = 1;
+        a->velocities_valid = 0;
     }
     return &a->kinematics;
+}
+
+/* The plant's joint velocities at the arm's q and qd if arm_velocities computed them since (bitwise the same
+ * state: a -0 is not a +0), else NULL. Call after arm_kinematics. */
+static const double (*arm_known_velocities(const arm_t *a))[6] {
+    size_t size = (size_t)a->n * sizeof(double);
+    if (a->velocities_valid && memcmp(a->velocities_qd, a->qd, size) == 0)
+        return (const double(*)[6])a->velocities;
+    return NULL;
+}
+
+/* The plant's joint velocities at the arm's q and qd, computed once per state. */
+static const double (*arm_velocities(arm_t *a))[6] {
+    const kinematics_t *k = arm_kinematics(a);
+    const double(*v)[6] = arm_known_velocities(a);
+    if (v != NULL) return v;
+    velocities(a->plant, k->local, a->qd, a->velocities);
+    memcpy(a->velocities_qd, a->qd, (size_t)a->n * sizeof(double));
+    a->velocities_valid = 1;
+    return (const double(*)[6])a->velocities;
 }
 
 /* gains: kp, kd, ki (n each); limits: tau_max, integral_bound, q_min, q_max, qd_max (n each); servo: time,
@@ -589,7 +625,8 @@ void arm_step(arm_t *a, double h, const double *wrench) {
         fx = fext;
     }
     double qdd[MAX_DOF];
-    if (forward_dynamics_local(a->plant, k->local, qd, tau, a->gravity, fx, a->tcp_joint, armature, qdd) != 0)
+    if (forward_dynamics_local(a->plant, k->local, qd, tau, a->gravity, fx, a->tcp_joint,
+                               arm_known_velocities(a), armature, qdd) != 0)
         for (int i = 0; i < n; ++i) qdd[i] = NAN;
     for (int i = 0; i < n; ++i) {
         a->tau[i] = tau[i] - armature[i] * qdd[i]; /* what the servo applied */
@@ -621,5 +658,6 @@ int arm_finite(const arm_t *a) {
 
 /* The tcp's pose in the base and its velocity at the current state (chain_frame_motion's layout). */
 void arm_tcp_motion(arm_t *a, double *out) {
-    frame_motion(a->plant, arm_kinematics(a), a->qd, a->tcp_joint, &a->tcp, out);
+    const double(*v)[6] = arm_velocities(a);
+    frame_motion(&a->kinematics, v, a->tcp_joint, &a->tcp, out);
 }
