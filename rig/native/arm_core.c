@@ -341,9 +341,11 @@ static int forward_dynamics_local(const chain_t *c, const placement_t *local, co
                                   const double *tau, const double gravity[3], const double *fext,
                                   int fext_row, const double (*given_v)[6], const double *armature,
                                   double *qdd) {
-    /* six joints (the UR3): the loops' bounds constants, the same operations */
-    if (c->n == 6)
+    /* six joints (the UR3): the loops' bounds constants, the velocities given or not, the same operations */
+    if (c->n == 6 && given_v != NULL)
         return forward_dynamics_n(c, 6, local, qd, tau, gravity, fext, fext_row, given_v, armature, qdd);
+    if (c->n == 6)
+        return forward_dynamics_n(c, 6, local, qd, tau, gravity, fext, fext_row, NULL, armature, qdd);
     return forward_dynamics_n(c, c->n, local, qd, tau, gravity, fext, fext_row, given_v, armature, qdd);
 }
 
