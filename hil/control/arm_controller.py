@@ -42,7 +42,9 @@ with FdcParams' defaults.
 from __future__ import annotations
 
 import math
+import operator
 import struct
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, fields
 
 import numpy as np
@@ -265,6 +267,12 @@ class ArmController:
         self._velocity_list = self._velocity_idx.tolist()
         self._pi_list = pi_idx.tolist()
         self._force_list = self._force_idx.tolist() if self._tracked else []
+        # the PI's errors taken from the pose error (and x_a), and its outputs added into the twist, by
+        # itemgetters: one call each instead of a loop over the axes; the output slot of each task axis when
+        # the PI runs on all six (the tracked admittance), else None (the loop adds the channels)
+        self._take_velocity, self._take_force = _taker(self._velocity_list), _taker(self._force_list)
+        every_axis = sorted(self._pi_list) == list(range(6))
+        self._pi_output_of_axis = _taker([self._pi_list.index(i) for i in range(6)]) if every_axis else None
         self.fdc = ForwardDynamicsController(model, p.fdc)
         tool = model.tool
         tool0_ft = tool.ft_sensor if tool is not None else Pose()
@@ -291,11 +299,9 @@ class ArmController:
         self._embed_base_motion = p.embed_base_motion_in_target
         self._embed_reference_motion = p.embed_reference_motion_in_target
         self._max_target_lead = p.max_target_lead
-        # the target handed to the FDC each tick: one array (p: [:3], R row-major: [3:]) over a bytearray,
-        # written in place with one struct.pack_into, as the F/T input
-        self._fdc_target_bytes = bytearray(12 * 8)
-        fdc_target = np.frombuffer(self._fdc_target_bytes, dtype=np.float64)
-        self._fdc_target_p, self._fdc_target_R = fdc_target[:3], fdc_target[3:].reshape(3, 3)
+        # the target handed to the FDC each tick, written into the core's own array (p: [:3], R row-major:
+        # [3:]) with one struct.pack_into, as the F/T input
+        self._fdc_target = self.fdc.target_buffer
         self.reference: Pose | None = None
         self._target_p: list[float] | None = None  # the integrated target tcp pose, floats (see `target`)
         self._target_R: vec3.M3 | None = None
@@ -377,11 +383,10 @@ class ArmController:
             if not math.isfinite(sum(ref_p) + sum(ref_R)):
                 return self._hold("reference is not finite")
 
-        # the tcp pose from the FDC's kinematics pass (its Jacobian is reused by the FDC below)
+        # the tcp pose from the FDC's kinematics pass at q (kept for the FDC's cycle below: q is given once)
         fdc = self.fdc
-        if self._fdc_on_tcp:
-            p_tcp_arr, R_tcp_arr = fdc.frame_pose(q)
-        else:
+        p_tcp_arr, R_tcp_arr = fdc.frame_pose(q)
+        if not self._fdc_on_tcp:
             placement = self.model.placement(q, "tcp")
             p_tcp_arr, R_tcp_arr = placement.position, placement.rotation
         p_tcp, R_tcp = p_tcp_arr.tolist(), R_tcp_arr.ravel().tolist()
@@ -426,12 +431,16 @@ class ArmController:
         else:
             twist = [0.0] * 6
         if self._pi_list:
-            pi_error = [error[i] for i in self._velocity_list]
+            pi_error = self._take_velocity(error)
             if self._force_list:  # tracked: on the force axes the PI tracks reference + x_a (x_a = -p_o)
-                x_a = self.admittance.displacement_values()
-                pi_error += [error[i] + x_a[i] for i in self._force_list]
-            for i, v in zip(self._pi_list, self.reset_pi.step_values(pi_error), strict=False):  # same length
-                twist[i] += v
+                take = self._take_force
+                pi_error += tuple(map(operator.add, take(error), take(self.admittance.displacement_values())))
+            u = self.reset_pi.step_values(pi_error)
+            if (output_of_axis := self._pi_output_of_axis) is not None:
+                twist = list(map(operator.add, twist, output_of_axis(u)))
+            else:
+                for i, v in zip(self._pi_list, u, strict=True):
+                    twist[i] += v
 
         # integrate the target tcp pose with the twist in arm_base axes, R_tcp (v; w) dt
         dt = self.dt
@@ -448,14 +457,26 @@ class ArmController:
         self._target_p = moved
         self._target_R = R_t = mm(exp3((dt * w[0], dt * w[1], dt * w[2])), self._target_R)
 
-        _pack_12_floats(self._fdc_target_bytes, 0, *moved, *R_t)  # the FDC's target arrays
-        q_cmd, qd_cmd = fdc.step_unchecked(q, self._fdc_target_p, self._fdc_target_R, dt)
-        if not math.isfinite(sum(q_cmd.tolist()) + sum(qd_cmd.tolist())):
+        _pack_12_floats(self._fdc_target, 0, *moved, *R_t)  # the FDC's target array
+        command = fdc.step_at_frame_pose(dt)  # at the q of frame_pose above
+        if command is None:
             return self._hold("FDC produced a non-finite command")
+        q_cmd, qd_cmd = command
         self.f_m = f_m
         self.error_task = error
         self._last_safe = cmd = ArmCommand(q_cmd, qd_cmd, None)
         return cmd
+
+
+def _taker(indices: list[int]) -> Callable[[Sequence[float]], tuple[float, ...]]:
+    """The entries ``indices`` of a sequence as a tuple, in one call (operator.itemgetter, whose result for
+    one index is the bare entry: wrapped)."""
+    if len(indices) > 1:
+        return operator.itemgetter(*indices)
+    if indices:
+        (i,) = indices
+        return lambda values: (values[i],)
+    return lambda values: ()
 
 
 def _gravity_wrench_map(mass: float, com: Vec, g: float) -> Vec:

@@ -274,15 +274,31 @@ class ForwardDynamicsController:
         self._core.frame_pose()
         return self._pose
 
+    @property
+    def target_buffer(self) -> Vec:
+        """The core's target array (12,), position then rotation row-major, which `step_at_frame_pose` reads:
+        a caller may write the target into it in place (one struct.pack_into) instead of passing arrays."""
+        return self._core.target
+
     def step_unchecked(self, q_meas: Vec, p_t: Vec, R_t: Vec, dt: float) -> tuple[Vec, Vec]:
         """Paper eq. (5)-(6) over one cycle (rig/native/fdc_core.c's fdc_step): `step` without its input
         checks, for a caller that has checked q_meas (6,) finite, the target and dt > 0 itself and has called
-        `reset` (the ArmController's tick). Returns new arrays (q_cmd, qd_cmd); NaN ones, the state left as
-        it was, if the nominal inertia was not positive definite (only for a non-finite q, which `step`
-        refuses)."""
+        `reset`. Returns new arrays (q_cmd, qd_cmd); NaN ones if the nominal inertia was not positive
+        definite (only for a non-finite q, which `step` refuses; the state is left as it was) or the
+        command came out non-finite."""
         self._q[:] = q_meas
         self._target_p[:] = p_t
         self._target_R[:] = R_t
-        if not self._step(dt):
+        command = self.step_at_frame_pose(dt)
+        if command is None:
             return np.full(self.nq, np.nan), np.full(self.nq, np.nan)
+        return command
+
+    def step_at_frame_pose(self, dt: float) -> tuple[Vec, Vec] | None:
+        """`step_unchecked` at the q of the last `frame_pose`, towards the target already written into
+        `target_buffer` (the ArmController's tick: the kinematics pass, q and the target each set once).
+        New arrays (q_cmd, qd_cmd), or None where `step_unchecked` returns NaN ones (the core checks the
+        command's finiteness)."""
+        if not self._step(dt):
+            return None
         return self._q_cmd.copy(), self._qd_cmd.copy()

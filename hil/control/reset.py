@@ -116,6 +116,7 @@ class ResetPI:
         )
         self._keep = 1.0 - self.d_r  # the diagonal of A_p
         self._filter_a = math.exp(-self.dt / tau) if tau > 0.0 else 0.0
+        self._difference_gain = (1.0 - self._filter_a) / self.dt  # the ė filter's gain on the difference
         # back-calculation gain 1 / (k_i T_t); 0 where there is no integral action
         self._aw_gain = np.where(has_integral, 1.0 / (safe_ki * self.tracking_time), 0.0)
         # The per-sample update runs on Python floats, one channel at a time: for the 1-6 channels of a
@@ -177,8 +178,7 @@ class ResetPI:
             raise ValueError(f"error must have {self.n_axes} values, got {len(errors)}")
         e_prev = self._e_prev
         first = e_prev is None
-        a, dt = self._filter_a, self.dt
-        c = (1.0 - a) / dt
+        a, c, dt = self._filter_a, self._difference_gain, self.dt
         x, e_dot, sigma_prev, in_band_prev = self._x, self._e_dot, self._sigma_prev, self._in_band_prev
         every_tick, reset_flags, count = self._every_tick, self._reset, self._count
         u_out = []
@@ -191,11 +191,12 @@ class ResetPI:
                 e_dot[i] = ed = a * e_dot[i] + c * (e - e_prev[i])  # filtered difference
             sigma = h * ed + e
             in_band = in_reset_band(e, ed, h, gamma)  # eq. (3)
-            was_in_band = in_band_prev[i]
-            reset = not first and (
-                (in_band and (every_tick or not was_in_band))  # entered (or is in) the band
-                or (sigma * sigma_prev[i] < 0.0 and not was_in_band)  # jumped across it
-            )
+            if first:
+                reset = False
+            elif in_band_prev[i]:  # was in the band: no entry and no jump across it
+                reset = in_band and every_tick
+            else:  # entered the band, or jumped across it between two samples
+                reset = in_band or sigma * sigma_prev[i] < 0.0
             sigma_prev[i] = sigma
             in_band_prev[i] = in_band
             reset_flags[i] = reset

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import functools
 import math
+import operator
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from fractions import Fraction
@@ -324,9 +325,12 @@ class ArmControllerComponent(Component):
             outputs={"command": None, "f_m": np.zeros(6), "fault": None, "integral": np.full(3, np.nan)},
         )
         self.controller = controller
-        axes = np.flatnonzero(np.asarray(controller.params.velocity_axes) > 0.0)
-        # which of the reset PI's integrator states are the position axes x, y, z (task frame)
-        self._integral_slots = [(int(a), i) for i, a in enumerate(axes) if a < 3]
+        axes = np.flatnonzero(np.asarray(controller.params.velocity_axes) > 0.0).tolist()
+        # which of the reset PI's integrator states are the position axes x, y, z (task frame): an
+        # itemgetter over the states with a NaN appended (the slot of an axis without a PI channel)
+        n_states = controller.reset_pi.n_axes
+        slots = [axes.index(a) if a in axes else n_states for a in range(3)]
+        self._integral_of = operator.itemgetter(*slots)
         self._reference: Pose | None = None
         self._fault: str | None = None
 
@@ -354,10 +358,7 @@ class ArmControllerComponent(Component):
         """The reset PI's position integrator states (task axes x, y, z; NaN on a force-controlled axis,
         which has no PI): eq. (2)-(3)'s x on the position channels."""
         x = self.controller.reset_pi.integral_values()  # the list of floats (no array per tick)
-        out = [math.nan] * 3
-        for axis, slot in self._integral_slots:
-            out[axis] = x[slot]
-        return np.array(out)
+        return np.array(self._integral_of([*x, math.nan]))
 
 
 # --- the vehicle and the platform --------------------------------------------------------------------------

@@ -359,7 +359,8 @@ void fdc_frame_pose(fdc_t *f) {
  * 2n-column middle rows beat log2 k squarings of the (2n+1)^2 matrix). Then the limits: the velocity the
  * simulation carries is scaled into qd_limit, the goal q + dq clamped into [q_min, q_max], the step from
  * the previous set point (bound_from_set_point) or from q scaled to qd_limit dt keeping its direction.
- * 0, or -1 if H + h b I is not positive definite (a non-finite q): nothing is written then. */
+ * 0; -1 if H + h b I is not positive definite (a non-finite q): nothing is written then; 1 if the command
+ * came out non-finite (written: the owner holds its last safe command instead). */
 int fdc_step(fdc_t *f, double dt) {
     int n = f->n, w = 2 * n + 1;
     const double *q = f->q, *p_t = f->target, *R_t = f->target + 3;
@@ -449,13 +450,15 @@ int fdc_step(fdc_t *f, double dt) {
     ratio = ratio / dt;
     int saturated = ratio > 1.0;
     double scale = (1.0 - 1e-12) / ratio; /* keeping the direction; the margin absorbs the rounding of / dt */
+    double sum = 0.0; /* any NaN or inf of the command makes it non-finite */
     for (int i = 0; i < n; ++i) {
         double s = saturated ? step[i] * scale : step[i];
         f->q_cmd[i] = q_prev[i] + s;
         f->qd_cmd[i] = s / dt;
+        sum += f->q_cmd[i] + f->qd_cmd[i];
     }
     f->status[S_DAMPING] = b;
     f->status[S_SATURATED] = saturated;
     f->status[S_SIGMA_MIN] = sigma;
-    return 0;
+    return isfinite(sum) ? 0 : 1;
 }
