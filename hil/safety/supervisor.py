@@ -249,14 +249,15 @@ class _Screen:
     value out of range, a reported fault, a layout it was not made for) is checked signal by signal
     (SafetySupervisor._signal_violations), which says what, and in which order.
 
-    :meth:`load` puts the tick's numeric arrays and the platform pose into one float64 buffer with one
-    ``np.concatenate``, which casts as ``np.asarray(value, dtype=float)`` does: the same floats as the
-    per-signal checks see. The buffer is [lo | values | hi]; the values are the fast norm-checked signals
-    (wrench, tcp speed), the other signals changing every tick, then the slow ones (:data:`_SLOW`: legs,
-    platform pose as position and row-major rotation, vehicle position). :meth:`in_range` compares every
-    value with its ok range, lo <= x and x <= hi, in one numpy comparison of the buffer's first two thirds
-    with its last two (a float64 comparison is the Python float one); a norm-checked value's range is
-    +-DBL_MAX (finite; its norm is checked after). :meth:`fast_norm_checked` and :meth:`slow` give the
+    :meth:`load` puts the tick's numeric arrays and the platform pose into one float64 buffer, their bytes
+    joined and copied in once (a tick whose arrays are not all native float64, 1-D, contiguous and of the
+    layout's lengths is not loaded: the per-signal checks convert or refuse its values): the same floats
+    as the per-signal checks see. The buffer is [lo | values | hi]; the values are the fast norm-checked
+    signals (wrench, tcp speed), the other signals changing every tick, then the slow ones (:data:`_SLOW`:
+    legs, platform pose as position and row-major rotation, vehicle position). :meth:`in_range` compares
+    every value with its ok range, lo <= x and x <= hi, in one numpy comparison of the buffer's first two
+    thirds with its last two (a float64 comparison is the Python float one); a norm-checked value's range
+    is +-DBL_MAX (finite; its norm is checked after). :meth:`fast_norm_checked` and :meth:`slow` give the
     values the supervisor checks further, as floats, at the offsets ``*_at`` (None: not in the layout)."""
 
     def __init__(self, supervisor: SafetySupervisor, signals: Mapping[str, Any]) -> None:
@@ -316,6 +317,7 @@ class _Screen:
         n = len(lo)
         self.buffer = np.concatenate([lo, np.zeros(n), hi])
         self._values = self.buffer[n : 2 * n]
+        self._value_bytes = memoryview(self._values).cast("B")  # what load writes: the values' bytes
         # [lo | values] <= [values | hi] entry by entry: lo <= x, then x <= hi, in one comparison
         self._lower, self._upper = self.buffer[: 2 * n], self.buffer[n:]
         self._within = np.empty(2 * n, dtype=bool)
@@ -348,8 +350,12 @@ class _Screen:
                 arrays += (pose.position, pose.rotation.reshape(9))
             if list(map(len, arrays)) != self.lengths:
                 return False
-            np.concatenate(arrays, out=self._values)  # casting "same_kind": ints and bools, not complex
-        except (AttributeError, TypeError, ValueError):  # a number, a 2-D or 0-D array, strings, objects
+            for a in arrays:  # native float64, 1-D: their bytes are the floats
+                if a.dtype != _FLOAT64 or a.ndim != 1:
+                    return False
+            # b"".join takes only contiguous buffers (TypeError); the slice, only the layout's size
+            self._value_bytes[:] = b"".join(arrays)
+        except (AttributeError, TypeError, ValueError):  # a number, a 0-D array, strings, objects
             return False
         if self.floats:
             return all(type(v) is float for v in self._floats_of(signals))

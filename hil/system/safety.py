@@ -6,6 +6,7 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+import pinocchio as pin
 
 from hil.engine import System
 from hil.frames import Pose
@@ -55,11 +56,18 @@ def add_safety(
 
     supervisor = supervisor_for_scenario(scenario, geometry=geometry, vehicle_start=vehicle_start.position)
 
+    # ArmModel.jacobian(q) (the tcp's LOCAL_WORLD_ALIGNED Jacobian) as its one Pinocchio call, the frame's
+    # id and the reference frame looked up once: the same floats, without the wrapper's checks each tick
+    # (q is the joints output's float array; Pinocchio itself refuses another size)
+    jacobian, pin_model = pin.computeFrameJacobian, model.pin_model
+    tcp, aligned = model.frame_id("tcp"), pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+
     def joints(j: tuple[np.ndarray, np.ndarray]) -> dict[str, Any]:
         q, qd = j
         # the tcp's linear velocity relative to the arm base, J_v(q) qd; the supervisor checks its norm.
         # ndarray.dot: the BLAS product `@` calls (the same floats, tested), without matmul's dispatch
-        signals = {"q": q, "qd": qd, "tcp_speed": model.jacobian(q)[:3].dot(qd)}
+        v = jacobian(pin_model, model.data, q, tcp, aligned)[:3].dot(qd)
+        signals = {"q": q, "qd": qd, "tcp_speed": v}
         tau = world.arm.tau
         if tau is not None:  # a real UR reports joint torques only on request (rig.arm.rtde_driver)
             signals["tau"] = tau  # read, not kept: the supervisor converts it to floats at once

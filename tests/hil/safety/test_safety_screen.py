@@ -129,3 +129,31 @@ def test_a_list_or_integer_signal_is_checked_as_floats():
     sup = SafetySupervisor()
     out = sup.check(0, {"q": [0, 0, 4, 0, 0, 0], "qd": np.zeros(6, dtype=int)})
     assert [(e.what, e.value, e.limit) for e in out.events] == [("q[2]", 4.0, math.pi)]
+
+
+@pytest.mark.parametrize(
+    "q",
+    [
+        np.array([0, 0, 4, 0, 0, 0]),  # int64: its bytes read as float64 would be ~2e-323, in range
+        np.array([0.0, 0.0, 4.0, 0.0, 0.0, 0.0], dtype=">f8"),  # big-endian: its bytes are another float
+        np.array([0.0, 9.0, 0.0, 9.0, 4.0, 9.0, 0.0, 9.0, 0.0, 9.0, 0.0, 9.0])[::2],  # a strided view
+    ],
+    ids=["int64", "big-endian", "strided"],
+)
+def test_arrays_whose_bytes_are_not_their_floats_are_checked_as_floats(q: np.ndarray) -> None:
+    """The screen copies a tick's arrays as bytes: after a screened float64 tick, a q of the same length whose
+    bytes are not six native doubles in a row must still be read as the numbers it holds, [0, 0, 4, 0, 0,
+    0], and the elbow (limit pi, UR3) reported at 4.0, as the per-signal check does."""
+    sup = SafetySupervisor()
+    assert sup.check(0, {"q": np.zeros(6), "qd": np.zeros(6)}).events == ()
+    out = sup.check(8 * MS, {"q": q, "qd": np.zeros(6)})
+    assert [(e.what, e.value, e.limit) for e in out.events] == [("q[2]", 4.0, math.pi)]
+
+
+def test_a_two_dimensional_array_is_refused_after_a_screened_tick() -> None:
+    """A (6, 1) q (six in-range values, contiguous float64: the same bytes as a good q) is refused with the
+    per-signal check's error, not passed by the screen."""
+    sup = SafetySupervisor()
+    assert sup.check(0, {"q": np.zeros(6), "qd": np.zeros(6)}).events == ()
+    with pytest.raises(ValueError, match="must be a number or a 1-D array"):
+        sup.check(8 * MS, {"q": np.zeros((6, 1)), "qd": np.zeros(6)})
