@@ -21,7 +21,8 @@ One tick (``ArmController.step``):
    contact should be, the PI makes the arm track it as on the velocity axes.
 5. The task twist v_p + v_f, in arm_base axes, integrates a target tcp pose (its position kept within
    ``max_target_lead`` of the measured tcp, so that a blocked or speed-limited arm does not wind the target
-   up); the ForwardDynamicsController (eq. (5)-(6)) turns the target into the joint command. With
+   up); the ForwardDynamicsController (eq. (5)-(6)) turns the target into the joint command (the
+   integration and the FDC's cycle are one call into its compiled core, ``step_twist``). With
    ``embed_base_motion_in_target`` the target is also carried along with the measured base
    motion (``follow_base_motion``): p_v is embedded in the trajectory the FDC tracks, and the PI and the
    admittance only correct what remains (the chicken-head stabilisation at the position level); with
@@ -63,7 +64,7 @@ from hil.control.reset import (
 from hil.frames import Pose, compensate_ft, wrench_on_environment, wrench_transform
 from rig import vec3
 from rig.arm.model import GRIPPER_BODY_HEIGHT, GRIPPER_MASS, ArmModel
-from rig.vec3 import exp3, mm, mmt, mtv, mv, rotation_vector, rpy_rows  # the tick's: one lookup fewer a call
+from rig.vec3 import mmt, mtv, rotation_vector, rpy_rows  # the tick's: one lookup fewer a call
 
 Vec = NDArray[np.float64]
 
@@ -82,7 +83,7 @@ ADMITTANCE_DISPLACEMENTS = ("measured", "tracked")
 _SHAPE_6 = (6,)
 # native doubles into the bytearrays behind the tick's numpy inputs (exact: float64 both ways)
 _pack_9_floats = struct.Struct("@9d").pack_into
-_pack_12_floats = struct.Struct("@12d").pack_into
+_pack_18_floats = struct.Struct("@18d").pack_into
 
 
 @dataclass(frozen=True)
@@ -299,9 +300,10 @@ class ArmController:
         self._embed_base_motion = p.embed_base_motion_in_target
         self._embed_reference_motion = p.embed_reference_motion_in_target
         self._max_target_lead = p.max_target_lead
-        # the target handed to the FDC each tick, written into the core's own array (p: [:3], R row-major:
-        # [3:]) with one struct.pack_into, as the F/T input
+        # the FDC's input (the twist and the target it moves, one struct.pack_into a tick, as the F/T input)
+        # and the core's target array it leaves the moved target in
         self._fdc_target = self.fdc.target_buffer
+        self._twist_in = self.fdc.twist_buffer
         self.reference: Pose | None = None
         self._target_p: list[float] | None = None  # the integrated target tcp pose, floats (see `target`)
         self._target_R: vec3.M3 | None = None
@@ -364,8 +366,9 @@ class ArmController:
 
         Written for speed (the tick bounds the run's real-time factor): numpy's per-call overhead (~1-2 us
         here) dominates 3- and 6-vectors, so numpy does only the F/T map's matrix product and holds the FDC's
-        arrays (read with tolist, written with struct.pack_into); the rest is Python floats (rig.vec3's
-        tuples), and no Pose or array is built on the way.
+        arrays (read with tolist, written with struct.pack_into); the FDC's core integrates the target with
+        its cycle (one call); the rest is Python floats (rig.vec3's tuples), and no Pose or array is built on
+        the way.
         """
         if self._last_safe is None:
             raise RuntimeError("ArmController.reset(q, reference) must be called before step()")
@@ -442,23 +445,13 @@ class ArmController:
                 for i, v in zip(self._pi_list, u, strict=True):
                     twist[i] += v
 
-        # integrate the target tcp pose with the twist in arm_base axes, R_tcp (v; w) dt
-        dt = self.dt
-        v, w = mv(R_tcp, twist[0:3]), mv(R_tcp, twist[3:6])
-        p_t = self._target_p
-        moved = [p_t[0] + dt * v[0], p_t[1] + dt * v[1], p_t[2] + dt * v[2]]
-        # target anti-windup: an arm that is blocked or speed-limited must not leave the target running away
-        lead = [moved[0] - p_tcp[0], moved[1] - p_tcp[1], moved[2] - p_tcp[2]]
-        lead_norm = math.sqrt(lead[0] * lead[0] + lead[1] * lead[1] + lead[2] * lead[2])
-        max_lead = self._max_target_lead
-        if lead_norm > max_lead:
-            scale = max_lead / lead_norm
-            moved = [p_tcp[0] + scale * lead[0], p_tcp[1] + scale * lead[1], p_tcp[2] + scale * lead[2]]
-        self._target_p = moved
-        self._target_R = R_t = mm(exp3((dt * w[0], dt * w[1], dt * w[2])), self._target_R)
-
-        _pack_12_floats(self._fdc_target, 0, *moved, *R_t)  # the FDC's target array
-        command = fdc.step_at_frame_pose(dt)  # at the q of frame_pose above
+        # the twist moves the target tcp pose (in arm_base axes, R_tcp (v; w) dt, within max_target_lead of
+        # the tcp) and the FDC tracks it: one call (ForwardDynamicsController.step_twist), the moved target
+        # read back for the next tick
+        _pack_18_floats(self._twist_in, 0, *twist, *self._target_p, *self._target_R)
+        command = fdc.step_twist(self.dt, self._max_target_lead)  # at the q of frame_pose above
+        target = self._fdc_target.tolist()
+        self._target_p, self._target_R = target[:3], target[3:]
         if command is None:
             return self._hold("FDC produced a non-finite command")
         q_cmd, qd_cmd = command

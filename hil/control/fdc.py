@@ -60,6 +60,7 @@ use (rig.native.ensure_built): without a C compiler the controller cannot be bui
 
 from __future__ import annotations
 
+import ctypes
 import math
 from dataclasses import dataclass, fields
 
@@ -206,6 +207,12 @@ class ForwardDynamicsController:
         self._pose = core.pose[:3], core.pose[3:].reshape(3, 3)  # views
         self._q_cmd, self._qd_cmd, self._qd_sim = core.q_cmd, core.qd_cmd, core.qd_sim
         self._started = False
+        # fdc_step_twist, bound here (rig.native binds the core's other entry points)
+        self._step_twist = step_twist = native.library().fdc_step_twist
+        step_twist.restype = ctypes.c_int
+        step_twist.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_double, ctypes.c_double]
+        self._twist_in = np.zeros(18)
+        self._twist_in_at = self._twist_in.ctypes.data
 
     @property
     def damping(self) -> float:
@@ -293,6 +300,23 @@ class ForwardDynamicsController:
         if command is None:
             return np.full(self.nq, np.nan), np.full(self.nq, np.nan)
         return command
+
+    @property
+    def twist_buffer(self) -> Vec:
+        """The input array (18,) of `step_twist`: a task twist [v; w] (6, the frame's axes at the last
+        `frame_pose`), then the target's position (3) and rotation row-major (9) it moves."""
+        return self._twist_in
+
+    def step_twist(self, dt: float, max_lead: float) -> tuple[Vec, Vec] | None:
+        """`step_at_frame_pose` towards the target of `twist_buffer` moved by its twist (rig/native/
+        fdc_core.c's fdc_step_twist; the ArmController's tick): the twist in base axes, R v and R w (R, p the
+        frame's pose at the last `frame_pose`), moves the target over dt, to p_t + dt R v, pulled back to
+        ``max_lead`` from p when it leads it by more (the target's anti-windup: a blocked or speed-limited
+        arm does not leave it running away), and exp(dt R w) R_t. The moved target is in `target_buffer`
+        afterwards (also when the command is refused)."""
+        if self._step_twist(self._core.handle, self._twist_in_at, dt, max_lead) != 0:
+            return None
+        return self._q_cmd.copy(), self._qd_cmd.copy()
 
     def step_at_frame_pose(self, dt: float) -> tuple[Vec, Vec] | None:
         """`step_unchecked` at the q of the last `frame_pose`, towards the target already written into

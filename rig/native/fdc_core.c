@@ -345,6 +345,34 @@ void fdc_frame_pose(fdc_t *f) {
     memcpy(f->pose + 3, f->R, sizeof f->R);
 }
 
+/* The target's integration ahead of the cycle (hil.control.fdc.ForwardDynamicsController.step_twist, the
+ * ArmController's tick): in = [v (3), w (3): a task twist in the frame's axes; p (3), R (9): the target], the
+ * frame's pose that of the kinematics at the bound q. The twist in base axes, R_f v and R_f w, moves the
+ * target over dt: p + dt R_f v, pulled back to max_lead from the frame's position when it leads by more (the
+ * target's anti-windup: a blocked or speed-limited arm does not leave it running away), and exp(dt R_f w) R,
+ * in rig.vec3's operations and order (mv, exp3, mm); written into the bound target, then fdc_step. */
+int fdc_step(fdc_t *f, double dt);
+
+int fdc_step_twist(fdc_t *f, const double *in, double dt, double max_lead) {
+    frame_kinematics(f, f->q);
+    double v[3], w[3], moved[3], lead[3], dw[3], E[9];
+    mv(f->R, in, v);
+    mv(f->R, in + 3, w);
+    for (int i = 0; i < 3; ++i) moved[i] = in[6 + i] + dt * v[i];
+    for (int i = 0; i < 3; ++i) lead[i] = moved[i] - f->p[i];
+    double lead_norm = sqrt(lead[0] * lead[0] + lead[1] * lead[1] + lead[2] * lead[2]);
+    if (lead_norm > max_lead) {
+        double scale = max_lead / lead_norm;
+        for (int i = 0; i < 3; ++i) moved[i] = f->p[i] + scale * lead[i];
+    }
+    for (int i = 0; i < 3; ++i) dw[i] = dt * w[i];
+    so3_exp(dw, E);
+    double *target = (double *)f->target; /* the owner's writable array, which fdc_step reads */
+    memcpy(target, moved, sizeof moved);
+    mm(E, in + 9, target + 3);
+    return fdc_step(f, dt);
+}
+
 /* --- the cycle ------------------------------------------------------------------------------------------- */
 
 /* Paper eq. (5) over one control cycle of dt seconds, from the bound q (the measured configuration), target

@@ -250,3 +250,42 @@ def test_pinocchio_minverse_with_armature_is_the_full_damped_inverse(arm):
 def test_a_frame_fixed_to_the_base_is_refused(arm):
     with pytest.raises(ValueError, match="frame .arm_base. is fixed to the base"):
         ForwardDynamicsController(arm, FdcParams(frame="arm_base"))
+
+
+@pytest.mark.parametrize("speed", [0.05, 20.0], ids=["within the lead", "pulled back to the lead"])
+def test_step_twist_moves_the_target_as_the_python_integration_to_the_bit(arm, speed):
+    """fdc_step_twist against the integration written in Python on rig.vec3 (what the ArmController's tick
+    did before it moved into the core): the target p + dt R v (pulled back to max_lead from the tcp when it
+    leads by more) and exp(dt R w) R_t, then the cycle, which a second controller runs by step_unchecked on
+    that target. 20 random (q, twist, target) each; at 20 m/s every target leads by more than 5 cm."""
+    from rig import vec3
+
+    rng = np.random.default_rng(7)
+    q0 = np.array([0.3, -1.2, 1.4, -0.5, 1.0, 0.7])
+    max_lead, pulled = 0.05, 0
+    for _ in range(20):
+        q = q0 + rng.uniform(-0.3, 0.3, 6)
+        twist = np.concatenate([speed * rng.normal(size=3), rng.normal(size=3)]).tolist()
+        target = arm.placement(q + rng.uniform(-0.02, 0.02, 6))
+        p_t, R_t = target.position.tolist(), vec3.mat(target.rotation)
+        fdc, reference = ForwardDynamicsController(arm), ForwardDynamicsController(arm)
+        fdc.reset(q)
+        reference.reset(q)
+        p, R = (x.copy() for x in fdc.frame_pose(q))
+        p_tcp, R_tcp = p.tolist(), R.ravel().tolist()
+        v, w = vec3.mv(R_tcp, twist[:3]), vec3.mv(R_tcp, twist[3:])
+        moved = [p_t[i] + DT * v[i] for i in range(3)]
+        lead = [moved[i] - p_tcp[i] for i in range(3)]
+        lead_norm = math.sqrt(lead[0] * lead[0] + lead[1] * lead[1] + lead[2] * lead[2])
+        if lead_norm > max_lead:
+            pulled += 1
+            scale = max_lead / lead_norm
+            moved = [p_tcp[i] + scale * lead[i] for i in range(3)]
+        R_moved = vec3.mm(vec3.exp3((DT * w[0], DT * w[1], DT * w[2])), R_t)
+
+        fdc.twist_buffer[:] = twist + p_t + list(R_t)
+        q_cmd, qd_cmd = fdc.step_twist(DT, max_lead)
+        assert fdc.target_buffer.tolist() == moved + list(R_moved)
+        q_ref, qd_ref = reference.step_unchecked(q, np.array(moved), np.array(R_moved).reshape(3, 3), DT)
+        assert q_cmd.tobytes() == q_ref.tobytes() and qd_cmd.tobytes() == qd_ref.tobytes()
+    assert pulled == (20 if speed > 1.0 else 0)
