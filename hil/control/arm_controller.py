@@ -164,6 +164,10 @@ class ArmControlParams:
             elif f.name == "fdc":
                 if not isinstance(value, FdcParams):
                     raise ValueError(f"fdc must be an FdcParams, got {type(value).__name__}")
+                if value.frame != "tcp":  # the FDC's core integrates the target in its frame's axes
+                    raise ValueError(
+                        f"fdc.frame must be 'tcp' (the target is the tcp pose), got {value.frame!r}"
+                    )
             elif f.name in vectors:
                 arr = np.asarray(value, dtype=float) if _is_numeric(value) else None
                 if arr is None or arr.shape != (vectors[f.name],) or not np.isfinite(arr).all():
@@ -295,7 +299,6 @@ class ArmController:
         self._ft_in[9] = 1.0
         R_wn = rpy_matrix(np.array(p.nominal_base_rpy))
         self._world_z_in_nominal = None if np.allclose(R_wn, np.eye(3)) else R_wn[2].tolist()
-        self._fdc_on_tcp = p.fdc.frame == "tcp"
         # the parameters the tick reads, as attributes (one lookup each instead of two)
         self._embed_base_motion = p.embed_base_motion_in_target
         self._embed_reference_motion = p.embed_reference_motion_in_target
@@ -389,9 +392,6 @@ class ArmController:
         # the tcp pose from the FDC's kinematics pass at q (kept for the FDC's cycle below: q is given once)
         fdc = self.fdc
         p_tcp_arr, R_tcp_arr = fdc.frame_pose(q)
-        if not self._fdc_on_tcp:
-            placement = self.model.placement(q, "tcp")
-            p_tcp_arr, R_tcp_arr = placement.position, placement.rotation
         p_tcp, R_tcp = p_tcp_arr.tolist(), R_tcp_arr.ravel().tolist()
         d = base_values[:3]
         R_nb = rpy_rows(base_values[3], base_values[4], base_values[5])  # arm_base axes in the nominal ones

@@ -274,9 +274,10 @@ class ForwardDynamicsController:
 
     def frame_pose(self, q: Vec) -> tuple[Vec, Vec]:
         """The controlled frame's (position, rotation) in arm_base at q, from the nominal model (the arm's
-        kinematics). The core keeps these kinematics for a `step_unchecked` at the same q, so that a caller
-        who needs the pose too (the ArmController) pays for one kinematics pass a tick. The arrays are the
-        core's, rewritten by the next call: do not modify them."""
+        kinematics). The core keeps q and these kinematics for the cycle at the same q (`step_unchecked`,
+        `step_at_frame_pose`, `step_twist`), so that a caller who needs the pose too (the ArmController) pays
+        for one kinematics pass a tick. The arrays are the core's, rewritten by the next call: do not modify
+        them."""
         self._q[:] = q
         self._core.frame_pose()
         return self._pose

@@ -15,6 +15,7 @@ from hil.control.arm_controller import (
     ArmControlParams,
     ArmInputs,
 )
+from hil.control.fdc import FdcParams
 from hil.frames import Pose, tool_weight_wrench
 from rig.arm.model import ArmModel
 
@@ -293,6 +294,7 @@ def test_step_before_reset_and_wrong_shapes(model):
         ({"ft_load_com": (0.0, 0.0)}, "ft_load_com"),
         ({"reference_wrench": (0, 0, float("nan"), 0, 0, 0)}, "reference_wrench"),
         ({"fdc": None}, "fdc"),
+        ({"fdc": FdcParams(frame="tool0")}, "fdc.frame"),
         ({"reset_rule": "sometimes"}, "reset_rule"),
         ({"max_target_lead": 0.0}, "max_target_lead"),
         ({"embed_base_motion_in_target": 1}, "embed_base_motion_in_target"),
