@@ -350,8 +350,8 @@ class _Screen:
                 arrays += (pose.position, pose.rotation.reshape(9))
             if list(map(len, arrays)) != self.lengths:
                 return False
-            for a in arrays:  # native float64, 1-D: their bytes are the floats
-                if a.dtype != _FLOAT64 or a.ndim != 1:
+            for a in arrays:  # native float64 (in practice numpy's own dtype object), 1-D: bytes = floats
+                if (a.dtype is not _FLOAT64 and a.dtype != _FLOAT64) or a.ndim != 1:
                     return False
             # b"".join takes only contiguous buffers (TypeError); the slice, only the layout's size
             self._value_bytes[:] = b"".join(arrays)
