@@ -21,7 +21,8 @@ One tick (``ArmController.step``):
    contact should be, the PI makes the arm track it as on the velocity axes.
 5. The task twist v_p + v_f, in arm_base axes, integrates a target tcp pose (its position kept within
    ``max_target_lead`` of the measured tcp, so that a blocked or speed-limited arm does not wind the target
-   up); the ForwardDynamicsController (eq. (5)-(6)) turns the target into the joint command. With
+   up); the ForwardDynamicsController (eq. (5)-(6)) turns the target into the joint command (the
+   integration and the FDC's cycle are one call into its compiled core, ``step_twist``). With
    ``embed_base_motion_in_target`` the target is also carried along with the measured base
    motion (``follow_base_motion``): p_v is embedded in the trajectory the FDC tracks, and the PI and the
    admittance only correct what remains (the chicken-head stabilisation at the position level); with
@@ -42,7 +43,9 @@ with FdcParams' defaults.
 from __future__ import annotations
 
 import math
+import operator
 import struct
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, fields
 
 import numpy as np
@@ -61,7 +64,7 @@ from hil.control.reset import (
 from hil.frames import Pose, compensate_ft, wrench_on_environment, wrench_transform
 from rig import vec3
 from rig.arm.model import GRIPPER_BODY_HEIGHT, GRIPPER_MASS, ArmModel
-from rig.vec3 import exp3, mm, mmt, mtv, mv, rotation_vector, rpy_rows  # the tick's: one lookup fewer a call
+from rig.vec3 import mmt, mtv, rotation_vector, rpy_rows  # the tick's: one lookup fewer a call
 
 Vec = NDArray[np.float64]
 
@@ -80,7 +83,7 @@ ADMITTANCE_DISPLACEMENTS = ("measured", "tracked")
 _SHAPE_6 = (6,)
 # native doubles into the bytearrays behind the tick's numpy inputs (exact: float64 both ways)
 _pack_9_floats = struct.Struct("@9d").pack_into
-_pack_12_floats = struct.Struct("@12d").pack_into
+_pack_18_floats = struct.Struct("@18d").pack_into
 
 
 @dataclass(frozen=True)
@@ -161,6 +164,10 @@ class ArmControlParams:
             elif f.name == "fdc":
                 if not isinstance(value, FdcParams):
                     raise ValueError(f"fdc must be an FdcParams, got {type(value).__name__}")
+                if value.frame != "tcp":  # the FDC's core integrates the target in its frame's axes
+                    raise ValueError(
+                        f"fdc.frame must be 'tcp' (the target is the tcp pose), got {value.frame!r}"
+                    )
             elif f.name in vectors:
                 arr = np.asarray(value, dtype=float) if _is_numeric(value) else None
                 if arr is None or arr.shape != (vectors[f.name],) or not np.isfinite(arr).all():
@@ -265,6 +272,12 @@ class ArmController:
         self._velocity_list = self._velocity_idx.tolist()
         self._pi_list = pi_idx.tolist()
         self._force_list = self._force_idx.tolist() if self._tracked else []
+        # the PI's errors taken from the pose error (and x_a), and its outputs added into the twist, by
+        # itemgetters: one call each instead of a loop over the axes; the output slot of each task axis when
+        # the PI runs on all six (the tracked admittance), else None (the loop adds the channels)
+        self._take_velocity, self._take_force = _taker(self._velocity_list), _taker(self._force_list)
+        every_axis = sorted(self._pi_list) == list(range(6))
+        self._pi_output_of_axis = _taker([self._pi_list.index(i) for i in range(6)]) if every_axis else None
         self.fdc = ForwardDynamicsController(model, p.fdc)
         tool = model.tool
         tool0_ft = tool.ft_sensor if tool is not None else Pose()
@@ -286,16 +299,14 @@ class ArmController:
         self._ft_in[9] = 1.0
         R_wn = rpy_matrix(np.array(p.nominal_base_rpy))
         self._world_z_in_nominal = None if np.allclose(R_wn, np.eye(3)) else R_wn[2].tolist()
-        self._fdc_on_tcp = p.fdc.frame == "tcp"
         # the parameters the tick reads, as attributes (one lookup each instead of two)
         self._embed_base_motion = p.embed_base_motion_in_target
         self._embed_reference_motion = p.embed_reference_motion_in_target
         self._max_target_lead = p.max_target_lead
-        # the target handed to the FDC each tick: one array (p: [:3], R row-major: [3:]) over a bytearray,
-        # written in place with one struct.pack_into, as the F/T input
-        self._fdc_target_bytes = bytearray(12 * 8)
-        fdc_target = np.frombuffer(self._fdc_target_bytes, dtype=np.float64)
-        self._fdc_target_p, self._fdc_target_R = fdc_target[:3], fdc_target[3:].reshape(3, 3)
+        # the FDC's input (the twist and the target it moves, one struct.pack_into a tick, as the F/T input)
+        # and the core's target array it leaves the moved target in
+        self._fdc_target = self.fdc.target_buffer
+        self._twist_in = self.fdc.twist_buffer
         self.reference: Pose | None = None
         self._target_p: list[float] | None = None  # the integrated target tcp pose, floats (see `target`)
         self._target_R: vec3.M3 | None = None
@@ -358,8 +369,9 @@ class ArmController:
 
         Written for speed (the tick bounds the run's real-time factor): numpy's per-call overhead (~1-2 us
         here) dominates 3- and 6-vectors, so numpy does only the F/T map's matrix product and holds the FDC's
-        arrays (read with tolist, written with struct.pack_into); the rest is Python floats (rig.vec3's
-        tuples), and no Pose or array is built on the way.
+        arrays (read with tolist, written with struct.pack_into); the FDC's core integrates the target with
+        its cycle (one call); the rest is Python floats (rig.vec3's tuples), and no Pose or array is built on
+        the way.
         """
         if self._last_safe is None:
             raise RuntimeError("ArmController.reset(q, reference) must be called before step()")
@@ -377,13 +389,9 @@ class ArmController:
             if not math.isfinite(sum(ref_p) + sum(ref_R)):
                 return self._hold("reference is not finite")
 
-        # the tcp pose from the FDC's kinematics pass (its Jacobian is reused by the FDC below)
+        # the tcp pose from the FDC's kinematics pass at q (kept for the FDC's cycle below: q is given once)
         fdc = self.fdc
-        if self._fdc_on_tcp:
-            p_tcp_arr, R_tcp_arr = fdc.frame_pose(q)
-        else:
-            placement = self.model.placement(q, "tcp")
-            p_tcp_arr, R_tcp_arr = placement.position, placement.rotation
+        p_tcp_arr, R_tcp_arr = fdc.frame_pose(q)
         p_tcp, R_tcp = p_tcp_arr.tolist(), R_tcp_arr.ravel().tolist()
         d = base_values[:3]
         R_nb = rpy_rows(base_values[3], base_values[4], base_values[5])  # arm_base axes in the nominal ones
@@ -426,36 +434,42 @@ class ArmController:
         else:
             twist = [0.0] * 6
         if self._pi_list:
-            pi_error = [error[i] for i in self._velocity_list]
+            pi_error = self._take_velocity(error)
             if self._force_list:  # tracked: on the force axes the PI tracks reference + x_a (x_a = -p_o)
-                x_a = self.admittance.displacement_values()
-                pi_error += [error[i] + x_a[i] for i in self._force_list]
-            for i, v in zip(self._pi_list, self.reset_pi.step_values(pi_error), strict=False):  # same length
-                twist[i] += v
+                take = self._take_force
+                pi_error += tuple(map(operator.add, take(error), take(self.admittance.displacement_values())))
+            u = self.reset_pi.step_values(pi_error)
+            if (output_of_axis := self._pi_output_of_axis) is not None:
+                twist = list(map(operator.add, twist, output_of_axis(u)))
+            else:
+                for i, v in zip(self._pi_list, u, strict=True):
+                    twist[i] += v
 
-        # integrate the target tcp pose with the twist in arm_base axes, R_tcp (v; w) dt
-        dt = self.dt
-        v, w = mv(R_tcp, twist[0:3]), mv(R_tcp, twist[3:6])
-        p_t = self._target_p
-        moved = [p_t[0] + dt * v[0], p_t[1] + dt * v[1], p_t[2] + dt * v[2]]
-        # target anti-windup: an arm that is blocked or speed-limited must not leave the target running away
-        lead = [moved[0] - p_tcp[0], moved[1] - p_tcp[1], moved[2] - p_tcp[2]]
-        lead_norm = math.sqrt(lead[0] * lead[0] + lead[1] * lead[1] + lead[2] * lead[2])
-        max_lead = self._max_target_lead
-        if lead_norm > max_lead:
-            scale = max_lead / lead_norm
-            moved = [p_tcp[0] + scale * lead[0], p_tcp[1] + scale * lead[1], p_tcp[2] + scale * lead[2]]
-        self._target_p = moved
-        self._target_R = R_t = mm(exp3((dt * w[0], dt * w[1], dt * w[2])), self._target_R)
-
-        _pack_12_floats(self._fdc_target_bytes, 0, *moved, *R_t)  # the FDC's target arrays
-        q_cmd, qd_cmd = fdc.step_unchecked(q, self._fdc_target_p, self._fdc_target_R, dt)
-        if not math.isfinite(sum(q_cmd.tolist()) + sum(qd_cmd.tolist())):
+        # the twist moves the target tcp pose (in arm_base axes, R_tcp (v; w) dt, within max_target_lead of
+        # the tcp) and the FDC tracks it: one call (ForwardDynamicsController.step_twist), the moved target
+        # read back for the next tick
+        _pack_18_floats(self._twist_in, 0, *twist, *self._target_p, *self._target_R)
+        command = fdc.step_twist(self.dt, self._max_target_lead)  # at the q of frame_pose above
+        target = self._fdc_target.tolist()
+        self._target_p, self._target_R = target[:3], target[3:]
+        if command is None:
             return self._hold("FDC produced a non-finite command")
+        q_cmd, qd_cmd = command
         self.f_m = f_m
         self.error_task = error
         self._last_safe = cmd = ArmCommand(q_cmd, qd_cmd, None)
         return cmd
+
+
+def _taker(indices: list[int]) -> Callable[[Sequence[float]], tuple[float, ...]]:
+    """The entries ``indices`` of a sequence as a tuple, in one call (operator.itemgetter, whose result for
+    one index is the bare entry: wrapped)."""
+    if len(indices) > 1:
+        return operator.itemgetter(*indices)
+    if indices:
+        (i,) = indices
+        return lambda values: (values[i],)
+    return lambda values: ()
 
 
 def _gravity_wrench_map(mass: float, com: Vec, g: float) -> Vec:

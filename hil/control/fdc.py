@@ -60,6 +60,7 @@ use (rig.native.ensure_built): without a C compiler the controller cannot be bui
 
 from __future__ import annotations
 
+import ctypes
 import math
 from dataclasses import dataclass, fields
 
@@ -206,6 +207,12 @@ class ForwardDynamicsController:
         self._pose = core.pose[:3], core.pose[3:].reshape(3, 3)  # views
         self._q_cmd, self._qd_cmd, self._qd_sim = core.q_cmd, core.qd_cmd, core.qd_sim
         self._started = False
+        # fdc_step_twist, bound here (rig.native binds the core's other entry points)
+        self._step_twist = step_twist = native.library().fdc_step_twist
+        step_twist.restype = ctypes.c_int
+        step_twist.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_double, ctypes.c_double]
+        self._twist_in = np.zeros(18)
+        self._twist_in_at = self._twist_in.ctypes.data
 
     @property
     def damping(self) -> float:
@@ -267,22 +274,56 @@ class ForwardDynamicsController:
 
     def frame_pose(self, q: Vec) -> tuple[Vec, Vec]:
         """The controlled frame's (position, rotation) in arm_base at q, from the nominal model (the arm's
-        kinematics). The core keeps these kinematics for a `step_unchecked` at the same q, so that a caller
-        who needs the pose too (the ArmController) pays for one kinematics pass a tick. The arrays are the
-        core's, rewritten by the next call: do not modify them."""
+        kinematics). The core keeps q and these kinematics for the cycle at the same q (`step_unchecked`,
+        `step_at_frame_pose`, `step_twist`), so that a caller who needs the pose too (the ArmController) pays
+        for one kinematics pass a tick. The arrays are the core's, rewritten by the next call: do not modify
+        them."""
         self._q[:] = q
         self._core.frame_pose()
         return self._pose
 
+    @property
+    def target_buffer(self) -> Vec:
+        """The core's target array (12,), position then rotation row-major, which `step_at_frame_pose` reads:
+        a caller may write the target into it in place (one struct.pack_into) instead of passing arrays."""
+        return self._core.target
+
     def step_unchecked(self, q_meas: Vec, p_t: Vec, R_t: Vec, dt: float) -> tuple[Vec, Vec]:
         """Paper eq. (5)-(6) over one cycle (rig/native/fdc_core.c's fdc_step): `step` without its input
         checks, for a caller that has checked q_meas (6,) finite, the target and dt > 0 itself and has called
-        `reset` (the ArmController's tick). Returns new arrays (q_cmd, qd_cmd); NaN ones, the state left as
-        it was, if the nominal inertia was not positive definite (only for a non-finite q, which `step`
-        refuses)."""
+        `reset`. Returns new arrays (q_cmd, qd_cmd); NaN ones if the nominal inertia was not positive
+        definite (only for a non-finite q, which `step` refuses; the state is left as it was) or the
+        command came out non-finite."""
         self._q[:] = q_meas
         self._target_p[:] = p_t
         self._target_R[:] = R_t
-        if not self._step(dt):
+        command = self.step_at_frame_pose(dt)
+        if command is None:
             return np.full(self.nq, np.nan), np.full(self.nq, np.nan)
+        return command
+
+    @property
+    def twist_buffer(self) -> Vec:
+        """The input array (18,) of `step_twist`: a task twist [v; w] (6, the frame's axes at the last
+        `frame_pose`), then the target's position (3) and rotation row-major (9) it moves."""
+        return self._twist_in
+
+    def step_twist(self, dt: float, max_lead: float) -> tuple[Vec, Vec] | None:
+        """`step_at_frame_pose` towards the target of `twist_buffer` moved by its twist (rig/native/
+        fdc_core.c's fdc_step_twist; the ArmController's tick): the twist in base axes, R v and R w (R, p the
+        frame's pose at the last `frame_pose`), moves the target over dt, to p_t + dt R v, pulled back to
+        ``max_lead`` from p when it leads it by more (the target's anti-windup: a blocked or speed-limited
+        arm does not leave it running away), and exp(dt R w) R_t. The moved target is in `target_buffer`
+        afterwards (also when the command is refused)."""
+        if self._step_twist(self._core.handle, self._twist_in_at, dt, max_lead) != 0:
+            return None
+        return self._q_cmd.copy(), self._qd_cmd.copy()
+
+    def step_at_frame_pose(self, dt: float) -> tuple[Vec, Vec] | None:
+        """`step_unchecked` at the q of the last `frame_pose`, towards the target already written into
+        `target_buffer` (the ArmController's tick: the kinematics pass, q and the target each set once).
+        New arrays (q_cmd, qd_cmd), or None where `step_unchecked` returns NaN ones (the core checks the
+        command's finiteness)."""
+        if not self._step(dt):
+            return None
         return self._q_cmd.copy(), self._qd_cmd.copy()
