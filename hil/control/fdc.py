@@ -60,7 +60,6 @@ use (rig.native.ensure_built): without a C compiler the controller cannot be bui
 
 from __future__ import annotations
 
-import ctypes
 import math
 from dataclasses import dataclass, fields
 
@@ -207,12 +206,7 @@ class ForwardDynamicsController:
         self._pose = core.pose[:3], core.pose[3:].reshape(3, 3)  # views
         self._q_cmd, self._qd_cmd, self._qd_sim = core.q_cmd, core.qd_cmd, core.qd_sim
         self._started = False
-        # fdc_step_twist, bound here (rig.native binds the core's other entry points)
-        self._step_twist = step_twist = native.library().fdc_step_twist
-        step_twist.restype = ctypes.c_int
-        step_twist.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_double, ctypes.c_double]
-        self._twist_in = np.zeros(18)
-        self._twist_in_at = self._twist_in.ctypes.data
+        self._step_twist, self._twist_in = core.step_twist, core.twist
 
     @property
     def damping(self) -> float:
@@ -315,7 +309,7 @@ class ForwardDynamicsController:
         ``max_lead`` from p when it leads it by more (the target's anti-windup: a blocked or speed-limited
         arm does not leave it running away), and exp(dt R w) R_t. The moved target is in `target_buffer`
         afterwards (also when the command is refused)."""
-        if self._step_twist(self._core.handle, self._twist_in_at, dt, max_lead) != 0:
+        if not self._step_twist(dt, max_lead):
             return None
         return self._q_cmd.copy(), self._qd_cmd.copy()
 

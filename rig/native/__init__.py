@@ -97,6 +97,7 @@ _SIGNATURES: dict[str, tuple[type | None, list[type]]] = {
     "fdc_bind": (None, [_P, _P, _P, _P, _P, _P, _P, _P]),
     "fdc_frame_pose": (None, [_P]),
     "fdc_step": (_I, [_P, _D]),
+    "fdc_step_twist": (_I, [_P, _P, _D, _D]),
     "fdc_terms": (_I, [_P, _P, _P, _D, _P, _P, _P]),
     "fdc_jlog3": (None, [_P, _P]),
     "fdc_sigma_min": (_D, [_I, _I, _P]),
@@ -689,7 +690,8 @@ class FdcCore(_CState):
     is from the previous set point); ``limits``: (q_min, q_max, qd_limit). The arrays the cycle reads and
     writes are allocated here, owned by this object and never replaced (the core holds their addresses):
     `q` (n), `target` (p (3) then R (9)), `qd_sim`, `q_cmd`, `qd_cmd` (n each), `status` (b of eq. (6),
-    saturated 0/1, sigma_min or NaN when not needed) and `pose` (the frame's p (3) then R (9))."""
+    saturated 0/1, sigma_min or NaN when not needed), `pose` (the frame's p (3) then R (9)) and `twist`
+    (`step_twist`'s input: a task twist [v; w], then the target's p (3) and R (9) it moves)."""
 
     def __init__(
         self, chain: Chain, frame_joint: int, frame: pin.SE3, params: Vec, limits: tuple[Vec, Vec, Vec]
@@ -714,6 +716,8 @@ class FdcCore(_CState):
         arrays = (self.q, self.target, self.qd_sim, self.q_cmd, self.qd_cmd, self.status, self.pose)
         self._lib.fdc_bind(handle, *(_pointer(a) for a in arrays))
         self._step, self._frame_pose = self._lib.fdc_step, self._lib.fdc_frame_pose
+        self.twist = np.zeros(18)
+        self._step_twist, self._twist_at = self._lib.fdc_step_twist, _pointer(self.twist)
 
     def __del__(self) -> None:
         handle = getattr(self, "handle", None)
@@ -727,8 +731,15 @@ class FdcCore(_CState):
 
     def step(self, dt: float) -> bool:
         """One control cycle of dt seconds from `q`, `target` and `qd_sim`; False if the nominal inertia was
-        not positive definite (a non-finite q: q_cmd and qd_cmd NaN, qd_sim unchanged)."""
+        not positive definite (a non-finite q: q_cmd and qd_cmd NaN, qd_sim unchanged) or the command came
+        out non-finite (`fdc_step` returns 1)."""
         return self._step(self.handle, dt) == 0
+
+    def step_twist(self, dt: float, max_lead: float) -> bool:
+        """`step` towards the target of `twist` moved by its twist over dt (fdc_step_twist: the twist into
+        base axes by the frame's pose at the last `frame_pose`, the move pulled back to ``max_lead`` from the
+        frame, exp(dt w) R); the moved target is in `target` afterwards. False as for `step`."""
+        return self._step_twist(self.handle, self._twist_at, dt, max_lead) == 0
 
     def terms(self, q: Vec, qd: Vec, b: float) -> tuple[Vec, Vec, Vec]:
         """The model terms the cycle uses at (q, qd) with damping b: the frame's LOCAL_WORLD_ALIGNED Jacobian
