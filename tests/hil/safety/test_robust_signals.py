@@ -97,9 +97,9 @@ def test_sigkill_keeps_everything_up_to_the_last_chunk(
 ) -> None:
     proc, log = _start_run(tmp_path)
     try:
-        size = _wait_for_growth(proc, log, 600_000, 8.0)
+        size = _wait_for_growth(proc, log, 600_000, 20.0)  # bounded; a loaded machine needs longer than 8 s
         assert proc.poll() is None, "the run ended before it could be killed"
-        assert size > 100_000, f"log only {size} B"
+        assert size > 100_000, f"log only {size} B after 20 s"
         proc.send_signal(signal.SIGKILL)
         proc.wait(timeout=10)
     finally:
