@@ -271,8 +271,12 @@ class ArmModel:
 
         wrench_tcp: the wrench the environment applies on the arm at the tcp, [f; tau] in arm_base axes.
         """
+        return self._rnea(q, qd, qdd, wrench_tcp).copy()
+
+    def _rnea(self, q: Vec, qd: Vec, qdd: Vec, wrench_tcp: Vec | None) -> Vec:
+        """:meth:`rnea` without the copy: Pinocchio's data.tau, valid until the next call on this data."""
         q, fext = self._q_and_external_forces(q, wrench_tcp)
-        return pin.rnea(self.pin_model, self.data, q, self._vec(qd, "qd"), self._vec(qdd, "qdd"), fext).copy()
+        return pin.rnea(self.pin_model, self.data, q, self._vec(qd, "qd"), self._vec(qdd, "qdd"), fext)
 
     def aba(self, q: Vec, qd: Vec, tau: Vec, wrench_tcp: Vec | None = None) -> Vec:
         """Forward dynamics qdd = M^-1 (tau + J_tcp^T wrench_tcp - C qd - g) (wrench_tcp as in `rnea`)."""
@@ -289,6 +293,16 @@ class ArmModel:
         arm therefore gives f_b = [m g; c x m g] + the tcp wrench moved to the origin (tested). The base
         link's own mass is not in f_b: it is rigidly part of the vehicle.
         """
-        self.rnea(q, qd, qdd, wrench_tcp)
+        self._rnea(q, qd, qdd, wrench_tcp)
         # RNEA updates liMi but not oMi; joint 1 hangs from the base, so liMi[1] is arm_base -> joint 1.
-        return -self.data.liMi[1].act(self.data.f[1]).vector
+        liMi_1, f_1 = self._joint1_placement_and_force()
+        return -liMi_1.act(f_1).vector
+
+    def _joint1_placement_and_force(self) -> tuple[pin.SE3, pin.Force]:
+        """data.liMi[1] and data.f[1] as Pinocchio's references into ``self.data`` (they follow every RNEA on
+        it), taken once per data object: indexing the std::vectors costs ~2 us each, at every vehicle step."""
+        data = self.data
+        refs = self.__dict__.get("_joint1_refs")
+        if refs is None or refs[0] is not data:
+            refs = self._joint1_refs = (data, data.liMi[1], data.f[1])
+        return refs[1], refs[2]

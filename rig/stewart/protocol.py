@@ -667,32 +667,49 @@ class FrameReader:
     def __init__(self, codec: StewartCanCodec) -> None:
         self.codec = codec
         self.malformed_frames = 0
-        # per message of a pair: the pair, its slot (0, 1) and the pair's two slots (the halves kept so far)
-        self._halves: dict[str, list[DecodedValues | None]] = {pair: [None, None] for pair in PAIRS}
+        # per pair: its two slots, each the (values, counter) of a half kept so far
+        self._halves: dict[str, list[tuple[tuple[float, ...], int] | None]] = {
+            pair: [None, None] for pair in PAIRS
+        }
+        # per message of a pair: the pair, its slot (0, 1) and the pair's two slots
         self._half = {
             name: (pair, i, self._halves[pair])
             for pair, names in PAIRS.items()
             for i, name in enumerate(names)
         }
+        # the same by frame id, with the reader of the message's payload, for the halves that
+        # StewartCanCodec.decode_values reads with their layout's read_values alone (a layout, not small): the
+        # cycle's six pair frames are read here without the codec's call and its DecodedValues per half
+        layouts = codec._layouts_by_id  # (the codec's own table: one source for which id has which layout)
+        self._half_by_id = {
+            frame_id: (layout.read_values, *self._half[layout.name])
+            for frame_id, layout in layouts.items()
+            if layout.name in self._half and not layout.small
+        }
 
     def read_values(self, frame: can.Message) -> DecodedValues | None:
         """What ``frame`` completes; None for foreign traffic, a first half, or a malformed frame (counted in
         ``malformed_frames``, never raised)."""
+        half = self._half_by_id.get(frame.arbitration_id)
         try:
-            decoded = self.codec.decode_values(frame)
+            if half is None or frame.is_error_frame or frame.is_remote_frame or frame.is_extended_id:
+                decoded = self.codec.decode_values(frame)
+                entry = None if decoded is None else self._half.get(decoded.name)
+                if entry is None:
+                    return decoded
+                pair, index, halves = entry
+                halves[index] = received = (decoded.values, decoded.counter)
+            else:  # (StewartCanCodec.decode_values of this frame: its layout's read_values)
+                read, pair, index, halves = half
+                halves[index] = received = read(frame.data)
         except MalformedFrame:
             self.malformed_frames += 1
             return None
-        half = None if decoded is None else self._half.get(decoded.name)
-        if half is None:
-            return decoded
-        pair, index, halves = half
-        halves[index] = decoded
         first, second = halves
-        if first is None or second is None or first.counter != second.counter:
+        if first is None or second is None or first[1] != second[1]:
             return None
         halves[0] = halves[1] = None
-        return _decoded((pair, first.values + second.values, decoded.counter))
+        return _decoded((pair, first[0] + second[0], received[1]))
 
     def read(self, frame: can.Message) -> DecodedFrame | None:
         """:meth:`read_values` with the values by signal name."""

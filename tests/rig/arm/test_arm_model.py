@@ -209,6 +209,22 @@ def test_static_base_wrench_is_weight_and_its_moment_plus_tcp_wrench(arm):
         np.testing.assert_allclose(f_b, expected, atol=1e-9)
 
 
+def test_base_wrench_follows_each_call_to_the_bit():
+    # base_wrench reads joint 1's placement and force through references into the model's data, taken once:
+    # after calls at other states it must give exactly what a fresh model gives (the same RNEA, the same
+    # floats), and each result must be its own array (not a view the next call overwrites)
+    w = np.array([4.0, -3.0, 10.0, 0.5, 0.2, -0.7])
+    used = ArmModel.ur3()
+    first = used.base_wrench(Q_RANDOM[0], np.zeros(6), np.zeros(6), w)
+    kept = first.copy()
+    for q in Q_RANDOM[1:4]:
+        qd, qdd = 0.3 * q, -0.2 * q
+        fresh = ArmModel.ur3()
+        np.testing.assert_array_equal(used.base_wrench(q, qd, qdd, w), fresh.base_wrench(q, qd, qdd, w))
+        np.testing.assert_array_equal(used.base_wrench(q, qd, qdd), fresh.base_wrench(q, qd, qdd))
+    np.testing.assert_array_equal(first, kept)
+
+
 def test_moving_base_force_is_weight_minus_momentum_rate(arm):
     # Newton for the whole arm: base force on the arm = m a_c - m g, so f_b = m g - m a_c. a_c from a
     # second finite difference of the DH centre of mass along q(t) = q0 + qd t + qdd t^2 / 2.
