@@ -15,6 +15,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 import pinocchio as pin
@@ -129,6 +130,17 @@ def _se3(pose: Pose) -> pin.SE3:
     return pin.SE3(np.array(pose.rotation, dtype=float), np.array(pose.position, dtype=float))
 
 
+class _DataRefs(NamedTuple):
+    """References into one pinocchio.Data (ArmModel._data_refs) and the scratch objects used with them."""
+
+    data: pin.Data
+    joint1_placement: pin.SE3  # data.liMi[1]: arm_base -> joint 1
+    joint1_force: pin.Force  # data.f[1]: the wrench the base transmits into the arm (RNEA)
+    last_joint_placement: pin.SE3  # data.oMi[last joint]
+    tcp_in_joint: pin.SE3  # SE3(R^T, p_jt) of _external_forces
+    tcp_force: pin.Force
+
+
 class ArmModel:
     """Kinematics and dynamics of the UR3 with its tool: Pinocchio model + one reused Data."""
 
@@ -206,8 +218,11 @@ class ArmModel:
         # [f; tau] at the tcp point in arm_base axes -> rotate into the last joint's axes (R^T), then move the
         # moment from the tcp to the joint origin: tau_j = R^T tau + p_jt x R^T f (p_jt: tcp in joint frame).
         # That is the wrench transform of SE3(R^T, p_jt) acting on the Force (one Pinocchio call).
-        Rt = self.data.oMi[self._last_joint].rotation.T
-        self._fext[self._last_joint] = pin.SE3(Rt, self._joint_p_tcp).act(pin.Force(w))
+        refs = self._data_refs()
+        tcp_in_joint, force = refs.tcp_in_joint, refs.tcp_force
+        tcp_in_joint.rotation = refs.last_joint_placement.rotation.T  # SE3(R^T, p_jt), written in place
+        force.vector = w
+        self._fext[self._last_joint] = tcp_in_joint.act(force)
         return self._fext
 
     def _q_and_external_forces(self, q: Vec, wrench_tcp: Vec | None) -> tuple[Vec, pin.StdVec_Force]:
@@ -295,14 +310,23 @@ class ArmModel:
         """
         self._rnea(q, qd, qdd, wrench_tcp)
         # RNEA updates liMi but not oMi; joint 1 hangs from the base, so liMi[1] is arm_base -> joint 1.
-        liMi_1, f_1 = self._joint1_placement_and_force()
-        return -liMi_1.act(f_1).vector
+        refs = self._data_refs()
+        return -refs.joint1_placement.act(refs.joint1_force).vector
 
-    def _joint1_placement_and_force(self) -> tuple[pin.SE3, pin.Force]:
-        """data.liMi[1] and data.f[1] as Pinocchio's references into ``self.data`` (they follow every RNEA on
-        it), taken once per data object: indexing the std::vectors costs ~2 us each, at every vehicle step."""
+    def _data_refs(self) -> _DataRefs:
+        """The entries of ``self.data`` that RNEA's callers read at every vehicle step, as Pinocchio's
+        references into it (they follow every computation on that data), taken once per data object
+        (indexing a std::vector of SE3 or Force from Python costs ~2 us), and the scratch SE3 and Force the
+        tcp wrench is moved with (written in place: constructing them costs ~2.4 us each)."""
         data = self.data
-        refs = self.__dict__.get("_joint1_refs")
-        if refs is None or refs[0] is not data:
-            refs = self._joint1_refs = (data, data.liMi[1], data.f[1])
-        return refs[1], refs[2]
+        refs: _DataRefs | None = self.__dict__.get("_refs")
+        if refs is None or refs.data is not data:
+            refs = self._refs = _DataRefs(
+                data,
+                data.liMi[1],
+                data.f[1],
+                data.oMi[self._last_joint],
+                pin.SE3(np.eye(3), self._joint_p_tcp),
+                pin.Force.Zero(),
+            )
+        return refs

@@ -5,6 +5,7 @@ balances done by hand here."""
 import xml.etree.ElementTree as ET
 
 import numpy as np
+import pinocchio as pin
 import pytest
 from scipy.spatial.transform import Rotation
 
@@ -223,6 +224,29 @@ def test_base_wrench_follows_each_call_to_the_bit():
         np.testing.assert_array_equal(used.base_wrench(q, qd, qdd, w), fresh.base_wrench(q, qd, qdd, w))
         np.testing.assert_array_equal(used.base_wrench(q, qd, qdd), fresh.base_wrench(q, qd, qdd))
     np.testing.assert_array_equal(first, kept)
+
+
+def test_rnea_with_a_tcp_wrench_equals_pinocchio_with_the_wrench_built_anew():
+    # the model moves the tcp wrench into the last joint's frame with a scratch SE3 and Force written in
+    # place; the expected torques come from Pinocchio directly on its own data, with the SE3(R^T, p_jt) and
+    # the Force constructed for each call (the construction the model's doc describes): the same bits
+    model = ArmModel.ur3()
+    pm = model.pin_model
+    data = pm.createData()
+    j = pm.frames[pm.getFrameId("tool0")].parentJoint
+    p_jt = (
+        pm.frames[pm.getFrameId("tool0")].placement * pin.SE3(np.eye(3), DEFAULT_TOOL.tcp.position)
+    ).translation
+    for k, q in enumerate(Q_RANDOM[:4]):
+        w = np.array([4.0, -3.0, 10.0, 0.5, 0.2, -0.7]) * (k + 1)
+        qd, qdd = 0.3 * q, -0.2 * q
+        pin.forwardKinematics(pm, data, q)
+        fext = pin.StdVec_Force()
+        for _ in range(pm.njoints):
+            fext.append(pin.Force.Zero())
+        fext[j] = pin.SE3(data.oMi[j].rotation.T, p_jt).act(pin.Force(w))
+        expected = pin.rnea(pm, data, q, qd, qdd, fext).copy()
+        np.testing.assert_array_equal(model.rnea(q, qd, qdd, w), expected)
 
 
 def test_moving_base_force_is_weight_minus_momentum_rate(arm):
