@@ -779,6 +779,10 @@ FK_CONVERGED, FK_NOT_CONVERGED, FK_SINGULAR = 0, 1, 2  # stewart_forward_kinemat
 
 
 _ACTUATION, _ACTUATED = struct.Struct("28d"), struct.Struct("18d")  # StewartKinematics.actuate's buffer
+# StewartKinematics.lengths / pose_lengths: a pose (12 or 6 floats) into its io buffer after the 6 target
+# lengths, the 6 lengths out of its legs buffer after the 18 arms
+_POSE, _SIX = struct.Struct("12d"), struct.Struct("6d")
+_POSE_AT, _LENGTHS_AT = 6 * ctypes.sizeof(_D), 18 * ctypes.sizeof(_D)
 
 
 class StewartKinematics:
@@ -828,6 +832,12 @@ class StewartKinematics:
             legs + 18 * ctypes.sizeof(_D),
         )
         self._lengths_out = legs + 18 * ctypes.sizeof(_D)
+        # the pose in and the lengths out through struct on byte views of the buffers (a ctypes slice
+        # assignment of 12 floats and a slice read of 6 cost ~1.5 us more a call), and each call's arguments
+        self._io_view = memoryview(self._io).cast("B")
+        self._legs_view = memoryview(self._legs).cast("B")
+        self._lengths_call = (anchors, *self._fk_args[2:], *self._leg_args)
+        self._pose_legs_call = (anchors, self._fk_args[2], self._lengths_out)
 
     def forward_kinematics(
         self,
@@ -872,16 +882,16 @@ class StewartKinematics:
         """The six leg lengths of the pose [x, y, z, roll, pitch, yaw] (R = Rz(yaw) Ry(pitch) Rx(roll) as
         rig.vec3.rpy_rows makes it: those of :meth:`lengths` of that R)."""
         with self._lock:
-            self._io[6:12] = pose
-            self._pose_legs(self._fk_args[0], self._fk_args[2], self._lengths_out)
-            return self._legs[18:24]
+            _SIX.pack_into(self._io_view, _POSE_AT, *pose)
+            self._pose_legs(*self._pose_legs_call)
+            return list(_SIX.unpack_from(self._legs_view, _LENGTHS_AT))
 
     def lengths(self, p: tuple[float, ...], R: tuple[float, ...]) -> list[float]:
         """The six leg lengths of the pose (p, R) (those of :meth:`legs`)."""
         with self._lock:
-            self._io[6:18] = (*p, *R)
-            self._leg_fn(self._fk_args[0], *self._fk_args[2:], *self._leg_args)
-            return self._legs[18:24]
+            _POSE.pack_into(self._io_view, _POSE_AT, *p, *R)
+            self._leg_fn(*self._lengths_call)
+            return list(_SIX.unpack_from(self._legs_view, _LENGTHS_AT))
 
     def legs(
         self, p: tuple[float, ...], R: tuple[float, ...]
