@@ -42,6 +42,9 @@ from rig.stewart.protocol import (
 )
 
 MAX_FRAMES_PER_STEP = 256
+# the states the cycle compares with, as module names: an enum member read from its class costs ~0.35 us
+# (Python 3.11), several a cycle
+_DISABLED, _ENABLED, _STOPPED = PlatformState.DISABLED, PlatformState.ENABLED, PlatformState.STOPPED
 _FEEDBACK = ("LegFeedback", "PoseFeedback")  # the feedback pairs, encoded together
 #: The forward kinematics' tolerance on the legs (m): the measured pose's
 FK_TOLERANCE = 1e-10
@@ -84,6 +87,13 @@ class SimulatedStewartController:
         self._last_command_s: float | None = None
         self._tx_counter = 0
         self._reader = FrameReader(self.codec)
+        # the actuators' limits of the last step after the dt, time constant and geometry they were made for
+        self._limits: tuple[float, float, StewartGeometry | None, tuple[float, ...]] = (
+            math.nan,
+            math.nan,
+            None,
+            (),
+        )
         one_period = functools.partial(self.step, 1.0 / self.rate_hz)
         self._background = BackgroundLoop.at_rate("stewart-sim", one_period, self.rate_hz)
         #: Legs (0-based) whose actuator does not move - a fault-injection hook (hil.safety.faults.StuckLegs).
@@ -136,15 +146,15 @@ class SimulatedStewartController:
             self._last_command_s = self.time_s
             enable, stop, mode = values  # Enable, Stop, Mode
             if not enable:
-                self.state, self.fault = PlatformState.DISABLED, PlatformFault.NONE
-            elif stop and self.state in (PlatformState.DISABLED, PlatformState.ENABLED):
-                self.state = PlatformState.STOPPED
-            elif self.state == PlatformState.DISABLED:
-                self.state = PlatformState.ENABLED
-            if self.state != PlatformState.ENABLED:
+                self.state, self.fault = _DISABLED, PlatformFault.NONE
+            elif stop and self.state in (_DISABLED, _ENABLED):
+                self.state = _STOPPED
+            elif self.state == _DISABLED:
+                self.state = _ENABLED
+            if self.state != _ENABLED:
                 self._target = list(self._legs)  # hold where the legs are
             self.mode = int(mode)
-        elif self.state == PlatformState.ENABLED:  # setpoints count only while enabled
+        elif self.state == _ENABLED:  # setpoints count only while enabled
             if name == "PoseSetpoint":  # (its legs in the core: rpy_rows and the legs, the same floats)
                 self._set_target(self.geometry.native_kinematics().pose_lengths(values))
             elif name == "LegSetpoint":
@@ -159,7 +169,7 @@ class SimulatedStewartController:
         self._target = clamped
 
     def _watchdog(self) -> None:
-        if self.state != PlatformState.ENABLED or self._last_command_s is None:
+        if self.state != _ENABLED or self._last_command_s is None:
             return
         if self.time_s - self._last_command_s > self.watchdog_s:
             self.state, self.fault = PlatformState.FAULT, PlatformFault.SETPOINT_TIMEOUT
@@ -172,8 +182,12 @@ class SimulatedStewartController:
         same numbers); an FK that does not converge there is taken again by forward_kinematics_floats
         (its least-squares step at a singular Jacobian), from home if it fails."""
         g = self.geometry
-        gain = 1.0 - math.exp(-dt / self.time_constant_s)
-        limits = (gain, g.leg_rate_max * dt, g.leg_min, g.leg_max)
+        made_for_dt, made_for_tau, made_for, limits = self._limits
+        # (the same dt every cycle: made again only when it, the time constant or the geometry changes)
+        if made_for_dt != dt or made_for_tau != self.time_constant_s or made_for is not g:
+            gain = 1.0 - math.exp(-dt / self.time_constant_s)
+            limits = (gain, g.leg_rate_max * dt, g.leg_min, g.leg_max)
+            self._limits = (dt, self.time_constant_s, g, limits)
         stuck = sum(1 << i for i in self.stuck_legs if 0 <= i < 6) if self.stuck_legs else 0
         p, R = self._pose_floats
         status, moved = g.native_kinematics().actuate(
