@@ -122,6 +122,32 @@ def test_frame_reader_joins_the_halves_of_a_value_with_the_same_counter_in_eithe
     assert reader.malformed_frames == 1
 
 
+def test_frame_reader_pairs_read_directly_equal_the_codecs_decode():
+    # the reader reads a pair's halves by their message layout (not through StewartCanCodec.decode_values):
+    # the joined values must be the codec's decode of the two frames, value for value; a malformed half is
+    # counted and leaves the kept half in place; a pair's id in an extended or remote frame is not ours
+    reader = FrameReader(CODEC)
+    values = (0.3, 0.31, 0.32, 0.33, 0.34, 0.35, 0.011, -0.022, 0.305, 0.05, -0.04, 0.03)
+    frames = CODEC.encode_frames(("LegFeedback", "PoseFeedback"), values, 11)
+    expected = [CODEC.decode_values(f).values for f in frames]
+    leg_a, leg_b, linear, angular = frames
+    assert reader.read_values(leg_a) is None
+    bad = can.Message(
+        arbitration_id=leg_b.arbitration_id, data=bytes(leg_b.data[:7]) + b"\0", is_extended_id=False
+    )
+    short = can.Message(arbitration_id=leg_b.arbitration_id, data=bytes(leg_b.data[:6]), is_extended_id=False)
+    extended = can.Message(arbitration_id=leg_b.arbitration_id, data=leg_b.data, is_extended_id=True)
+    remote = can.Message(
+        arbitration_id=leg_b.arbitration_id, is_remote_frame=True, is_extended_id=False, dlc=8
+    )
+    assert [reader.read_values(f) for f in (bad, short, extended, remote)] == [None] * 4
+    assert reader.malformed_frames == 2
+    legs = reader.read_values(leg_b)
+    assert legs == ("LegFeedback", expected[0] + expected[1], 11)
+    assert reader.read_values(angular) is None  # either order
+    assert reader.read_values(linear) == ("PoseFeedback", expected[2] + expected[3], 11)
+
+
 def test_encode_pair_splits_the_signals_over_the_two_messages():
     frames = CODEC.encode_pair("LegSetpoint", {f"Leg{i}": 0.3 + 0.01 * i for i in range(1, 7)}, 5)
     assert [CODEC.decode(f).name for f in frames] == ["LegSetpointA", "LegSetpointB"]
