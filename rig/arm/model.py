@@ -15,6 +15,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 import pinocchio as pin
@@ -129,6 +130,17 @@ def _se3(pose: Pose) -> pin.SE3:
     return pin.SE3(np.array(pose.rotation, dtype=float), np.array(pose.position, dtype=float))
 
 
+class _DataRefs(NamedTuple):
+    """References into one pinocchio.Data (ArmModel._data_refs) and the scratch objects used with them."""
+
+    data: pin.Data
+    joint1_placement: pin.SE3  # data.liMi[1]: arm_base -> joint 1
+    joint1_force: pin.Force  # data.f[1]: the wrench the base transmits into the arm (RNEA)
+    last_joint_placement: pin.SE3  # data.oMi[last joint]
+    tcp_in_joint: pin.SE3  # SE3(R^T, p_jt) of _external_forces
+    tcp_force: pin.Force
+
+
 class ArmModel:
     """Kinematics and dynamics of the UR3 with its tool: Pinocchio model + one reused Data."""
 
@@ -206,8 +218,11 @@ class ArmModel:
         # [f; tau] at the tcp point in arm_base axes -> rotate into the last joint's axes (R^T), then move the
         # moment from the tcp to the joint origin: tau_j = R^T tau + p_jt x R^T f (p_jt: tcp in joint frame).
         # That is the wrench transform of SE3(R^T, p_jt) acting on the Force (one Pinocchio call).
-        Rt = self.data.oMi[self._last_joint].rotation.T
-        self._fext[self._last_joint] = pin.SE3(Rt, self._joint_p_tcp).act(pin.Force(w))
+        refs = self._data_refs()
+        tcp_in_joint, force = refs.tcp_in_joint, refs.tcp_force
+        tcp_in_joint.rotation = refs.last_joint_placement.rotation.T  # SE3(R^T, p_jt), written in place
+        force.vector = w
+        self._fext[self._last_joint] = tcp_in_joint.act(force)
         return self._fext
 
     def _q_and_external_forces(self, q: Vec, wrench_tcp: Vec | None) -> tuple[Vec, pin.StdVec_Force]:
@@ -271,8 +286,12 @@ class ArmModel:
 
         wrench_tcp: the wrench the environment applies on the arm at the tcp, [f; tau] in arm_base axes.
         """
+        return self._rnea(q, qd, qdd, wrench_tcp).copy()
+
+    def _rnea(self, q: Vec, qd: Vec, qdd: Vec, wrench_tcp: Vec | None) -> Vec:
+        """:meth:`rnea` without the copy: Pinocchio's data.tau, valid until the next call on this data."""
         q, fext = self._q_and_external_forces(q, wrench_tcp)
-        return pin.rnea(self.pin_model, self.data, q, self._vec(qd, "qd"), self._vec(qdd, "qdd"), fext).copy()
+        return pin.rnea(self.pin_model, self.data, q, self._vec(qd, "qd"), self._vec(qdd, "qdd"), fext)
 
     def aba(self, q: Vec, qd: Vec, tau: Vec, wrench_tcp: Vec | None = None) -> Vec:
         """Forward dynamics qdd = M^-1 (tau + J_tcp^T wrench_tcp - C qd - g) (wrench_tcp as in `rnea`)."""
@@ -289,6 +308,25 @@ class ArmModel:
         arm therefore gives f_b = [m g; c x m g] + the tcp wrench moved to the origin (tested). The base
         link's own mass is not in f_b: it is rigidly part of the vehicle.
         """
-        self.rnea(q, qd, qdd, wrench_tcp)
+        self._rnea(q, qd, qdd, wrench_tcp)
         # RNEA updates liMi but not oMi; joint 1 hangs from the base, so liMi[1] is arm_base -> joint 1.
-        return -self.data.liMi[1].act(self.data.f[1]).vector
+        refs = self._data_refs()
+        return -refs.joint1_placement.act(refs.joint1_force).vector
+
+    def _data_refs(self) -> _DataRefs:
+        """The entries of ``self.data`` that RNEA's callers read at every vehicle step, as Pinocchio's
+        references into it (they follow every computation on that data), taken once per data object
+        (indexing a std::vector of SE3 or Force from Python costs ~2 us), and the scratch SE3 and Force the
+        tcp wrench is moved with (written in place: constructing them costs ~2.4 us each)."""
+        data = self.data
+        refs: _DataRefs | None = self.__dict__.get("_refs")
+        if refs is None or refs.data is not data:
+            refs = self._refs = _DataRefs(
+                data,
+                data.liMi[1],
+                data.f[1],
+                data.oMi[self._last_joint],
+                pin.SE3(np.eye(3), self._joint_p_tcp),
+                pin.Force.Zero(),
+            )
+        return refs
