@@ -97,6 +97,7 @@ _SIGNATURES: dict[str, tuple[type | None, list[type]]] = {
     "fdc_bind": (None, [_P, _P, _P, _P, _P, _P, _P, _P]),
     "fdc_frame_pose": (None, [_P]),
     "fdc_step": (_I, [_P, _D]),
+    "fdc_step_twist": (_I, [_P, _P, _D, _D]),
     "fdc_terms": (_I, [_P, _P, _P, _D, _P, _P, _P]),
     "fdc_jlog3": (None, [_P, _P]),
     "fdc_sigma_min": (_D, [_I, _I, _P]),
@@ -689,7 +690,8 @@ class FdcCore(_CState):
     is from the previous set point); ``limits``: (q_min, q_max, qd_limit). The arrays the cycle reads and
     writes are allocated here, owned by this object and never replaced (the core holds their addresses):
     `q` (n), `target` (p (3) then R (9)), `qd_sim`, `q_cmd`, `qd_cmd` (n each), `status` (b of eq. (6),
-    saturated 0/1, sigma_min or NaN when not needed) and `pose` (the frame's p (3) then R (9))."""
+    saturated 0/1, sigma_min or NaN when not needed), `pose` (the frame's p (3) then R (9)) and `twist`
+    (`step_twist`'s input: a task twist [v; w], then the target's p (3) and R (9) it moves)."""
 
     def __init__(
         self, chain: Chain, frame_joint: int, frame: pin.SE3, params: Vec, limits: tuple[Vec, Vec, Vec]
@@ -714,6 +716,8 @@ class FdcCore(_CState):
         arrays = (self.q, self.target, self.qd_sim, self.q_cmd, self.qd_cmd, self.status, self.pose)
         self._lib.fdc_bind(handle, *(_pointer(a) for a in arrays))
         self._step, self._frame_pose = self._lib.fdc_step, self._lib.fdc_frame_pose
+        self.twist = np.zeros(18)
+        self._step_twist, self._twist_at = self._lib.fdc_step_twist, _pointer(self.twist)
 
     def __del__(self) -> None:
         handle = getattr(self, "handle", None)
@@ -727,8 +731,15 @@ class FdcCore(_CState):
 
     def step(self, dt: float) -> bool:
         """One control cycle of dt seconds from `q`, `target` and `qd_sim`; False if the nominal inertia was
-        not positive definite (a non-finite q: q_cmd and qd_cmd NaN, qd_sim unchanged)."""
+        not positive definite (a non-finite q: q_cmd and qd_cmd NaN, qd_sim unchanged) or the command came
+        out non-finite (`fdc_step` returns 1)."""
         return self._step(self.handle, dt) == 0
+
+    def step_twist(self, dt: float, max_lead: float) -> bool:
+        """`step` towards the target of `twist` moved by its twist over dt (fdc_step_twist: the twist into
+        base axes by the frame's pose at the last `frame_pose`, the move pulled back to ``max_lead`` from the
+        frame, exp(dt w) R); the moved target is in `target` afterwards. False as for `step`."""
+        return self._step_twist(self.handle, self._twist_at, dt, max_lead) == 0
 
     def terms(self, q: Vec, qd: Vec, b: float) -> tuple[Vec, Vec, Vec]:
         """The model terms the cycle uses at (q, qd) with damping b: the frame's LOCAL_WORLD_ALIGNED Jacobian
@@ -779,6 +790,10 @@ FK_CONVERGED, FK_NOT_CONVERGED, FK_SINGULAR = 0, 1, 2  # stewart_forward_kinemat
 
 
 _ACTUATION, _ACTUATED = struct.Struct("28d"), struct.Struct("18d")  # StewartKinematics.actuate's buffer
+# StewartKinematics.lengths / pose_lengths: a pose (12 or 6 floats) into its io buffer after the 6 target
+# lengths, the 6 lengths out of its legs buffer after the 18 arms
+_POSE, _SIX = struct.Struct("12d"), struct.Struct("6d")
+_POSE_AT, _LENGTHS_AT = 6 * ctypes.sizeof(_D), 18 * ctypes.sizeof(_D)
 
 
 class StewartKinematics:
@@ -828,6 +843,12 @@ class StewartKinematics:
             legs + 18 * ctypes.sizeof(_D),
         )
         self._lengths_out = legs + 18 * ctypes.sizeof(_D)
+        # the pose in and the lengths out through struct on byte views of the buffers (a ctypes slice
+        # assignment of 12 floats and a slice read of 6 cost ~1.5 us more a call), and each call's arguments
+        self._io_view = memoryview(self._io).cast("B")
+        self._legs_view = memoryview(self._legs).cast("B")
+        self._lengths_call = (anchors, *self._fk_args[2:], *self._leg_args)
+        self._pose_legs_call = (anchors, self._fk_args[2], self._lengths_out)
 
     def forward_kinematics(
         self,
@@ -872,16 +893,16 @@ class StewartKinematics:
         """The six leg lengths of the pose [x, y, z, roll, pitch, yaw] (R = Rz(yaw) Ry(pitch) Rx(roll) as
         rig.vec3.rpy_rows makes it: those of :meth:`lengths` of that R)."""
         with self._lock:
-            self._io[6:12] = pose
-            self._pose_legs(self._fk_args[0], self._fk_args[2], self._lengths_out)
-            return self._legs[18:24]
+            _SIX.pack_into(self._io_view, _POSE_AT, *pose)
+            self._pose_legs(*self._pose_legs_call)
+            return list(_SIX.unpack_from(self._legs_view, _LENGTHS_AT))
 
     def lengths(self, p: tuple[float, ...], R: tuple[float, ...]) -> list[float]:
         """The six leg lengths of the pose (p, R) (those of :meth:`legs`)."""
         with self._lock:
-            self._io[6:18] = (*p, *R)
-            self._leg_fn(self._fk_args[0], *self._fk_args[2:], *self._leg_args)
-            return self._legs[18:24]
+            _POSE.pack_into(self._io_view, _POSE_AT, *p, *R)
+            self._leg_fn(*self._lengths_call)
+            return list(_SIX.unpack_from(self._legs_view, _LENGTHS_AT))
 
     def legs(
         self, p: tuple[float, ...], R: tuple[float, ...]
