@@ -22,8 +22,12 @@
 /* --- spatial algebra (6-vectors [linear; angular]) ------------------------------------------------------ */
 
 /* The placement of joint i relative to its parent at angle q: the fixed placement, then the rotation by q
- * about the joint axis (Rodrigues). */
-static void joint_placement(const chain_t *c, int i, double q, placement_t *out) {
+ * about the joint axis (Rodrigues). With the fixed rotation the identity and the axis a unit x, y or z
+ * (rotation_is_rodrigues), the product is Rodrigues' matrix itself, bit for bit, at a finite q: each of its
+ * entries is co + (+0), co + v, +0 +/- (a zero) = +0 or +0 +/- s, never -0 (v = 1 - co >= +0, and the cosine
+ * of a double is never zero), and 1 x + (+-0) + (+-0) is x for a finite x that is not -0. */
+static inline __attribute__((always_inline)) void joint_placement(const chain_t *c, int i, double q,
+                                                                  placement_t *out) {
     const double *a = c->axis[i];
     double s = sin(q), co = cos(q), v = 1.0 - co;
     double Rq[9] = {
@@ -31,7 +35,10 @@ static void joint_placement(const chain_t *c, int i, double q, placement_t *out)
         v * a[0] * a[1] + s * a[2],  co + v * a[1] * a[1],       v * a[1] * a[2] - s * a[0],
         v * a[0] * a[2] - s * a[1],  v * a[1] * a[2] + s * a[0], co + v * a[2] * a[2],
     };
-    mm(c->joint[i].R, Rq, out->R);
+    if (c->rotation_is_rodrigues[i] && isfinite(q))
+        memcpy(out->R, Rq, sizeof Rq);
+    else
+        mm(c->joint[i].R, Rq, out->R);
     memcpy(out->p, c->joint[i].p, sizeof out->p);
 }
 
@@ -85,6 +92,13 @@ chain_t *chain_new(int n, const int *parent, const double *joint_R, const double
         double m = mass[i];
         const double *x = com + 3 * i;
         c->mass[i] = m;
+        const double *R = c->joint[i].R, *a = c->axis[i];
+        int identity = 1, unit_axis = 0;
+        for (int k = 0; k < 9; ++k) identity &= R[k] == (k % 4 == 0 ? 1.0 : 0.0);
+        for (int k = 0; k < 3; ++k) /* exactly e_k: a 1.0 and two +0.0 */
+            unit_axis |= a[k] == 1.0 && a[(k + 1) % 3] == 0.0 && !signbit(a[(k + 1) % 3]) &&
+                         a[(k + 2) % 3] == 0.0 && !signbit(a[(k + 2) % 3]);
+        c->rotation_is_rodrigues[i] = identity && unit_axis;
         for (int k = 0; k < 3; ++k) c->h[i][k] = m * x[k];
         /* about the origin (parallel axes): I_o = I_com + m (|c|^2 E - c c^T) */
         double xx = dot(x, x);
@@ -113,8 +127,9 @@ void chain_free(chain_t *c) { free(c); }
 int chain_dof(const chain_t *c) { return c->n; }
 
 
-void chain_kinematics(const chain_t *c, const double *q, kinematics_t *k) {
-    for (int i = 0; i < c->n; ++i) {
+static inline __attribute__((always_inline)) void kinematics_n(const chain_t *c, int n, const double *q,
+                                                               kinematics_t *k) {
+    for (int i = 0; i < n; ++i) {
         joint_placement(c, i, q[i], &k->local[i]);
         int p = c->parent[i];
         if (p < 0) {
@@ -126,6 +141,13 @@ void chain_kinematics(const chain_t *c, const double *q, kinematics_t *k) {
             for (int j = 0; j < 3; ++j) k->base[i].p[j] += P->p[j];
         }
     }
+}
+
+void chain_kinematics(const chain_t *c, const double *q, kinematics_t *k) {
+    if (c->n == 6) /* the UR3: constant loop bounds, the same operations */
+        kinematics_n(c, 6, q, k);
+    else
+        kinematics_n(c, c->n, q, k);
 }
 
 /* RNEA on given local placements: tau = M(q) qdd + C(q, qd) qd + g(q) - sum_i J_i^T fext_i, with gravity g
@@ -204,8 +226,8 @@ static void rnea_local(const chain_t *c, const placement_t *local, const double 
 }
 
 /* RNEA at rest: the generalised gravity g(q) (a_i = X_i a_parent from the base's -g, f_i = I_i a_i). */
-static void gravity_local(const chain_t *c, const placement_t *local, const double gravity[3], double *tau) {
-    int n = c->n;
+static inline __attribute__((always_inline)) void gravity_n(const chain_t *c, int n, const placement_t *local,
+                                                            const double gravity[3], double *tau) {
     double a[MAX_DOF][6], f[MAX_DOF][6];
     for (int i = 0; i < n; ++i) {
         double ap[6] = {0};
@@ -218,6 +240,10 @@ static void gravity_local(const chain_t *c, const placement_t *local, const doub
         inertia_times(c->mass[i], c->h[i], c->inertia[i], a[i], f[i]);
     }
     backward_pass(c, n, local, f, tau);
+}
+
+static void gravity_local(const chain_t *c, const placement_t *local, const double gravity[3], double *tau) {
+    gravity_n(c, c->n, local, gravity, tau);
 }
 
 /* CRBA on given local placements (chain_kinematics': each translation the joint's fixed one): the

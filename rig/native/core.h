@@ -74,6 +74,7 @@ typedef struct {
     double composite_mass[MAX_DOF];
     double composite_mp[MAX_DOF][3];
     double composite_mPP[MAX_DOF][9];
+    int rotation_is_rodrigues[MAX_DOF]; /* the fixed rotation the identity, the axis x, y or z (chain_new) */
 } chain_t;
 
 /* The kinematics of one configuration: each joint's placement in its parent and in the base. */
