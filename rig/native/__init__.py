@@ -73,6 +73,7 @@ _SIGNATURES: dict[str, tuple[type | None, list[type]]] = {
     "arm_bind": (None, [_P, _P, _P, _P, _P, _P, _P, _P]),
     "arm_step": (None, [_P, _D, _P]),
     "arm_frame": (None, [_P, _I, _P, _P]),
+    "arm_tcp_motion": (None, [_P, _P]),
     "so3_log": (None, [_P, _P]),
     "so3_exp": (None, [_P, _P]),
     "platform_follow": (_I, [_P, _D, _D, ctypes.c_int64]),

@@ -11,7 +11,11 @@
  * Compiled at first use by rig/native/__init__.py (gcc -O2 -ffp-contract=off: no fused multiply-adds, so
  * the results are the same double-precision operations on every x86-64 machine).
  */
+/* -O3 for this file (vectorised and unrolled loops; still no reassociation and no contraction, so the same
+ * operations in the same order as at -O2: the bits do not change). */
+#if defined(__GNUC__) && !defined(__clang__)
 #pragma GCC optimize("O3")
+#endif
 #include <math.h>
 #include <stdlib.h>
 #include <string.h>

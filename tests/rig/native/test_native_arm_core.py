@@ -157,3 +157,30 @@ def test_the_arm_frames_are_pinocchio_placements():
         expected = arm.model.placement(arm.q, frame)
         np.testing.assert_allclose(p, expected.position, rtol=0, atol=1e-14)
         np.testing.assert_allclose(np.reshape(R, (3, 3)), expected.rotation, rtol=0, atol=1e-14)
+
+
+def test_the_step_after_the_tcp_motion_is_the_step_without_it():
+    """The step's RNEA reads the joint velocities the tcp's motion computed at the same state (the world asks
+    for the tcp's motion before each grasped sub-step): two arms driven alike, one asked for its tcp motion
+    before every step, stay equal to the bit; and that motion is chain_frame_motion's (its own kinematics
+    and velocities) to the bit."""
+    from rig.arm.sim import UR3_HOME, SimulatedArm
+
+    lib = native.library()
+    asked, plain = SimulatedArm(), SimulatedArm()
+    tcp = asked.model.pin_model.frames[asked.model.frame_id("tcp")]
+    chain = native.Chain(asked.model.pin_model)
+    motion = np.empty(18)
+    target = UR3_HOME + np.array([0.3, -0.2, 0.25, 0.4, -0.3, 0.5])
+    for arm in (asked, plain):
+        arm.servo(target, np.zeros(6))
+        arm.core.wrench[:] = [4.0, -2.0, 3.0, 0.2, -0.1, 0.3]
+    for k in range(200):
+        lib.arm_tcp_motion(asked.core.handle, motion.ctypes.data)
+        if k % 50 == 0:
+            p, R, v, w = chain.frame_motion(asked.q, asked.qd, tcp.parentJoint - 1, tcp.placement)
+            assert motion.tobytes() == np.concatenate([p, R.ravel(), v, w]).tobytes()
+        for arm in (asked, plain):
+            arm.core.step(1e-3, True)
+        assert asked.q.tobytes() == plain.q.tobytes() and asked.qd.tobytes() == plain.qd.tobytes()
+    assert np.linalg.norm(asked.qd) > 0.1  # the arm moved: the velocities were not all zero
