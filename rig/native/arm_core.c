@@ -9,10 +9,15 @@
  * matrices row-major, gravity entering as the base's acceleration -g.
  *
  * Compiled at first use by rig/native/__init__.py (gcc -O2 -ffp-contract=off: no fused multiply-adds, so
- * the results are the same double-precision operations on every x86-64 machine).
+ * the results are the same double-precision operations on every x86-64 machine); this file at -O3 (the
+ * pragma below: vectorised and unrolled loops, still no reassociation and no contraction, so the same
+ * operations in the same order: the bits do not change).
+ *
+ * What the 1 kHz step saves keeps every floating-point operation's operands and order: the chain's
+ * constants computed once (chain_new), the joint velocities the tcp's motion computed reused at the same
+ * state, the six-joint chain's loops with constant bounds, and no product with a matrix known to be the
+ * identity (joint_placement says why that product is exact).
  */
-/* -O3 for this file (vectorised and unrolled loops; still no reassociation and no contraction, so the same
- * operations in the same order as at -O2: the bits do not change). */
 #if defined(__GNUC__) && !defined(__clang__)
 #pragma GCC optimize("O3")
 #endif
