@@ -39,6 +39,11 @@ NONDETERMINISTIC_FIELDS = ("wall_time_s", "rtf", "log")
 
 _RECORD_VERSION = 1
 
+#: The summary plot's resolution (dots per inch) and the most values of a key that are each a tick.
+_PLOT_DPI = 110
+_MAX_LEVEL_TICKS = 6
+_PLOT_STYLE = {"xtick.labelsize": 7, "ytick.labelsize": 7, "axes.grid": True, "grid.alpha": 0.3}
+
 
 def execute_run(base: str, overrides: dict[str, Any], log_path: str | Path | None) -> dict[str, Any]:
     """One campaign run, as a worker executes it: ``run_scenario(load_scenario(base, overrides))``.
@@ -434,11 +439,6 @@ def plot_summary(records: list[RunRecord], swept_keys: list[str], path: Path) ->
     done = [r for r in records if r.status == "done" and r.result]
     if not done or not swept_keys:
         return None
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     metric_rows = [_scalar_metrics({"metrics": r.result.get("metrics")}) for r in done]
     metrics = [
         m
@@ -450,56 +450,74 @@ def plot_summary(records: list[RunRecord], swept_keys: list[str], path: Path) ->
         metrics = [m for m in metrics if len({row.get(m) for row in metric_rows}) > 1]
     if not metrics:
         return None
-    rows, cols = len(metrics), len(swept_keys)
-    width, height = 3.2 * cols, 2.4 * rows
-    # a row is one metric (its y axis shared across the keys), a column one key (its x axis shared)
-    fig, axes = plt.subplots(rows, cols, figsize=(width, height), squeeze=False, sharex="col", sharey="row")
-    # Fixed margins in inches (room for the 7-8 pt tick labels and axis labels) instead of tight_layout,
-    # which draws the whole figure once more to measure it: half the plot's ~1 s, spent at the end of every
-    # campaign on the driver after the workers are done.
-    fig.subplots_adjust(
-        left=0.75 / width,
-        right=1.0 - 0.12 / width,
-        bottom=0.6 / height,
-        top=1.0 - 0.12 / height,
-        wspace=0.3,  # fractions of a panel's width / height: the neighbours' tick labels
-        hspace=0.3,
-    )
-    for j, key in enumerate(swept_keys):
-        xs_raw = [_cell(r.point.get(key, r.overrides.get(key))) for r in done]
-        if _numeric(xs_raw):
-            xs = [float(x) for x in xs_raw]
-            ticks = None
-        else:
-            categories = list(dict.fromkeys(str(x) for x in xs_raw))
-            xs = [float(categories.index(str(x))) for x in xs_raw]
-            ticks = categories
-        for i, metric in enumerate(metrics):
-            ax = axes[i][j]
-            pairs = [
-                (x, float(row[metric]))
-                for x, row in zip(xs, metric_rows, strict=True)
-                if row.get(metric) is not None and math.isfinite(float(row[metric]))
-            ]
-            if pairs:
-                ax.scatter(*zip(*pairs, strict=True), s=14, alpha=0.75)
-                # the mean over the other keys at each value: the trend of a grid axis
-                levels = sorted({x for x, _ in pairs})
-                if len(levels) < len(pairs):
-                    means = [
-                        sum(y for x, y in pairs if x == lv) / sum(x == lv for x, _ in pairs) for lv in levels
-                    ]
-                    ax.plot(levels, means, color="C1", linewidth=1.2, label="mean")
+    from matplotlib import rc_context
+    from matplotlib.figure import Figure
+    from matplotlib.ticker import FixedLocator, MaxNLocator
+
+    # tick label size and grid as the ticks' defaults: set per axis (tick_params, grid), they would build
+    # every axis's ticks at once and again in the draw
+    with rc_context(_PLOT_STYLE):
+        rows, cols = len(metrics), len(swept_keys)
+        width, height = 3.2 * cols, 2.4 * rows
+        # a Figure of its own, not pyplot's: nothing global to register and close
+        fig = Figure(figsize=(width, height), dpi=_PLOT_DPI)
+        # a row is one metric (its y axis shared across the keys), a column one key (its x axis shared)
+        axes = fig.subplots(rows, cols, squeeze=False, sharex="col", sharey="row")
+        # Fixed margins in inches (room for the 7-8 pt tick labels and axis labels) instead of tight_layout,
+        # which draws the whole figure once more to measure it.
+        fig.subplots_adjust(
+            left=0.75 / width,
+            right=1.0 - 0.12 / width,
+            bottom=0.6 / height,
+            top=1.0 - 0.12 / height,
+            wspace=0.3,  # fractions of a panel's width / height: the neighbours' tick labels
+            hspace=0.3,
+        )
+        for j, key in enumerate(swept_keys):
+            xs_raw = [_cell(r.point.get(key, r.overrides.get(key))) for r in done]
+            if _numeric(xs_raw):
+                xs = [float(x) for x in xs_raw]
+                ticks = None
+            else:
+                categories = list(dict.fromkeys(str(x) for x in xs_raw))
+                xs = [float(categories.index(str(x))) for x in xs_raw]
+                ticks = categories
+            for i, metric in enumerate(metrics):
+                ax = axes[i][j]
+                pairs = [
+                    (x, float(row[metric]))
+                    for x, row in zip(xs, metric_rows, strict=True)
+                    if row.get(metric) is not None and math.isfinite(float(row[metric]))
+                ]
+                if pairs:
+                    ax.scatter(*zip(*pairs, strict=True), s=14, alpha=0.75)
+                    # the mean over the other keys at each value: the trend of a grid axis
+                    levels = sorted({x for x, _ in pairs})
+                    if len(levels) < len(pairs):
+                        means = [
+                            sum(y for x, y in pairs if x == lv) / sum(x == lv for x, _ in pairs)
+                            for lv in levels
+                        ]
+                        ax.plot(levels, means, color="C1", linewidth=1.2, label="mean")
+                if i == len(metrics) - 1:
+                    ax.set_xlabel(key, fontsize=8)
+                if j == 0:
+                    ax.set_ylabel(metric, fontsize=8)
+            # Ticks where they say something, and few: matplotlib builds every tick of every panel (marks,
+            # grid line, label) in the draw, most of the plot's cost. A grid key's ticks are its values.
+            # (The locator of a shared axis is the column's / row's: set once.)
+            column = axes[0][j].xaxis
             if ticks is not None:
-                ax.set_xticks(range(len(ticks)), ticks, rotation=30, fontsize=7)
-            ax.tick_params(labelsize=7)
-            if i == len(metrics) - 1:
-                ax.set_xlabel(key, fontsize=8)
-            if j == 0:
-                ax.set_ylabel(metric, fontsize=8)
-            ax.grid(True, alpha=0.3)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+                column.set_major_locator(FixedLocator(range(len(ticks))))
+                axes[-1][j].set_xticks(range(len(ticks)), ticks, rotation=30, fontsize=7)
+            else:
+                levels = sorted(set(xs))
+                column.set_major_locator(
+                    FixedLocator(levels) if len(levels) <= _MAX_LEVEL_TICKS else MaxNLocator(nbins=4)
+                )
+        for i in range(rows):
+            axes[i][0].yaxis.set_major_locator(MaxNLocator(nbins=4))
+        fig.savefig(path)
     return path
 
 
