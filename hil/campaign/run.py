@@ -187,23 +187,49 @@ def open_client(workers: int | None = None, scheduler: str | None = None) -> Ite
         yield client
 
 
+#: Dask settings of the campaign's own LocalCluster (not of a cluster given by address: its settings are its
+#: owner's). Measured on the example campaign (docs/campaigns.md): Dask's defaults cost the driver and each
+#: worker 3-5 % of a core during the runs, which a worker's event loop takes from the simulation's thread
+#: under the GIL, and let a worker sit idle at the end while another still holds a queued run.
+CLUSTER_CONFIG: dict[str, Any] = {
+    # one run in flight per single-threaded worker (the default 1.1 rounds up to 2: a run queued on a busy
+    # worker is not taken by one that falls idle at the end of the campaign); the rest wait on the scheduler
+    # and go to the first worker free
+    "distributed.scheduler.worker-saturation": 1.0,
+    # nothing is ever queued on a worker, so there is nothing to steal (the balancing runs every second)
+    "distributed.scheduler.work-stealing": False,
+    # the statistical profiler samples the running task every 10 ms on the worker's event loop, holding the
+    # GIL the run needs; its only reader is the dashboard, off here
+    "distributed.worker.profile.enabled": False,
+    # every server's event-loop health check (every 20 ms by default); at 1 s it still reports a loop
+    # blocked for longer than its 3 s limit
+    "distributed.admin.tick.interval": "1s",
+}
+
+
 def local_cluster(workers: int) -> Any:
     """A dask LocalCluster on this machine: ``workers`` processes of one thread each (the runs are
     CPU-bound Python, threads would share the GIL), everything bound to 127.0.0.1, the dashboard off
     (the scheduler's small HTTP endpoint for health checks on an ephemeral port), logs below ERROR
-    silenced. Use it as a context manager; it stops its workers on exit.
+    silenced, and :data:`CLUSTER_CONFIG` (one run per worker at a time, no profiler). Use it as a context
+    manager; it stops its workers on exit. Workers added later (``cluster.scale``) get the same settings.
     """
+    import dask
     from distributed import LocalCluster
 
-    return LocalCluster(
-        n_workers=workers,
-        threads_per_worker=1,
-        processes=True,
-        host="127.0.0.1",
-        dashboard_address=None,
-        scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
-        silence_logs=logging.ERROR,
-    )
+    # the scheduler (and the first nannies) read their settings when they are made, here; a worker process,
+    # also one started later by scale(), gets them from its nanny's ``config``
+    with dask.config.set(CLUSTER_CONFIG):
+        return LocalCluster(
+            n_workers=workers,
+            threads_per_worker=1,
+            processes=True,
+            host="127.0.0.1",
+            dashboard_address=None,
+            scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
+            silence_logs=logging.ERROR,
+            config=CLUSTER_CONFIG,
+        )
 
 
 # --- records on disk ---------------------------------------------------------------------------------------
