@@ -345,16 +345,25 @@ def _execute(
         token = uuid.uuid4().hex[:8]
         run_of: dict[str, str] = {}  # task key -> run id
 
-        def submit(run: RunSpec, attempt: int) -> Any:
-            log_path = str(out_dir / "logs" / f"{run.run_id}.mcap")
+        def submit(runs: list[RunSpec], attempt: int) -> list[Any]:
             # a key per run, attempt and invocation: a retry is a new task, a long-lived scheduler never
             # confuses two invocations, and the dashboard names the run
-            key = f"{campaign.name}-{run.run_id}-{attempt}-{token}"
-            run_of[key] = run.run_id
-            return client.submit(run_fn, campaign.scenario, run.overrides, log_path, key=key, pure=False)
+            keys = [f"{campaign.name}-{run.run_id}-{attempt}-{token}" for run in runs]
+            run_of.update(zip(keys, (run.run_id for run in runs), strict=True))
+            return client.map(
+                run_fn,
+                [campaign.scenario] * len(runs),
+                [run.overrides for run in runs],
+                [str(out_dir / "logs" / f"{run.run_id}.mcap") for run in runs],
+                key=keys,
+                pure=False,
+            )
 
         attempts = {run.run_id: 1 for run in pending}
-        futures = as_completed([submit(run, 1) for run in pending])
+        # all the runs in one submission: the scheduler sees one group of independent tasks and queues
+        # them, handing each worker one at a time (CLUSTER_CONFIG) in campaign order. Submitted one by one,
+        # the first few would be placed on the workers directly, two on each.
+        futures = as_completed(submit(pending, 1))
         try:
             for future in futures:
                 rid = run_of.pop(future.key)
@@ -377,7 +386,7 @@ def _execute(
                         exc = lost
                     if attempts[rid] <= retries:
                         attempts[rid] += 1
-                        futures.add(submit(run, attempts[rid]))
+                        futures.add(submit([run], attempts[rid])[0])
                         continue
                     record = RunRecord(
                         rid,

@@ -207,6 +207,46 @@ def test_cluster_results_equal_the_same_runs_done_one_by_one_in_process(schedule
     )
 
 
+def held_run(event_name: str, i: int) -> int:
+    """A task that waits (at most 30 s) until the test sets the named distributed Event."""
+    from distributed import Event
+
+    Event(event_name).wait(timeout=30)
+    return i
+
+
+def _assignments(dask_scheduler: Any) -> tuple[list[int], int]:
+    """Tasks assigned to each worker (running or waiting there), and tasks waiting on the scheduler."""
+    return sorted(len(ws.processing) for ws in dask_scheduler.workers.values()), len(dask_scheduler.queued)
+
+
+def test_the_local_cluster_gives_each_worker_one_run_at_a_time_and_samples_no_profile(scheduler):
+    """Six held tasks submitted together on the 2 single-threaded workers: one on each worker, four
+    waiting on the scheduler for the first worker free (Dask's default worker-saturation 1.1 would put two
+    on each, and a worker falling idle could not take the one waiting behind another worker's run). No
+    worker runs the statistical profiler's callback."""
+    from distributed import Client, Event
+
+    with Client(scheduler) as client:
+        name = f"release-{time.time_ns()}"
+        release = Event(name, client=client)
+        # submitted together, as run_campaign submits a campaign's runs
+        futures = client.map(held_run, [name] * 6, range(6), key=[f"held-{i}-{name}" for i in range(6)])
+        try:
+            deadline = time.monotonic() + 20.0
+            while time.monotonic() < deadline:  # the scheduler places the six tasks as it receives them
+                per_worker, queued = client.run_on_scheduler(_assignments)
+                if sum(per_worker) + queued == 6:
+                    break
+                time.sleep(0.02)
+            assert (per_worker, queued) == ([1, 1], 4)
+            callbacks = client.run(lambda dask_worker: sorted(dask_worker.periodic_callbacks))
+            assert len(callbacks) == 2 and all("profile" not in names for names in callbacks.values())
+        finally:
+            release.set()
+        assert client.gather(futures) == list(range(6))
+
+
 def test_the_default_local_cluster(campaign_file, tmp_path):
     """No scheduler: run_campaign starts (and stops) its own LocalCluster of `workers` processes."""
     result = run_campaign(campaign_file, workers=1, out_dir=tmp_path / "out", run_fn=formula_run)
