@@ -302,11 +302,27 @@ def run_campaign(
             records[run.run_id] = record
     skipped = len(records)
     pending = [run for run in runs if run.run_id not in records]
+    prepared: list[SummaryFigure] = []
+
+    def prepare_plot(finished: Mapping[str, RunRecord]) -> None:
+        # While the last run executes (a worker, and so a core, is free, or this machine is not the
+        # workers'), build the summary plot's figure for the runs known: the part of the plot that needs
+        # no data, about half its cost, off the campaign's serial end. If the last run changes the layout
+        # (a metric that varied in no other run) the plot is built again at the end.
+        known = [r for r in (records.get(run.run_id) or finished.get(run.run_id) for run in runs) if r]
+        layout = SummaryLayout.of(known, campaign.swept_keys)
+        if layout is not None:
+            prepared.append(SummaryFigure(layout))
+
     if pending:
-        records.update(_execute(campaign, pending, workers, scheduler, out_dir, progress, run_fn, retries))
+        records.update(
+            _execute(campaign, pending, workers, scheduler, out_dir, progress, run_fn, retries, prepare_plot)
+        )
     ordered = [records[run.run_id] for run in runs]
     table, csv = write_table(ordered, campaign.swept_keys, out_dir)
-    plot = plot_summary(ordered, campaign.swept_keys, out_dir / "summary.png")
+    plot = plot_summary(
+        ordered, campaign.swept_keys, out_dir / "summary.png", prepared[0] if prepared else None
+    )
     failed = sum(r.status == "failed" for r in ordered)
     return CampaignResult(
         campaign=campaign.name,
@@ -331,8 +347,10 @@ def _execute(
     progress: bool,
     run_fn: RunFn,
     retries: int,
+    on_last_run: Callable[[Mapping[str, RunRecord]], None] | None = None,
 ) -> dict[str, RunRecord]:
-    """Submit the pending runs, collect them as they complete (retrying failures), write each record."""
+    """Submit the pending runs, collect them as they complete (retrying failures), write each record.
+    ``on_last_run(finished)`` is called once, with the records so far, when one run is left to finish."""
     from distributed import as_completed
     from tqdm import tqdm
 
@@ -364,7 +382,15 @@ def _execute(
         # them, handing each worker one at a time (CLUSTER_CONFIG) in campaign order. Submitted one by one,
         # the first few would be placed on the workers directly, two on each.
         futures = as_completed(submit(pending, 1))
+
+        def one_left() -> None:
+            nonlocal on_last_run
+            if on_last_run is not None and len(run_of) == 1:
+                callback, on_last_run = on_last_run, None
+                callback(out)
+
         try:
+            one_left()
             for future in futures:
                 rid = run_of.pop(future.key)
                 run = by_id[rid]
@@ -401,6 +427,7 @@ def _execute(
                 _write_record(out_dir, record)
                 out[rid] = record
                 bar.update(1)
+                one_left()
         except BaseException:
             client.cancel(list(futures.futures))
             raise
@@ -463,68 +490,138 @@ def _numeric(values: list[Any]) -> bool:
     return all(isinstance(v, int | float) and not isinstance(v, bool) for v in values)
 
 
-def plot_summary(records: list[RunRecord], swept_keys: list[str], path: Path) -> Path | None:
-    """One panel per (scalar metric, swept key): the metric of every finished run against the key, and
-    its mean at each value of the key where the key takes a value more than once (a grid axis).
+def _x_value(record: RunRecord, key: str) -> Any:
+    return _cell(record.point.get(key, record.overrides.get(key)))
 
-    Rows are metrics, columns swept keys; a non-numeric key (a vehicle kind) is placed on categories.
-    Metrics equal in every run are left out. Returns None (and writes nothing) when there is no swept key,
-    no finished run or no metric that varies.
-    """
-    done = [r for r in records if r.status == "done" and r.result]
-    if not done or not swept_keys:
-        return None
-    metric_rows = [_scalar_metrics({"metrics": r.result.get("metrics")}) for r in done]
-    metrics = [
-        m
-        for m in dict.fromkeys(k for row in metric_rows for k in row)
-        if _numeric([row.get(m) for row in metric_rows if row.get(m) is not None])
-        and any(row.get(m) is not None for row in metric_rows)
-    ]
-    if len(done) > 1:  # a metric equal in every run (no deadline miss anywhere) says nothing here
-        metrics = [m for m in metrics if len({row.get(m) for row in metric_rows}) > 1]
-    if not metrics:
-        return None
-    from matplotlib import rc_context
-    from matplotlib.figure import Figure
-    from matplotlib.ticker import FixedLocator, MaxNLocator
 
-    # tick label size and grid as the ticks' defaults: set per axis (tick_params, grid), they would build
-    # every axis's ticks at once and again in the draw
-    with rc_context(_PLOT_STYLE):
-        rows, cols = len(metrics), len(swept_keys)
-        width, height = 3.2 * cols, 2.4 * rows
-        # a Figure of its own, not pyplot's: nothing global to register and close
-        fig = Figure(figsize=(width, height), dpi=_PLOT_DPI)
-        # a row is one metric (its y axis shared across the keys), a column one key (its x axis shared)
-        axes = fig.subplots(rows, cols, squeeze=False, sharex="col", sharey="row")
-        # Fixed margins in inches (room for the 7-8 pt tick labels and axis labels) instead of tight_layout,
-        # which draws the whole figure once more to measure it.
-        fig.subplots_adjust(
-            left=0.75 / width,
-            right=1.0 - 0.12 / width,
-            bottom=0.6 / height,
-            top=1.0 - 0.12 / height,
-            wspace=0.3,  # fractions of a panel's width / height: the neighbours' tick labels
-            hspace=0.3,
-        )
-        for j, key in enumerate(swept_keys):
-            xs_raw = [_cell(r.point.get(key, r.overrides.get(key))) for r in done]
+@dataclass(frozen=True)
+class SummaryLayout:
+    """What the summary plot's panels are, decided by the finished runs: the metrics (rows) and, for each
+    swept key (columns), its category names (a non-numeric key) or None (a numeric one) and its values."""
+
+    metrics: tuple[str, ...]
+    swept_keys: tuple[str, ...]
+    categories: tuple[tuple[str, ...] | None, ...]
+    levels: tuple[tuple[float, ...], ...]
+
+    @classmethod
+    def of(cls, records: list[RunRecord], swept_keys: list[str]) -> SummaryLayout | None:
+        """The layout for these records; None when there is no swept key, no finished run or no metric
+        that varies (numeric metrics only; a metric equal in every run is left out)."""
+        done = [r for r in records if r.status == "done" and r.result]
+        if not done or not swept_keys:
+            return None
+        metric_rows = [_scalar_metrics({"metrics": r.result.get("metrics")}) for r in done]
+        metrics = [
+            m
+            for m in dict.fromkeys(k for row in metric_rows for k in row)
+            if _numeric([row.get(m) for row in metric_rows if row.get(m) is not None])
+            and any(row.get(m) is not None for row in metric_rows)
+        ]
+        if len(done) > 1:  # a metric equal in every run (no deadline miss anywhere) says nothing here
+            metrics = [m for m in metrics if len({row.get(m) for row in metric_rows}) > 1]
+        if not metrics:
+            return None
+        categories: list[tuple[str, ...] | None] = []
+        levels: list[tuple[float, ...]] = []
+        for key in swept_keys:
+            xs_raw = [_x_value(r, key) for r in done]
             if _numeric(xs_raw):
-                xs = [float(x) for x in xs_raw]
-                ticks = None
+                categories.append(None)
+                levels.append(tuple(sorted({float(x) for x in xs_raw})))
             else:
-                categories = list(dict.fromkeys(str(x) for x in xs_raw))
-                xs = [float(categories.index(str(x))) for x in xs_raw]
-                ticks = categories
-            for i, metric in enumerate(metrics):
-                ax = axes[i][j]
-                pairs = [
-                    (x, float(row[metric]))
-                    for x, row in zip(xs, metric_rows, strict=True)
-                    if row.get(metric) is not None and math.isfinite(float(row[metric]))
-                ]
-                if pairs:
+                names = tuple(dict.fromkeys(str(x) for x in xs_raw))
+                categories.append(names)
+                levels.append(tuple(float(i) for i in range(len(names))))
+        return cls(tuple(metrics), tuple(swept_keys), tuple(categories), tuple(levels))
+
+
+class SummaryFigure:
+    """The summary plot's figure for a :class:`SummaryLayout`: panels, labels, locators and tick objects,
+    built before the data are known (a campaign builds it while its last run executes, see run_campaign);
+    :meth:`save` adds the runs' points and writes the PNG. ``figure``: the matplotlib Figure; ``axes``:
+    its panels, ``axes[i][j]`` metric i against key j.
+
+    Rows are metrics (the y axis shared along a row), columns swept keys (the x axis shared down a column).
+    A numeric key's ticks are its values when it takes at most a few (a grid axis), a non-numeric key (a
+    vehicle kind) is placed on categories.
+    """
+
+    #: ticks made ahead on each y axis: MaxNLocator(nbins=4) shows 3 to 6 (more are made in the draw)
+    _Y_TICKS_AHEAD = 6
+
+    def __init__(self, layout: SummaryLayout) -> None:
+        from matplotlib import rc_context
+        from matplotlib.figure import Figure
+        from matplotlib.ticker import FixedLocator, MaxNLocator
+
+        if not layout.metrics or not layout.swept_keys:
+            raise ValueError(f"layout: expected at least one metric and one swept key, found {layout}")
+        self.layout = layout
+        rows, cols = len(layout.metrics), len(layout.swept_keys)
+        width, height = 3.2 * cols, 2.4 * rows
+        with rc_context(_PLOT_STYLE):
+            # a Figure of its own, not pyplot's: nothing global to register and close
+            self.figure = Figure(figsize=(width, height), dpi=_PLOT_DPI)
+            self.axes = self.figure.subplots(rows, cols, squeeze=False, sharex="col", sharey="row")
+            # Fixed margins in inches (room for the 7-8 pt tick labels and axis labels) instead of
+            # tight_layout, which draws the whole figure once more to measure it.
+            self.figure.subplots_adjust(
+                left=0.75 / width,
+                right=1.0 - 0.12 / width,
+                bottom=0.6 / height,
+                top=1.0 - 0.12 / height,
+                wspace=0.3,  # fractions of a panel's width / height: the neighbours' tick labels
+                hspace=0.3,
+            )
+            # Ticks where they say something, and few: matplotlib makes every tick of every panel (marks,
+            # grid line, label), most of the plot's cost. The locator of a shared axis is its column's or
+            # row's: set once.
+            for j, (key, names, levels) in enumerate(
+                zip(layout.swept_keys, layout.categories, layout.levels, strict=True)
+            ):
+                bottom = self.axes[-1][j]
+                if names is not None:
+                    bottom.set_xticks(range(len(names)), names, rotation=30, fontsize=7)
+                else:
+                    bottom.xaxis.set_major_locator(
+                        FixedLocator(levels) if len(levels) <= _MAX_LEVEL_TICKS else MaxNLocator(nbins=4)
+                    )
+                bottom.set_xlabel(key, fontsize=8)
+            for i, metric in enumerate(layout.metrics):
+                self.axes[i][0].yaxis.set_major_locator(MaxNLocator(nbins=4))
+                self.axes[i][0].set_ylabel(metric, fontsize=8)
+            for j, levels in enumerate(layout.levels):
+                n_x = len(levels) if len(levels) <= _MAX_LEVEL_TICKS else 6
+                for i in range(rows):  # the tick objects the draw would make, made now
+                    self.axes[i][j].xaxis.get_major_ticks(n_x)
+                    self.axes[i][j].yaxis.get_major_ticks(self._Y_TICKS_AHEAD)
+
+    def save(self, records: list[RunRecord], path: Path) -> Path:
+        """Every finished run a point in each panel, the mean at each value of a key that repeats (a grid
+        axis), written as a PNG to ``path``. ``records`` must give this figure's layout."""
+        from matplotlib import rc_context
+
+        layout = self.layout
+        done = [r for r in records if r.status == "done" and r.result]
+        metric_rows = [_scalar_metrics({"metrics": r.result.get("metrics")}) for r in done]
+        with rc_context(_PLOT_STYLE):
+            for j, (key, names) in enumerate(zip(layout.swept_keys, layout.categories, strict=True)):
+                xs_raw = [_x_value(r, key) for r in done]
+                xs = (
+                    [float(x) for x in xs_raw]
+                    if names is None
+                    else [float(names.index(str(x))) for x in xs_raw]
+                )
+                for i, metric in enumerate(layout.metrics):
+                    ax = self.axes[i][j]
+                    pairs = [
+                        (x, float(row[metric]))
+                        for x, row in zip(xs, metric_rows, strict=True)
+                        if row.get(metric) is not None and math.isfinite(float(row[metric]))
+                    ]
+                    if not pairs:
+                        continue
                     ax.scatter(*zip(*pairs, strict=True), s=14, alpha=0.75)
                     # the mean over the other keys at each value: the trend of a grid axis
                     levels = sorted({x for x, _ in pairs})
@@ -534,26 +631,26 @@ def plot_summary(records: list[RunRecord], swept_keys: list[str], path: Path) ->
                             for lv in levels
                         ]
                         ax.plot(levels, means, color="C1", linewidth=1.2, label="mean")
-                if i == len(metrics) - 1:
-                    ax.set_xlabel(key, fontsize=8)
-                if j == 0:
-                    ax.set_ylabel(metric, fontsize=8)
-            # Ticks where they say something, and few: matplotlib builds every tick of every panel (marks,
-            # grid line, label) in the draw, most of the plot's cost. A grid key's ticks are its values.
-            # (The locator of a shared axis is the column's / row's: set once.)
-            column = axes[0][j].xaxis
-            if ticks is not None:
-                column.set_major_locator(FixedLocator(range(len(ticks))))
-                axes[-1][j].set_xticks(range(len(ticks)), ticks, rotation=30, fontsize=7)
-            else:
-                levels = sorted(set(xs))
-                column.set_major_locator(
-                    FixedLocator(levels) if len(levels) <= _MAX_LEVEL_TICKS else MaxNLocator(nbins=4)
-                )
-        for i in range(rows):
-            axes[i][0].yaxis.set_major_locator(MaxNLocator(nbins=4))
-        fig.savefig(path)
-    return path
+            self.figure.savefig(path)
+        return path
+
+
+def plot_summary(
+    records: list[RunRecord], swept_keys: list[str], path: Path, prepared: SummaryFigure | None = None
+) -> Path | None:
+    """One panel per (scalar metric, swept key): the metric of every finished run against the key, and
+    its mean at each value of the key where the key takes a value more than once (a grid axis).
+
+    Rows are metrics, columns swept keys; a non-numeric key (a vehicle kind) is placed on categories.
+    Metrics equal in every run are left out. Returns None (and writes nothing) when there is no swept key,
+    no finished run or no metric that varies. ``prepared``: a SummaryFigure built ahead (unused, and a new
+    one built, unless its layout is these records' layout); the PNG is the same either way.
+    """
+    layout = SummaryLayout.of(records, swept_keys)
+    if layout is None:
+        return None
+    figure = prepared if prepared is not None and prepared.layout == layout else SummaryFigure(layout)
+    return figure.save(records, path)
 
 
 def same_results(a: Mapping[str, Any], b: Mapping[str, Any]) -> bool:

@@ -16,12 +16,15 @@ from pathlib import Path
 from typing import Any
 
 import cloudpickle
+import numpy as np
 import pyarrow.csv as pacsv
 import pyarrow.parquet as pq
 import pytest
+from matplotlib.image import imread
 
+import hil.campaign.run as campaign_run
 from hil.campaign.command import campaign_command
-from hil.campaign.run import execute_run, local_cluster, open_client, run_campaign, same_results
+from hil.campaign.run import execute_run, local_cluster, open_client, plot_summary, run_campaign, same_results
 from hil.campaign.spec import expand, load_campaign
 from hil.errors import BadInputError
 
@@ -104,9 +107,18 @@ def campaign_file(tmp_path: Path) -> Path:
     return path
 
 
-def test_a_campaign_writes_records_logs_table_and_plot(scheduler, campaign_file, tmp_path):
+def test_a_campaign_writes_records_logs_table_and_plot(scheduler, campaign_file, tmp_path, monkeypatch):
     out = tmp_path / "out"
+    built_with_records: list[int] = []  # how many run records existed when each summary figure was built
+
+    class CountedFigure(campaign_run.SummaryFigure):
+        def __init__(self, layout: campaign_run.SummaryLayout) -> None:
+            built_with_records.append(len(list((out / "runs").glob("*.json"))))
+            super().__init__(layout)
+
+    monkeypatch.setattr(campaign_run, "SummaryFigure", CountedFigure)
     result = run_campaign(campaign_file, scheduler=scheduler, out_dir=out, run_fn=formula_run)
+    assert built_with_records == [3]  # one figure, built while the last of the 4 runs executed, used
     assert (result.runs, result.done, result.failed, result.skipped) == (4, 4, 0, 0)
     runs = expand(load_campaign(campaign_file))
     table = pq.read_table(result.table).to_pylist()
@@ -129,6 +141,9 @@ def test_a_campaign_writes_records_logs_table_and_plot(scheduler, campaign_file,
     csv_rows = pacsv.read_csv(result.csv).to_pylist()
     assert [r["run_id"] for r in csv_rows] == [r["run_id"] for r in table]
     assert result.plot is not None and result.plot.stat().st_size > 10_000
+    # the campaign built the plot's figure while its last run executed: the same PNG as one built after
+    after = plot_summary(result.records, load_campaign(campaign_file).swept_keys, tmp_path / "after.png")
+    assert np.array_equal(imread(result.plot), imread(after))
     assert sorted(_calls(out)) == sorted(r.run_id for r in runs)
     assert result.to_dict() == {
         "campaign": "tiny",
