@@ -42,6 +42,8 @@ _RECORD_VERSION = 1
 #: The summary plot's resolution (dots per inch) and the most values of a key that are each a tick.
 _PLOT_DPI = 110
 _MAX_LEVEL_TICKS = 6
+#: Tick labels and grid as matplotlib defaults while the figure is made: set per axis (tick_params, grid)
+#: they would make every axis's ticks at once, and again in the draw.
 _PLOT_STYLE = {"xtick.labelsize": 7, "ytick.labelsize": 7, "axes.grid": True, "grid.alpha": 0.3}
 
 
