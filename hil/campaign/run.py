@@ -39,6 +39,13 @@ NONDETERMINISTIC_FIELDS = ("wall_time_s", "rtf", "log")
 
 _RECORD_VERSION = 1
 
+#: The summary plot's resolution (dots per inch) and the most values of a key that are each a tick.
+_PLOT_DPI = 110
+_MAX_LEVEL_TICKS = 6
+#: Tick labels and grid as matplotlib defaults while the figure is made: set per axis (tick_params, grid)
+#: they would make every axis's ticks at once, and again in the draw.
+_PLOT_STYLE = {"xtick.labelsize": 7, "ytick.labelsize": 7, "axes.grid": True, "grid.alpha": 0.3}
+
 
 def execute_run(base: str, overrides: dict[str, Any], log_path: str | Path | None) -> dict[str, Any]:
     """One campaign run, as a worker executes it: ``run_scenario(load_scenario(base, overrides))``.
@@ -182,23 +189,49 @@ def open_client(workers: int | None = None, scheduler: str | None = None) -> Ite
         yield client
 
 
+#: Dask settings of the campaign's own LocalCluster (not of a cluster given by address: its settings are its
+#: owner's). Measured on the example campaign (docs/campaigns.md): Dask's defaults cost the driver and each
+#: worker 3-5 % of a core during the runs, which a worker's event loop takes from the simulation's thread
+#: under the GIL, and let a worker sit idle at the end while another still holds a queued run.
+CLUSTER_CONFIG: dict[str, Any] = {
+    # one run in flight per single-threaded worker (the default 1.1 rounds up to 2: a run queued on a busy
+    # worker is not taken by one that falls idle at the end of the campaign); the rest wait on the scheduler
+    # and go to the first worker free
+    "distributed.scheduler.worker-saturation": 1.0,
+    # nothing is ever queued on a worker, so there is nothing to steal (the balancing runs every second)
+    "distributed.scheduler.work-stealing": False,
+    # the statistical profiler samples the running task every 10 ms on the worker's event loop, holding the
+    # GIL the run needs; its only reader is the dashboard, off here
+    "distributed.worker.profile.enabled": False,
+    # every server's event-loop health check (every 20 ms by default); at 1 s it still reports a loop
+    # blocked for longer than its 3 s limit
+    "distributed.admin.tick.interval": "1s",
+}
+
+
 def local_cluster(workers: int) -> Any:
     """A dask LocalCluster on this machine: ``workers`` processes of one thread each (the runs are
     CPU-bound Python, threads would share the GIL), everything bound to 127.0.0.1, the dashboard off
     (the scheduler's small HTTP endpoint for health checks on an ephemeral port), logs below ERROR
-    silenced. Use it as a context manager; it stops its workers on exit.
+    silenced, and :data:`CLUSTER_CONFIG` (one run per worker at a time, no profiler). Use it as a context
+    manager; it stops its workers on exit. Workers added later (``cluster.scale``) get the same settings.
     """
+    import dask
     from distributed import LocalCluster
 
-    return LocalCluster(
-        n_workers=workers,
-        threads_per_worker=1,
-        processes=True,
-        host="127.0.0.1",
-        dashboard_address=None,
-        scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
-        silence_logs=logging.ERROR,
-    )
+    # the scheduler (and the first nannies) read their settings when they are made, here; a worker process,
+    # also one started later by scale(), gets them from its nanny's ``config``
+    with dask.config.set(CLUSTER_CONFIG):
+        return LocalCluster(
+            n_workers=workers,
+            threads_per_worker=1,
+            processes=True,
+            host="127.0.0.1",
+            dashboard_address=None,
+            scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
+            silence_logs=logging.ERROR,
+            config=CLUSTER_CONFIG,
+        )
 
 
 # --- records on disk ---------------------------------------------------------------------------------------
@@ -271,11 +304,27 @@ def run_campaign(
             records[run.run_id] = record
     skipped = len(records)
     pending = [run for run in runs if run.run_id not in records]
+    prepared: list[SummaryFigure] = []
+
+    def prepare_plot(finished: Mapping[str, RunRecord]) -> None:
+        # While the last run executes (a worker, and so a core, is free, or this machine is not the
+        # workers'), build the summary plot's figure for the runs known: the part of the plot that needs
+        # no data, about half its cost, off the campaign's serial end. If the last run changes the layout
+        # (a metric that varied in no other run) the plot is built again at the end.
+        known = [r for r in (records.get(run.run_id) or finished.get(run.run_id) for run in runs) if r]
+        layout = SummaryLayout.of(known, campaign.swept_keys)
+        if layout is not None:
+            prepared.append(SummaryFigure(layout))
+
     if pending:
-        records.update(_execute(campaign, pending, workers, scheduler, out_dir, progress, run_fn, retries))
+        records.update(
+            _execute(campaign, pending, workers, scheduler, out_dir, progress, run_fn, retries, prepare_plot)
+        )
     ordered = [records[run.run_id] for run in runs]
     table, csv = write_table(ordered, campaign.swept_keys, out_dir)
-    plot = plot_summary(ordered, campaign.swept_keys, out_dir / "summary.png")
+    plot = plot_summary(
+        ordered, campaign.swept_keys, out_dir / "summary.png", prepared[0] if prepared else None
+    )
     failed = sum(r.status == "failed" for r in ordered)
     return CampaignResult(
         campaign=campaign.name,
@@ -300,8 +349,10 @@ def _execute(
     progress: bool,
     run_fn: RunFn,
     retries: int,
+    on_last_run: Callable[[Mapping[str, RunRecord]], None] | None = None,
 ) -> dict[str, RunRecord]:
-    """Submit the pending runs, collect them as they complete (retrying failures), write each record."""
+    """Submit the pending runs, collect them as they complete (retrying failures), write each record.
+    ``on_last_run(finished)`` is called once, with the records so far, when one run is left to finish."""
     from distributed import as_completed
     from tqdm import tqdm
 
@@ -314,17 +365,34 @@ def _execute(
         token = uuid.uuid4().hex[:8]
         run_of: dict[str, str] = {}  # task key -> run id
 
-        def submit(run: RunSpec, attempt: int) -> Any:
-            log_path = str(out_dir / "logs" / f"{run.run_id}.mcap")
+        def submit(runs: list[RunSpec], attempt: int) -> list[Any]:
             # a key per run, attempt and invocation: a retry is a new task, a long-lived scheduler never
             # confuses two invocations, and the dashboard names the run
-            key = f"{campaign.name}-{run.run_id}-{attempt}-{token}"
-            run_of[key] = run.run_id
-            return client.submit(run_fn, campaign.scenario, run.overrides, log_path, key=key, pure=False)
+            keys = [f"{campaign.name}-{run.run_id}-{attempt}-{token}" for run in runs]
+            run_of.update(zip(keys, (run.run_id for run in runs), strict=True))
+            return client.map(
+                run_fn,
+                [campaign.scenario] * len(runs),
+                [run.overrides for run in runs],
+                [str(out_dir / "logs" / f"{run.run_id}.mcap") for run in runs],
+                key=keys,
+                pure=False,
+            )
 
         attempts = {run.run_id: 1 for run in pending}
-        futures = as_completed([submit(run, 1) for run in pending])
+        # all the runs in one submission: the scheduler sees one group of independent tasks and queues
+        # them, handing each worker one at a time (CLUSTER_CONFIG) in campaign order. Submitted one by one,
+        # the first few would be placed on the workers directly, two on each.
+        futures = as_completed(submit(pending, 1))
+
+        def one_left() -> None:
+            nonlocal on_last_run
+            if on_last_run is not None and len(run_of) == 1:
+                callback, on_last_run = on_last_run, None
+                callback(out)
+
         try:
+            one_left()
             for future in futures:
                 rid = run_of.pop(future.key)
                 run = by_id[rid]
@@ -346,7 +414,7 @@ def _execute(
                         exc = lost
                     if attempts[rid] <= retries:
                         attempts[rid] += 1
-                        futures.add(submit(run, attempts[rid]))
+                        futures.add(submit([run], attempts[rid])[0])
                         continue
                     record = RunRecord(
                         rid,
@@ -361,6 +429,7 @@ def _execute(
                 _write_record(out_dir, record)
                 out[rid] = record
                 bar.update(1)
+                one_left()
         except BaseException:
             client.cancel(list(futures.futures))
             raise
@@ -423,84 +492,167 @@ def _numeric(values: list[Any]) -> bool:
     return all(isinstance(v, int | float) and not isinstance(v, bool) for v in values)
 
 
-def plot_summary(records: list[RunRecord], swept_keys: list[str], path: Path) -> Path | None:
+def _x_value(record: RunRecord, key: str) -> Any:
+    return _cell(record.point.get(key, record.overrides.get(key)))
+
+
+@dataclass(frozen=True)
+class SummaryLayout:
+    """What the summary plot's panels are, decided by the finished runs: the metrics (rows) and, for each
+    swept key (columns), its category names (a non-numeric key) or None (a numeric one) and its values."""
+
+    metrics: tuple[str, ...]
+    swept_keys: tuple[str, ...]
+    categories: tuple[tuple[str, ...] | None, ...]
+    levels: tuple[tuple[float, ...], ...]
+
+    @classmethod
+    def of(cls, records: list[RunRecord], swept_keys: list[str]) -> SummaryLayout | None:
+        """The layout for these records; None when there is no swept key, no finished run or no metric
+        that varies (numeric metrics only; a metric equal in every run is left out)."""
+        done = [r for r in records if r.status == "done" and r.result]
+        if not done or not swept_keys:
+            return None
+        metric_rows = [_scalar_metrics({"metrics": r.result.get("metrics")}) for r in done]
+        metrics = [
+            m
+            for m in dict.fromkeys(k for row in metric_rows for k in row)
+            if _numeric([row.get(m) for row in metric_rows if row.get(m) is not None])
+            and any(row.get(m) is not None for row in metric_rows)
+        ]
+        if len(done) > 1:  # a metric equal in every run (no deadline miss anywhere) says nothing here
+            metrics = [m for m in metrics if len({row.get(m) for row in metric_rows}) > 1]
+        if not metrics:
+            return None
+        categories: list[tuple[str, ...] | None] = []
+        levels: list[tuple[float, ...]] = []
+        for key in swept_keys:
+            xs_raw = [_x_value(r, key) for r in done]
+            if _numeric(xs_raw):
+                categories.append(None)
+                levels.append(tuple(sorted({float(x) for x in xs_raw})))
+            else:
+                names = tuple(dict.fromkeys(str(x) for x in xs_raw))
+                categories.append(names)
+                levels.append(tuple(float(i) for i in range(len(names))))
+        return cls(tuple(metrics), tuple(swept_keys), tuple(categories), tuple(levels))
+
+
+class SummaryFigure:
+    """The summary plot's figure for a :class:`SummaryLayout`: panels, labels, locators and tick objects,
+    built before the data are known (a campaign builds it while its last run executes, see run_campaign);
+    :meth:`save` adds the runs' points and writes the PNG. ``figure``: the matplotlib Figure; ``axes``:
+    its panels, ``axes[i][j]`` metric i against key j.
+
+    Rows are metrics (the y axis shared along a row), columns swept keys (the x axis shared down a column).
+    A numeric key's ticks are its values when it takes at most a few (a grid axis), a non-numeric key (a
+    vehicle kind) is placed on categories.
+    """
+
+    #: ticks made ahead on each y axis: MaxNLocator(nbins=4) shows 3 to 6 (more are made in the draw)
+    _Y_TICKS_AHEAD = 6
+
+    def __init__(self, layout: SummaryLayout) -> None:
+        from matplotlib import rc_context
+        from matplotlib.figure import Figure
+        from matplotlib.ticker import FixedLocator, MaxNLocator
+
+        if not layout.metrics or not layout.swept_keys:
+            raise ValueError(f"layout: expected at least one metric and one swept key, found {layout}")
+        self.layout = layout
+        rows, cols = len(layout.metrics), len(layout.swept_keys)
+        width, height = 3.2 * cols, 2.4 * rows
+        with rc_context(_PLOT_STYLE):
+            # a Figure of its own, not pyplot's: nothing global to register and close
+            self.figure = Figure(figsize=(width, height), dpi=_PLOT_DPI)
+            self.axes = self.figure.subplots(rows, cols, squeeze=False, sharex="col", sharey="row")
+            # Fixed margins in inches (room for the 7-8 pt tick labels and axis labels) instead of
+            # tight_layout, which draws the whole figure once more to measure it.
+            self.figure.subplots_adjust(
+                left=0.75 / width,
+                right=1.0 - 0.12 / width,
+                bottom=0.6 / height,
+                top=1.0 - 0.12 / height,
+                wspace=0.3,  # fractions of a panel's width / height: the neighbours' tick labels
+                hspace=0.3,
+            )
+            # Ticks where they say something, and few: matplotlib makes every tick of every panel (marks,
+            # grid line, label), most of the plot's cost. The locator of a shared axis is its column's or
+            # row's: set once.
+            for j, (key, names, levels) in enumerate(
+                zip(layout.swept_keys, layout.categories, layout.levels, strict=True)
+            ):
+                bottom = self.axes[-1][j]
+                if names is not None:
+                    bottom.set_xticks(range(len(names)), names, rotation=30, fontsize=7)
+                else:
+                    bottom.xaxis.set_major_locator(
+                        FixedLocator(levels) if len(levels) <= _MAX_LEVEL_TICKS else MaxNLocator(nbins=4)
+                    )
+                bottom.set_xlabel(key, fontsize=8)
+            for i, metric in enumerate(layout.metrics):
+                self.axes[i][0].yaxis.set_major_locator(MaxNLocator(nbins=4))
+                self.axes[i][0].set_ylabel(metric, fontsize=8)
+            for j, levels in enumerate(layout.levels):
+                n_x = len(levels) if len(levels) <= _MAX_LEVEL_TICKS else 6
+                for i in range(rows):  # the tick objects the draw would make, made now
+                    self.axes[i][j].xaxis.get_major_ticks(n_x)
+                    self.axes[i][j].yaxis.get_major_ticks(self._Y_TICKS_AHEAD)
+
+    def save(self, records: list[RunRecord], path: Path) -> Path:
+        """Every finished run a point in each panel, the mean at each value of a key that repeats (a grid
+        axis), written as a PNG to ``path``. ``records`` must give this figure's layout."""
+        from matplotlib import rc_context
+
+        layout = self.layout
+        done = [r for r in records if r.status == "done" and r.result]
+        metric_rows = [_scalar_metrics({"metrics": r.result.get("metrics")}) for r in done]
+        with rc_context(_PLOT_STYLE):
+            for j, (key, names) in enumerate(zip(layout.swept_keys, layout.categories, strict=True)):
+                xs_raw = [_x_value(r, key) for r in done]
+                xs = (
+                    [float(x) for x in xs_raw]
+                    if names is None
+                    else [float(names.index(str(x))) for x in xs_raw]
+                )
+                for i, metric in enumerate(layout.metrics):
+                    ax = self.axes[i][j]
+                    pairs = [
+                        (x, float(row[metric]))
+                        for x, row in zip(xs, metric_rows, strict=True)
+                        if row.get(metric) is not None and math.isfinite(float(row[metric]))
+                    ]
+                    if not pairs:
+                        continue
+                    ax.scatter(*zip(*pairs, strict=True), s=14, alpha=0.75)
+                    # the mean over the other keys at each value: the trend of a grid axis
+                    levels = sorted({x for x, _ in pairs})
+                    if len(levels) < len(pairs):
+                        means = [
+                            sum(y for x, y in pairs if x == lv) / sum(x == lv for x, _ in pairs)
+                            for lv in levels
+                        ]
+                        ax.plot(levels, means, color="C1", linewidth=1.2, label="mean")
+            self.figure.savefig(path)
+        return path
+
+
+def plot_summary(
+    records: list[RunRecord], swept_keys: list[str], path: Path, prepared: SummaryFigure | None = None
+) -> Path | None:
     """One panel per (scalar metric, swept key): the metric of every finished run against the key, and
     its mean at each value of the key where the key takes a value more than once (a grid axis).
 
     Rows are metrics, columns swept keys; a non-numeric key (a vehicle kind) is placed on categories.
     Metrics equal in every run are left out. Returns None (and writes nothing) when there is no swept key,
-    no finished run or no metric that varies.
+    no finished run or no metric that varies. ``prepared``: a SummaryFigure built ahead (unused, and a new
+    one built, unless its layout is these records' layout); the PNG is the same either way.
     """
-    done = [r for r in records if r.status == "done" and r.result]
-    if not done or not swept_keys:
+    layout = SummaryLayout.of(records, swept_keys)
+    if layout is None:
         return None
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    metric_rows = [_scalar_metrics({"metrics": r.result.get("metrics")}) for r in done]
-    metrics = [
-        m
-        for m in dict.fromkeys(k for row in metric_rows for k in row)
-        if _numeric([row.get(m) for row in metric_rows if row.get(m) is not None])
-        and any(row.get(m) is not None for row in metric_rows)
-    ]
-    if len(done) > 1:  # a metric equal in every run (no deadline miss anywhere) says nothing here
-        metrics = [m for m in metrics if len({row.get(m) for row in metric_rows}) > 1]
-    if not metrics:
-        return None
-    rows, cols = len(metrics), len(swept_keys)
-    width, height = 3.2 * cols, 2.4 * rows
-    # a row is one metric (its y axis shared across the keys), a column one key (its x axis shared)
-    fig, axes = plt.subplots(rows, cols, figsize=(width, height), squeeze=False, sharex="col", sharey="row")
-    # Fixed margins in inches (room for the 7-8 pt tick labels and axis labels) instead of tight_layout,
-    # which draws the whole figure once more to measure it: half the plot's ~1 s, spent at the end of every
-    # campaign on the driver after the workers are done.
-    fig.subplots_adjust(
-        left=0.75 / width,
-        right=1.0 - 0.12 / width,
-        bottom=0.6 / height,
-        top=1.0 - 0.12 / height,
-        wspace=0.3,  # fractions of a panel's width / height: the neighbours' tick labels
-        hspace=0.3,
-    )
-    for j, key in enumerate(swept_keys):
-        xs_raw = [_cell(r.point.get(key, r.overrides.get(key))) for r in done]
-        if _numeric(xs_raw):
-            xs = [float(x) for x in xs_raw]
-            ticks = None
-        else:
-            categories = list(dict.fromkeys(str(x) for x in xs_raw))
-            xs = [float(categories.index(str(x))) for x in xs_raw]
-            ticks = categories
-        for i, metric in enumerate(metrics):
-            ax = axes[i][j]
-            pairs = [
-                (x, float(row[metric]))
-                for x, row in zip(xs, metric_rows, strict=True)
-                if row.get(metric) is not None and math.isfinite(float(row[metric]))
-            ]
-            if pairs:
-                ax.scatter(*zip(*pairs, strict=True), s=14, alpha=0.75)
-                # the mean over the other keys at each value: the trend of a grid axis
-                levels = sorted({x for x, _ in pairs})
-                if len(levels) < len(pairs):
-                    means = [
-                        sum(y for x, y in pairs if x == lv) / sum(x == lv for x, _ in pairs) for lv in levels
-                    ]
-                    ax.plot(levels, means, color="C1", linewidth=1.2, label="mean")
-            if ticks is not None:
-                ax.set_xticks(range(len(ticks)), ticks, rotation=30, fontsize=7)
-            ax.tick_params(labelsize=7)
-            if i == len(metrics) - 1:
-                ax.set_xlabel(key, fontsize=8)
-            if j == 0:
-                ax.set_ylabel(metric, fontsize=8)
-            ax.grid(True, alpha=0.3)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    figure = prepared if prepared is not None and prepared.layout == layout else SummaryFigure(layout)
+    return figure.save(records, path)
 
 
 def same_results(a: Mapping[str, Any], b: Mapping[str, Any]) -> bool:

@@ -16,12 +16,15 @@ from pathlib import Path
 from typing import Any
 
 import cloudpickle
+import numpy as np
 import pyarrow.csv as pacsv
 import pyarrow.parquet as pq
 import pytest
+from matplotlib.image import imread
 
+import hil.campaign.run as campaign_run
 from hil.campaign.command import campaign_command
-from hil.campaign.run import execute_run, local_cluster, open_client, run_campaign, same_results
+from hil.campaign.run import execute_run, local_cluster, open_client, plot_summary, run_campaign, same_results
 from hil.campaign.spec import expand, load_campaign
 from hil.errors import BadInputError
 
@@ -104,9 +107,18 @@ def campaign_file(tmp_path: Path) -> Path:
     return path
 
 
-def test_a_campaign_writes_records_logs_table_and_plot(scheduler, campaign_file, tmp_path):
+def test_a_campaign_writes_records_logs_table_and_plot(scheduler, campaign_file, tmp_path, monkeypatch):
     out = tmp_path / "out"
+    built_with_records: list[int] = []  # how many run records existed when each summary figure was built
+
+    class CountedFigure(campaign_run.SummaryFigure):
+        def __init__(self, layout: campaign_run.SummaryLayout) -> None:
+            built_with_records.append(len(list((out / "runs").glob("*.json"))))
+            super().__init__(layout)
+
+    monkeypatch.setattr(campaign_run, "SummaryFigure", CountedFigure)
     result = run_campaign(campaign_file, scheduler=scheduler, out_dir=out, run_fn=formula_run)
+    assert built_with_records == [3]  # one figure, built while the last of the 4 runs executed, used
     assert (result.runs, result.done, result.failed, result.skipped) == (4, 4, 0, 0)
     runs = expand(load_campaign(campaign_file))
     table = pq.read_table(result.table).to_pylist()
@@ -129,6 +141,9 @@ def test_a_campaign_writes_records_logs_table_and_plot(scheduler, campaign_file,
     csv_rows = pacsv.read_csv(result.csv).to_pylist()
     assert [r["run_id"] for r in csv_rows] == [r["run_id"] for r in table]
     assert result.plot is not None and result.plot.stat().st_size > 10_000
+    # the campaign built the plot's figure while its last run executed: the same PNG as one built after
+    after = plot_summary(result.records, load_campaign(campaign_file).swept_keys, tmp_path / "after.png")
+    assert np.array_equal(imread(result.plot), imread(after))
     assert sorted(_calls(out)) == sorted(r.run_id for r in runs)
     assert result.to_dict() == {
         "campaign": "tiny",
@@ -205,6 +220,46 @@ def test_cluster_results_equal_the_same_runs_done_one_by_one_in_process(schedule
     assert not same_results(
         {**result.records[0].result, "metrics": {"max_force_n": 0.0}}, result.records[0].result
     )
+
+
+def held_run(event_name: str, i: int) -> int:
+    """A task that waits (at most 30 s) until the test sets the named distributed Event."""
+    from distributed import Event
+
+    Event(event_name).wait(timeout=30)
+    return i
+
+
+def _assignments(dask_scheduler: Any) -> tuple[list[int], int]:
+    """Tasks assigned to each worker (running or waiting there), and tasks waiting on the scheduler."""
+    return sorted(len(ws.processing) for ws in dask_scheduler.workers.values()), len(dask_scheduler.queued)
+
+
+def test_the_local_cluster_gives_each_worker_one_run_at_a_time_and_samples_no_profile(scheduler):
+    """Six held tasks submitted together on the 2 single-threaded workers: one on each worker, four
+    waiting on the scheduler for the first worker free (Dask's default worker-saturation 1.1 would put two
+    on each, and a worker falling idle could not take the one waiting behind another worker's run). No
+    worker runs the statistical profiler's callback."""
+    from distributed import Client, Event
+
+    with Client(scheduler) as client:
+        name = f"release-{time.time_ns()}"
+        release = Event(name, client=client)
+        # submitted together, as run_campaign submits a campaign's runs
+        futures = client.map(held_run, [name] * 6, range(6), key=[f"held-{i}-{name}" for i in range(6)])
+        try:
+            deadline = time.monotonic() + 20.0
+            while time.monotonic() < deadline:  # the scheduler places the six tasks as it receives them
+                per_worker, queued = client.run_on_scheduler(_assignments)
+                if sum(per_worker) + queued == 6:
+                    break
+                time.sleep(0.02)
+            assert (per_worker, queued) == ([1, 1], 4)
+            callbacks = client.run(lambda dask_worker: sorted(dask_worker.periodic_callbacks))
+            assert len(callbacks) == 2 and all("profile" not in names for names in callbacks.values())
+        finally:
+            release.set()
+        assert client.gather(futures) == list(range(6))
 
 
 def test_the_default_local_cluster(campaign_file, tmp_path):
