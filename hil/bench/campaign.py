@@ -2,9 +2,12 @@
 
 The example (hil/campaign/examples/disturbance-reset.toml, 16 runs of valve-uvms-disturbed) is run twice
 into fresh output directories, on a LocalCluster of 1 and then (scaled) 2 single-threaded worker processes,
-with the real run function (``execute_run`` -> ``run_scenario``). The cluster is started, and its workers
-import the scenario runner, and the driver imports matplotlib and pyarrow, before the clock starts: the
-figure is the campaign's throughput, not the cluster's start-up or the imports (reported separately).
+with the real run function (``execute_run`` -> ``run_scenario``). The cluster is started, its workers are
+restarted before each campaign and warmed alike (one 0.05 s run of the scenario each: the imports and the
+per-process caches), and the driver imports matplotlib and pyarrow, before the clock starts: the figure
+is the campaign's throughput, not the cluster's start-up or the imports (reported separately). Without
+the restart the 2-worker campaign would run on one process the 1-worker campaign had warmed (its
+vehicle model imported, the filter noise of every swept amplitude cached) beside a cold one.
 ``identical`` compares every run's result of the two campaigns except the wall-clock fields.
 ``quick=True``: 4 runs (the first two values of each grid key) of 0.1 s.
 """
@@ -37,10 +40,25 @@ def _worker_cpu_s(client: Any) -> float:
     return sum(client.run(time.process_time).values())
 
 
-def _timed_campaign(client: Any, campaign: Campaign, out_dir: Path) -> dict[str, Any]:
-    """Wall time, workers' CPU time and result of the campaign on the client's cluster as it is."""
-    # each worker imports the runner once (Pinocchio, FMPy, ...) before the clock starts
-    client.run(__import__, "hil.system.run")
+WARM_UP_S = 0.05
+"""Sim time of the one short run of the campaign's scenario each worker makes before a clock starts."""
+
+
+def warm_up_worker(scenario: str) -> None:
+    """One short run of ``scenario`` (no log): the worker imports what the runs import (the runner, the
+    scenario's vehicle model, FMPy, Pinocchio) and builds its per-process caches (the base scenario's
+    matched filter noise) before the clock starts."""
+    from hil.campaign.run import execute_run
+
+    execute_run(scenario, {"duration_s": WARM_UP_S}, None)
+
+
+def _timed_campaign(client: Any, campaign: Campaign, out_dir: Path, workers: int) -> dict[str, Any]:
+    """Wall time, workers' CPU time and result of the campaign on ``workers`` fresh worker processes,
+    each warmed alike (``warm_up_worker``): neither campaign inherits a process the other has used."""
+    client.restart(wait_for_workers=False)
+    client.wait_for_workers(workers)
+    client.run(warm_up_worker, campaign.scenario)
     cpu0 = _worker_cpu_s(client)
     t0 = time.perf_counter()
     result = run_campaign(campaign, scheduler=client.scheduler.address, out_dir=out_dir)
@@ -72,10 +90,10 @@ def run(quick: bool = False) -> dict[str, Any]:
         with local_cluster(1) as cluster, Client(cluster) as client:
             client.wait_for_workers(1)
             startup = time.perf_counter() - t0
-            one = _timed_campaign(client, campaign, Path(tmp) / "w1")
+            one = _timed_campaign(client, campaign, Path(tmp) / "w1", 1)
             cluster.scale(2)
             client.wait_for_workers(2)
-            two = _timed_campaign(client, campaign, Path(tmp) / "w2")
+            two = _timed_campaign(client, campaign, Path(tmp) / "w2", 2)
     r1, r2 = one["result"], two["result"]
     identical = (
         r1.failed == 0
