@@ -45,7 +45,6 @@ from __future__ import annotations
 import math
 import operator
 import struct
-from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, fields
 
 import numpy as np
@@ -62,6 +61,7 @@ from hil.control.reset import (
     stabilised_reference_values,
 )
 from hil.frames import Pose, compensate_ft, wrench_on_environment, wrench_transform
+from hil.getters import tuple_getter
 from rig import vec3
 from rig.arm.model import GRIPPER_BODY_HEIGHT, GRIPPER_MASS, ArmModel
 from rig.vec3 import mmt, mtv, rotation_vector, rpy_rows  # the tick's: one lookup fewer a call
@@ -275,9 +275,11 @@ class ArmController:
         # the PI's errors taken from the pose error (and x_a), and its outputs added into the twist, by
         # itemgetters: one call each instead of a loop over the axes; the output slot of each task axis when
         # the PI runs on all six (the tracked admittance), else None (the loop adds the channels)
-        self._take_velocity, self._take_force = _taker(self._velocity_list), _taker(self._force_list)
+        self._take_velocity = tuple_getter(self._velocity_list)
+        self._take_force = tuple_getter(self._force_list)
         every_axis = sorted(self._pi_list) == list(range(6))
-        self._pi_output_of_axis = _taker([self._pi_list.index(i) for i in range(6)]) if every_axis else None
+        slots = [self._pi_list.index(i) for i in range(6)] if every_axis else None
+        self._pi_output_of_axis = tuple_getter(slots) if slots is not None else None
         self.fdc = ForwardDynamicsController(model, p.fdc)
         tool = model.tool
         tool0_ft = tool.ft_sensor if tool is not None else Pose()
@@ -459,17 +461,6 @@ class ArmController:
         self.error_task = error
         self._last_safe = cmd = ArmCommand(q_cmd, qd_cmd, None)
         return cmd
-
-
-def _taker(indices: list[int]) -> Callable[[Sequence[float]], tuple[float, ...]]:
-    """The entries ``indices`` of a sequence as a tuple, in one call (operator.itemgetter, whose result for
-    one index is the bare entry: wrapped)."""
-    if len(indices) > 1:
-        return operator.itemgetter(*indices)
-    if indices:
-        (i,) = indices
-        return lambda values: (values[i],)
-    return lambda values: ()
 
 
 def _gravity_wrench_map(mass: float, com: Vec, g: float) -> Vec:

@@ -28,6 +28,7 @@ from numpy.typing import NDArray
 from hil.engine.clock import NS_PER_S
 from hil.engine.component import Component
 from hil.frames import Pose
+from hil.getters import tuple_getter
 from hil.safety.limits import SafetyLimits, stream_periods
 from hil.safety.watchdog import WatchdogBank
 from rig.stewart.geometry import DEFAULT_GEOMETRY, StewartGeometry, workspace_violations
@@ -232,17 +233,6 @@ class _Magnitudes:
 _SLOW = ("platform_legs", "platform_legs_cmd", "platform_pose", "vehicle_position")
 
 
-def _getter(names: Sequence[str]) -> Callable[[Mapping[str, Any]], tuple[Any, ...]]:
-    """The values of ``names`` in a mapping, as a tuple, in one call (operator.itemgetter, whose result for
-    one name is the bare value: wrapped)."""
-    if len(names) > 1:
-        return operator.itemgetter(*names)
-    if names:
-        (name,) = names
-        return lambda signals: (signals[name],)
-    return lambda signals: ()
-
-
 class _Screen:
     """The all-clear test of one layout of a tick's signals (their names in order, each value's kind and
     shape), made from the supervisor's limits. It only says "nothing to report": a tick it does not clear (a
@@ -297,7 +287,7 @@ class _Screen:
         order = fast_normed + [n for n in arrays if n not in fast_normed and n not in slow] + slow
         self.nones, self.floats, self.pose = tuple(nones), tuple(floats), pose
         loaded = [n for n in order if n != "platform_pose"]  # the pose's two arrays are loaded last
-        self._arrays_of, self._floats_of = _getter(loaded), _getter(self.floats)
+        self._arrays_of, self._floats_of = tuple_getter(loaded), tuple_getter(self.floats)
         self.lengths = [sizes[n] for n in loaded] + ([3, 9] if pose else [])
         offsets: dict[str, int] = {}
         lo: list[float] = []
