@@ -19,11 +19,6 @@ runs the matrix work's independent lanes side by side (IEEE operations lane by l
 from __future__ import annotations
 
 import ctypes
-import hashlib
-import os
-import shutil
-import subprocess
-import tempfile
 import threading
 from pathlib import Path
 
@@ -31,6 +26,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 import rig.native
+from hil.errors import BadInputError
 
 Vec = NDArray[np.float64]
 BoolVec = NDArray[np.bool_]
@@ -44,42 +40,24 @@ _library: ctypes.CDLL | None = None
 _unavailable = False
 
 
-def _library_path() -> Path:
-    h = hashlib.sha256(SOURCE.read_bytes())
-    h.update(Path(__file__).read_bytes())
-    return rig.native.build_dir() / f"pso-core-{h.hexdigest()[:12]}.so"
-
-
-def _compile_command(cc: str, output: Path) -> list[str]:
-    return [
-        cc, "-std=c99", "-O3", "-ffp-contract=off", "-fno-builtin", "-fno-math-errno", "-fPIC", "-shared",
-        "-Wall", "-Wextra", str(SOURCE), "-o", str(output), "-lm",
-    ]  # fmt: skip
+FLAGS = ("-O3", "-ffp-contract=off", "-fno-builtin", "-fno-math-errno")
+"""pso_core.c's flags (the module docstring says why each)."""
 
 
 def library() -> ctypes.CDLL | None:
-    """The loaded kernel library (compiled at first use), or None when it cannot be built (no compiler)."""
+    """The loaded kernel library (compiled at first use by rig.native.compile_shared, named by the digest of
+    its source and this module), or None when it cannot be built (no compiler: the numpy path answers)."""
     global _library, _unavailable
     if _library is not None:
         return _library
     with _lock:
         if _library is None and not _unavailable:
-            path = _library_path()
-            cc = os.environ.get("CC", "gcc")
-            if not path.is_file():
-                if shutil.which(cc) is None:
-                    _unavailable = True
-                    return None
-                path.parent.mkdir(parents=True, exist_ok=True)
-                with tempfile.TemporaryDirectory(prefix="pso-core-", dir=path.parent) as tmp:
-                    built = Path(tmp) / path.name
-                    result = subprocess.run(
-                        _compile_command(cc, built), capture_output=True, text=True, timeout=120
-                    )
-                    if result.returncode != 0:
-                        _unavailable = True
-                        return None
-                    built.replace(path)  # atomic: a concurrent process never loads a half-written library
+            digest = rig.native.digest((SOURCE, Path(__file__)))
+            try:
+                path = rig.native.compile_shared("pso-core", (SOURCE,), FLAGS, digest)
+            except BadInputError:
+                _unavailable = True
+                return None
             lib = ctypes.CDLL(str(path))
             lib.placement_batch.restype = _I
             lib.placement_batch.argtypes = [_I, _I, _P, _P, _P, _I, _P, _P, _P, _P]

@@ -27,6 +27,7 @@ import struct
 import subprocess
 import tempfile
 import threading
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -127,22 +128,27 @@ def _cache_dir() -> str:
 
 def source_digest() -> str:
     """A digest of the C sources and of this builder (their change rebuilds the library)."""
+    return digest((*SOURCES, *HEADERS, Path(__file__)))
+
+
+def digest(paths: Sequence[Path]) -> str:
+    """The first 12 hex digits of the SHA-256 of the files' bytes, in order (a library's build name)."""
     h = hashlib.sha256()
-    for path in (*SOURCES, *HEADERS, Path(__file__)):
+    for path in paths:
         h.update(path.read_bytes())
     return h.hexdigest()[:12]
 
 
-def _compile_command(cc: str, output: Path) -> list[str]:
-    return [
-        cc, "-std=c99", "-O2", "-ffp-contract=off", "-fPIC", "-shared", "-Wall", "-Wextra",
-        *map(str, SOURCES), "-o", str(output), "-lm",
-    ]  # fmt: skip
+CORE_FLAGS = ("-O2", "-ffp-contract=off")
+"""The core's optimisation flags: no fused multiply-adds (the Python/Pinocchio references' bits)."""
 
 
-def ensure_built() -> Path:
-    """The path of the compiled core, compiled first if there is none for the current source."""
-    library = build_dir() / f"core-{source_digest()}.so"
+def compile_shared(stem: str, sources: Sequence[Path], flags: Sequence[str], digest: str) -> Path:
+    """The shared library ``build_dir()/<stem>-<digest>.so`` of C99 ``sources``, compiled first with ``$CC``
+    (default gcc), ``flags``, -fPIC -Wall -Wextra and libm if there is none for this digest (the caller's
+    digest of what the library is made of). Compiled in a temporary file and renamed: a concurrent process
+    never loads a half-written library. Raises BadInputError without a compiler or when compiling fails."""
+    library = build_dir() / f"{stem}-{digest}.so"
     if library.is_file():
         return library
     cc = os.environ.get("CC", "gcc")
@@ -152,13 +158,23 @@ def ensure_built() -> Path:
             "is compiled at first use: install gcc (e.g. `apt-get install gcc`), or set CC to a C compiler."
         )
     library.parent.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory(prefix="core-", dir=library.parent) as tmp:
+    with tempfile.TemporaryDirectory(prefix=f"{stem}-", dir=library.parent) as tmp:
         built = Path(tmp) / library.name
-        result = subprocess.run(_compile_command(cc, built), capture_output=True, text=True, timeout=120)
+        command = [
+            cc, "-std=c99", *flags, "-fPIC", "-shared", "-Wall", "-Wextra", *map(str, sources),
+            "-o", str(built), "-lm",
+        ]  # fmt: skip
+        result = subprocess.run(command, capture_output=True, text=True, timeout=120)
         if result.returncode != 0:
-            raise BadInputError(f"compiling rig/native failed:\n{result.stderr.strip()}")
-        built.replace(library)  # atomic: a concurrent process never loads a half-written library
+            names = ", ".join(path.name for path in sources)
+            raise BadInputError(f"compiling rig/native ({names}) failed:\n{result.stderr.strip()}")
+        built.replace(library)
     return library
+
+
+def ensure_built() -> Path:
+    """The path of the compiled core, compiled first if there is none for the current source."""
+    return compile_shared("core", SOURCES, CORE_FLAGS, source_digest())
 
 
 def library() -> ctypes.CDLL:
