@@ -48,9 +48,11 @@ def measurement_ages(frame_hz: float, latency_s: float, tick_hz: float | None = 
     return ticks - newest
 
 
+@lru_cache(maxsize=256)  # the axes of one search share a sigma (the camera's y and z): one DARE for both
 def _steady_state(q: float, sigma: float, frame_dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(A, K, S): the steady-state posterior error transition A = (I - K H) F, gain K and the posterior
-    noise covariance S of the constant-velocity filter with process noise q and measurement sigma."""
+    noise covariance S of the constant-velocity filter with process noise q and measurement sigma (cached:
+    the arrays are shared, read only)."""
     F = np.array([[1.0, frame_dt], [0.0, 1.0]])
     Q = q * np.array([[frame_dt**3 / 3.0, frame_dt**2 / 2.0], [frame_dt**2 / 2.0, frame_dt]])
     H = np.array([[1.0, 0.0]])
