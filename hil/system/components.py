@@ -217,12 +217,21 @@ class FtSensorComponent(Component):
             wrench = self.sensor.raw_reading(t_ns / NS_PER_S)
         else:
             relay = self.relay
+            sensor = self.sensor
             if relay is not None:
                 relay.pump(t_ns)
-            self.sensor.step(self._dt)  # the twin sends this tick's record (loopback: delivered by sendto)
+            sent = sensor.records_sent
+            sensor.step(self._dt)  # the twin sends this tick's record (loopback: delivered by sendto)
             if relay is not None:
                 relay.pump(t_ns)
-            driver.poll()
+                driver.poll()
+            else:
+                # Straight from the twin, its datagrams are all waiting when sendto returns: take that many,
+                # without poll(2)'s question whether another waits. Anything else on the socket (fewer
+                # taken, or not all of them new records) and the driver takes all there is.
+                sent = sensor.records_sent - sent
+                if driver.poll(sent) != sent or driver.received - self._received != sent:
+                    driver.poll()
             received = driver.received
             if received == self._received:  # nothing new (lost, or not there): hold the last reading
                 return {}
