@@ -79,6 +79,9 @@ class TagRenderer:
 
     def __post_init__(self) -> None:
         self._rng = np.random.default_rng(self.seed)
+        # visible_floats's constants (intrinsics, tag, the outline's corners, fx fy cx cy, the last pixel
+        # column and row), made again if either is rebound
+        self._view: tuple | None = None
 
     def homography(self, tag_in_camera: Pose) -> np.ndarray:
         """Texel coordinates -> pixel coordinates of the supersampled frame (3x3)."""
@@ -103,20 +106,26 @@ class TagRenderer:
 
     def visible_floats(self, p: vec3.V3, R: vec3.M3, margin_px: float = 2.0) -> bool:
         """:meth:`visible` of camera -> tag (p, R) as floats (3-tuple, row-major 9-tuple)."""
-        k = self.intrinsics
+        k, tag = self.intrinsics, self.tag
+        view = self._view
+        if view is None or view[0] is not k or view[1] is not tag:  # both frozen: rebound, never changed
+            h = 0.5 * tag.size * 10.0 / 8.0  # TagSpec.outline's corners (+-h, +-h, 0)
+            corners = ((-h, -h), (h, -h), (h, h), (-h, h))
+            view = self._view = (k, tag, corners, k.fx, k.fy, k.cx, k.cy, k.width - 1, k.height - 1)
+        _, _, corners, fx, fy, px, py, last_u, last_v = view
         low_u, low_v = margin_px, margin_px
-        high_u, high_v = k.width - 1 - margin_px, k.height - 1 - margin_px
-        h = 0.5 * self.tag.size * 10.0 / 8.0  # TagSpec.outline's corners (+-h, +-h, 0)
+        high_u, high_v = last_u - margin_px, last_v - margin_px
         R0, R1, _, R3, R4, _, R6, R7, _ = R
-        for cx, cy in ((-h, -h), (h, -h), (h, h), (-h, h)):
+        p0, p1, p2 = p
+        for cx, cy in corners:
             # The corner in the optical frame, (-y, -z, x) of the camera frame (R_CAMERA_OPTICAL): a signed
             # permutation, so the negations are exact and these are the numbers of R_oc (R c + p).
-            x = -(R3 * cx + R4 * cy + p[1])
-            y = -(R6 * cx + R7 * cy + p[2])
-            z = R0 * cx + R1 * cy + p[0]
+            x = -(R3 * cx + R4 * cy + p1)
+            y = -(R6 * cx + R7 * cy + p2)
+            z = R0 * cx + R1 * cy + p0
             if not z > 0.05:
                 return False
-            u, v = k.fx * x / z + k.cx, k.fy * y / z + k.cy
+            u, v = fx * x / z + px, fy * y / z + py
             if not (low_u <= u <= high_u and low_v <= v <= high_v):
                 return False
         return True

@@ -51,6 +51,31 @@ def test_visibility_on_floats_is_the_projection_of_the_outline():
     assert seen > 300 and unseen > 300
 
 
+def test_visibility_follows_a_rebound_intrinsics_or_tag():
+    # visible_floats keeps the image and tag constants of its last call; rebinding the renderer's
+    # intrinsics (a narrower image) or tag (a larger one) must be seen: the same poses, decided against
+    # the numpy projection with the new ones.
+    rng = np.random.default_rng(5)
+    rig = CameraRig()
+    renderer = TagRenderer(rig.intrinsics, rig.tag)
+    nominal = rig.tag_in_camera(rig.platform_nominal)
+    poses = [Pose(nominal.position + rng.normal(0.0, [0.2, 0.15, 0.1]), nominal.rotation) for _ in range(400)]
+    changed = 0
+    for rebind in (
+        lambda r: setattr(r, "intrinsics", CameraIntrinsics(width=320, height=240, cx=160.0, cy=120.0)),
+        lambda r: setattr(r, "tag", type(r.tag)(tag_id=r.tag.tag_id, size=3.0 * r.tag.size)),
+    ):
+        before = [renderer.visible(pose, 2.0) for pose in poses]
+        rebind(renderer)
+        for pose, was in zip(poses, before, strict=True):
+            expected, nearest = _visible_by_projection(renderer, pose, 2.0)
+            if nearest < 1e-9:
+                continue
+            assert renderer.visible(pose, 2.0) == expected
+            changed += expected != was
+    assert changed > 50  # the rebinding changed many decisions: the test can tell a stale cache
+
+
 def test_fast_frame_is_the_algebra_of_the_generators_draws_to_the_bit():
     # Each frame, recomputed here with rig.vec3's algebra (the project's one float implementation) from
     # rng.normal(0, rotation_std, 3) then rng.normal(0, position_std, 3) of default_rng(seed): the measured
