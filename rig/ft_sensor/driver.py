@@ -36,6 +36,7 @@ from rig.ft_sensor.rdt import (
 )
 
 MAX_DATAGRAMS_PER_READ = 4096
+_FLOAT64 = np.dtype(np.float64)
 MISSING_WINDOW = 1024  # lost sequence numbers remembered, so that a late arrival is not counted lost
 
 
@@ -126,7 +127,8 @@ class NetFtDriver:
         ):
             return
         self.received += 1
-        wrench = np.array(list(map(operator.mul, fields[3:], self._scale)))
+        # the six products in Python (IEEE, as numpy's), read into a new array without a list between
+        wrench = np.fromiter(map(operator.mul, fields[3:], self._scale), _FLOAT64, 6)
         self._latest = FtSample(wrench, sequence, fields[1], fields[2], self.clock())
 
     def _out_of_sequence(self, sequence: int, newest: int) -> bool:
