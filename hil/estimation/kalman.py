@@ -1,4 +1,4 @@
-"""Kalman filter of the base (platform) motion from delayed AprilTag measurements (filterpy).
+"""Kalman filter of the base (platform) motion from delayed AprilTag measurements (filterpy's equations).
 
 Model (per axis, 6 axes: x, y, z in m and roll, pitch, yaw in rad of the platform displacement, treated as
 independent small-angle coordinates): constant velocity driven by white acceleration noise of power
@@ -19,11 +19,11 @@ equals the filter that received every measurement on time, including measurement
 order. Measurements captured more than ``history_s`` before the filter's time are rejected and counted.
 A chi-square gate on the innovation rejects outliers (e.g. a flipped tag pose).
 
-filterpy's KalmanFilter is the library of record: `predict` and `update_position` are its predict and its
-(Joseph-form) update for this model, the same numpy products on the same operands, so the same numbers
-(tests compare them with filterpy's on random inputs bit for bit), without its per-call bookkeeping (prior
-and posterior copies, a deep copy of z, the products by H's ones and zeros): a frame's fusion 95 -> 68 us
-in a loop of its own (docs/perf.md, round 7).
+filterpy's KalmanFilter is the reference (a test dependency): `predict` and `update_position` are its
+predict and its (Joseph-form) update for this model, the same numpy products on the same operands, so the
+same numbers (tests compare them with filterpy's on random inputs bit for bit), without its per-call
+bookkeeping (prior and posterior copies, a deep copy of z, the products by H's ones and zeros): a frame's
+fusion 95 -> 68 us in a loop of its own (docs/perf.md, round 7).
 """
 
 from __future__ import annotations

@@ -46,7 +46,6 @@ PACKAGES = (
     "foxglove-sdk",
     "python-can",
     "pymavlink",
-    "filterpy",
     "pymunk",
 )
 
