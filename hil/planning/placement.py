@@ -11,12 +11,14 @@ the optimiser would seek singular postures, where the FDC's damping (eq. (6)) st
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
 from hil.frames import Pose
+from hil.planning import native as compiled
 from hil.planning.ik import (
     Branch,
     branch_of,
@@ -121,6 +123,13 @@ class BasePlacementProblem:
             kernel = self._make_kernel()
             if _kernel_agrees(self, kernel):
                 self._kernel = kernel
+            elif compiled.library() is not None:  # built, yet not numpy's bits here: say so
+                warnings.warn(
+                    "the compiled candidate evaluation (rig/native/pso_core.c) does not give the numpy "
+                    "path's results on this machine; the planner runs numpy (the same plan, ~3x slower)",
+                    RuntimeWarning,
+                    stacklevel=2,
+                )
 
     @property
     def native(self) -> bool:

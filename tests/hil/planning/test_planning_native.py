@@ -135,3 +135,23 @@ def test_search_is_the_numpy_search(problems, dims, envelope):
     assert _same_bits(ours.pso.pbest_costs, theirs.pso.pbest_costs)
     assert ours.pso.history == theirs.pso.history
     assert (ours.evaluations, ours.pso.confirmations) == (theirs.evaluations, theirs.pso.confirmations)
+
+
+@needs_compiler
+def test_a_kernel_that_disagrees_is_not_used_and_says_so(problems, monkeypatch):
+    """The library is there but its sample check fails (another libm, say): numpy runs, with a warning."""
+    monkeypatch.setattr("hil.planning.placement._kernel_agrees", lambda problem, kernel: False)
+    task, problem = valve_task(), problems["valve"]
+    with pytest.warns(RuntimeWarning, match="planner runs numpy"):
+        fallback = BasePlacementProblem(
+            task, problem.q_contact, DEFAULT_TOOL.tcp, problem.q_min, problem.q_max
+        )
+    assert not fallback.native
+
+
+@needs_compiler
+def test_no_warning_without_a_compiler(problems, monkeypatch, recwarn):
+    monkeypatch.setattr("hil.planning.native.library", lambda: None)
+    task, problem = valve_task(), problems["valve"]
+    BasePlacementProblem(task, problem.q_contact, DEFAULT_TOOL.tcp, problem.q_min, problem.q_max)
+    assert not [w for w in recwarn if issubclass(w.category, RuntimeWarning)]
