@@ -111,32 +111,37 @@ class WorldComponent(Component):
         arm = world.arm
         if t_ns > world.t_ns:
             world.advance_to(t_ns)
-        command = inputs["command"]
-        if inputs["stop_arm"]:  # the safe stop (hil.safety): servo to the joints measured at the stop
-            if not self._stopped:
+        if self._arm_input_new(inputs):
+            if inputs["stop_arm"]:  # the safe stop (hil.safety): servo to the joints measured at the stop
                 self._stopped = True
                 q, qd = self._safe_stop.arm(True, arm.q, arm.q, arm.qd)
                 arm.servo(q, qd)
-        elif command is not None and command is not self._command:
-            self._command = command
-            arm.servo(command.q, command.qd)
-        target = inputs["platform"]
-        if self._followed and target is not None and target is not self._platform:
-            self._platform = target
+            else:
+                self._command = command = inputs["command"]
+                arm.servo(command.q, command.qd)
+        if self._target_new(inputs):
+            self._platform = target = inputs["platform"]
             if self._period_ns is None:
                 world.platform.set_target(target)
             else:
                 world.platform.ramp_to(target, t_ns, self._period_ns)
 
-    def _applies(self, inputs: dict[str, Any]) -> bool:
-        """Whether a tick with these inputs would apply any of them (a new set point, target or stop)."""
+    def _arm_input_new(self, inputs: dict[str, Any]) -> bool:
+        """Whether the arm's inputs change what it servos to: the first tick of a safe stop (which overrides
+        any command), else a new set point."""
         if inputs["stop_arm"]:
-            if not self._stopped:
-                return True
-        elif inputs["command"] is not None and inputs["command"] is not self._command:
-            return True
+            return not self._stopped
+        command = inputs["command"]
+        return command is not None and command is not self._command
+
+    def _target_new(self, inputs: dict[str, Any]) -> bool:
+        """Whether a new platform target arrived for the followed platform."""
         target = inputs["platform"]
         return self._followed and target is not None and target is not self._platform
+
+    def _applies(self, inputs: dict[str, Any]) -> bool:
+        """Whether a tick with these inputs would apply any of them (a new set point, target or stop)."""
+        return self._arm_input_new(inputs) or self._target_new(inputs)
 
     def advance(self, t_from_ns: int, t_to_ns: int, ticks: int, inputs: dict[str, Any]) -> dict[str, Any]:
         """The ticks t_from_ns .. t_to_ns with the inputs held: the first applies them (as ``step``), the
