@@ -4,7 +4,10 @@
 built-in scenario ``valve-uvms-disturbed`` (hil.system.run_scenario, no log; quick: 1 s of its 12 s), as
 the engine measures them (RunResult.engine["timing"]), with ``total_ms`` = count x median; the run's CPU
 time (time.process_time) and wall time. In a run every component is stepped between the others, with
-cold caches: its figure is about twice its cost in a loop of its own.
+cold caches: its figure is about twice its cost in a loop of its own. ``run_total_ms``: every component's
+count x mean step (ms) in that run, dearest first, and ``loop_total_ms`` their sum but the planner's (whose
+search runs in its worker process): what the loop spends in the components' steps; the rest of its wall
+time is the engine's.
 
 ``focused_us``: per-call median/p99 (us) of each component's own work, in a loop of its own:
 
@@ -60,6 +63,14 @@ def run(quick: bool = False) -> dict[str, Any]:
             "mean": round(step["mean"], 1),
             "total_ms": round(count * step["mean"] / 1e3, 1),
         }
+    # every component's cost in the run, dearest first: its step count x its mean step (the planner's is
+    # its search in its worker process, off the loop)
+    totals = {
+        name: figures["count"] * figures["step_us"]["mean"] / 1e3
+        for name, figures in timing.items()
+        if isinstance(figures, dict) and figures.get("step_us")
+    }
+    run_total_ms = {name: round(ms, 1) for name, ms in sorted(totals.items(), key=lambda kv: -kv[1])}
     n = 300 if quick else 3000
     return {
         "name": "components",
@@ -68,6 +79,8 @@ def run(quick: bool = False) -> dict[str, Any]:
         "run_wall_s": round(wall, 3),
         "rtf": round(result.rtf, 3),
         "run_us": run_us,
+        "run_total_ms": run_total_ms,
+        "loop_total_ms": round(sum(ms for name, ms in totals.items() if name != "planner"), 1),
         "focused_us": {
             "ft_record": _ft_record(n),
             "camera_capture": _camera_capture(n),

@@ -22,4 +22,16 @@ def test_quick_components_bench_reports_the_run_and_the_focused_timings(fmu_dir_
     for key, n in expected_n.items():
         assert 0 < result["focused_us"][key]["median"] <= result["focused_us"][key]["p99"]
         assert result["focused_us"][key]["n"] == n
+    # every component of the run, with the six above among them at their count x mean
+    totals = result["run_total_ms"]
+    assert {"world", "arm", "platform", "task", "contact", "path"} <= set(totals)
+    for name, figures in result["run_us"].items():
+        assert (
+            abs(totals[name] - figures["count"] * figures["mean"] / 1e3)
+            <= figures["count"] * 0.05 / 1e3 + 0.1
+        )
+    assert list(totals.values()) == sorted(totals.values(), reverse=True)
+    loop = sum(ms for name, ms in totals.items() if name != "planner")
+    assert abs(result["loop_total_ms"] - loop) <= 0.05 * len(totals) + 0.1  # each total rounded to 0.1
+    assert result["loop_total_ms"] / 1e3 < result["run_wall_s"]  # the steps are part of the run
     assert json.loads(json.dumps(result)) == result  # what `hil bench components --json` prints
