@@ -46,14 +46,18 @@ def test_valve_uvms_disturbed_short_run(tmp_path):
     for key in ("position_error_norm", "max_abs_position_error_m", "max_force_n", "max_torque_nm"):
         assert math.isfinite(m[key])
     # the contact is held: the disturbance moves the base by up to 2 cm per axis (A = 0.02 m) and the vehicle
-    # heads for the optimum (0.136 m along world x, the valve axis) from 0.5 s. Across the valve axis (world
-    # y, z: position-controlled) the contact point stays within 2 cm of its world reference (unheld it would
-    # move with the base); along it (force-controlled, f_r = 0) it follows the base through the compliant
-    # grasp (400 N/m) and the admittance (D = 350 N s/m): a lag of up to v D / k ~ 0.1 * 0.875 = 8.7 cm
+    # heads for the optimum (along world x, the valve axis) from 0.5 s. Across the valve axis (world y, z:
+    # position-controlled) the contact point stays within 5 mm of its world reference (4.4 and 2.5 mm in this
+    # run; unheld it would move with the base by 2 cm); the largest error is the grasp's squeeze at first
+    # contact, along x: the reference lies GRASP_PRELOAD_M (7.5 mm) inside the rim, which the tcp cannot enter
     errors = np.array([[msg.data[k] for k in "xyz"] for msg in iter_messages(log, "/control/error")])
-    assert np.max(np.abs(errors[:, 1:])) < 0.02
-    assert m["max_abs_position_error_m"] < 0.06
-    assert m["max_force_n"] < 20.0  # bounded: 3 cm through the grasp (400 N/m) plus the 3 N squeeze is 15 N
+    assert np.max(np.abs(errors[:, 1:])) < 0.005
+    assert abs(errors[0, 0]) == pytest.approx(GRASP_PRELOAD_M, abs=1e-12)
+    assert m["max_abs_position_error_m"] == pytest.approx(GRASP_PRELOAD_M, abs=1e-9)
+    assert np.max(np.abs(errors[5:, 0])) < GRASP_PRELOAD_M  # then the admittance relieves the squeeze
+    # bounded: 3 N of squeeze and the disturbance through the compliant grasp (3.1 N in this run; the paper's
+    # T3 bound is 2 N over the turn, docs/experiments.md)
+    assert m["max_force_n"] < 4.0
     texts = [e["text"] for e in m["events"]]
     assert texts[0].startswith("first contact") and any(t.startswith("optimiser") for t in texts)
     # the optimiser's offset is a structured field; the text carries it rounded to 0.1 mm
