@@ -161,6 +161,7 @@ def _cmd_mavsim(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The `hil` argument parser: one subcommand per entry of the README's table, each with its handler."""
     parser = argparse.ArgumentParser(
         prog="hil",
         description="vms-hil: hardware-in-the-loop co-simulation of vehicle-manipulator systems.",
@@ -255,6 +256,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """The `hil` command: parse ``argv`` (default: the process's), run the subcommand, return its exit code
+    (0; 1 on a safety stop or a failed check; 2 on bad input, with one `hil: error:` line; 130 on Ctrl-C)."""
     parser = build_parser()
     args = parser.parse_args(argv)
     handler: Handler | None = getattr(args, "handler", None)
