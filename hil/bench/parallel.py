@@ -6,8 +6,9 @@ graph is weighed with the measured step durations: the total work, the critical 
 cores, free communication: no schedule of these steps is faster), the two-core bound and a greedy
 two-core schedule with the communication latency between two Python processes measured here (one way,
 a multiprocessing pipe, median of round trips / 2), with and without the engine's per-step dispatch
-(the run's wall time less its steps, per step). Each wall time is given as the real-time factor it
-would reach against the same run's sequential figure (``rtf_sequential``, the named baseline).
+(the same run, sequential and not recorded, run first: ``rtf_sequential`` and ``wall_s``, the named
+baseline; its wall time less its steps, per step). Each bound is also given as the real-time factor it
+would reach.
 """
 
 from __future__ import annotations
@@ -57,18 +58,32 @@ def pipe_latency_us(round_trips: int = PING_PONGS) -> dict[str, float]:
     return {"p50": round(float(np.median(half)), 2), "p99": round(float(np.percentile(half, 99)), 2)}
 
 
-def run(quick: bool = False) -> dict[str, Any]:
-    scenario = load_scenario(SCENARIO, {"duration_s": 2.0} if quick else None)
+def _run(scenario: Any, record: bool) -> tuple[Any, Any, float, list[Any]]:
+    """One run of ``scenario``'s system as fast as possible, its work inline (the planner's search is then
+    timed in the loop): the system, the result, the wall time and (``record``) the steps."""
     system, _handles = build_system(scenario)
+    if not record:
+        wall0 = time.perf_counter()
+        result = Scheduler(system, workers=False).run(scenario.duration_ns)
+        return system, result, time.perf_counter() - wall0, []
     with recording(system) as records:
         scheduler = Scheduler(system, workers=False)
         wall0 = time.perf_counter()
         result = scheduler.run(scenario.duration_ns)
         wall = time.perf_counter() - wall0
+    return system, result, wall, records
+
+
+def run(quick: bool = False) -> dict[str, Any]:
+    scenario = load_scenario(SCENARIO, {"duration_s": 2.0} if quick else None)
+    # the named baseline: the same run, sequential, not recorded; its wall time less its steps (the engine's
+    # own timing) is the engine's dispatch, per step of the recorded run (the same steps)
+    _, plain, plain_wall, _ = _run(scenario, record=False)
+    system, result, _, records = _run(scenario, record=True)
+    steps_s = sum(c.count * c.step_us["mean"] / 1e6 for c in plain.timing if c.step_us)
+    overhead_ns = max(round((plain_wall - steps_s) * 1e9 / max(len(records), 1)), 0)
     latency = pipe_latency_us()
     comm = (0.0, latency["p50"])
-    work_ns = sum(r.duration_ns for r in records)
-    overhead_ns = max(round((wall * 1e9 - work_ns) / max(len(records), 1)), 0)
     bare = analyse(system, records, comm)
     dispatched = analyse(system, records, comm, overhead_ns)
     sim_s = result.sim_time_s
@@ -79,8 +94,8 @@ def run(quick: bool = False) -> dict[str, Any]:
     return {
         "name": "parallel",
         "scenario": f"{SCENARIO}, {sim_s:g} s",
-        "rtf_sequential": rtf(wall),
-        "wall_s": round(wall, 4),
+        "rtf_sequential": rtf(plain_wall),
+        "wall_s": round(plain_wall, 4),
         "engine_overhead_us_per_step": round(overhead_ns / 1e3, 2),
         "pipe_latency_us": latency,
         "steps_only": bare.to_dict(),

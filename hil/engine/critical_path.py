@@ -70,9 +70,10 @@ def recording(system: System) -> Iterator[list[StepRecord]]:
             start = clock()
             try:
                 out = call(t_ns, *args)
+                end = clock()
             finally:
                 active[0] = False
-            records.append(StepRecord(name, t_ns, emitted(t_ns, args), frozenset(out or ()), clock() - start))
+            records.append(StepRecord(name, t_ns, emitted(t_ns, args), frozenset(out or ()), end - start))
             return out
 
         return wrapper
@@ -110,9 +111,8 @@ def _timed_work(
         def run() -> Any:
             start = time.perf_counter_ns()
             value = job()
-            out.append(
-                StepRecord(name, t_ns, t_ns + latency_ns, frozenset(("*",)), time.perf_counter_ns() - start)
-            )
+            end = time.perf_counter_ns()
+            out.append(StepRecord(name, t_ns, t_ns + latency_ns, frozenset(("*",)), end - start))
             return value
 
         return run
