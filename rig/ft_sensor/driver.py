@@ -4,6 +4,8 @@ The driver asks the sensor to stream (command 0x0002, sample count 0 = until sto
 that arrived, converts counts to N and N m with the calibration's counts per unit, and keeps the newest
 record by rdt_sequence: a gap in the sequence counts as lost records, a record older than the newest one
 (reordered or duplicated) is counted and dropped, a datagram that is not a record is counted and dropped.
+Its UDP socket is connected to the sensor, so only the sensor's datagrams reach it (the kernel drops any
+other sender's).
 """
 
 from __future__ import annotations
@@ -83,7 +85,9 @@ class NetFtDriver:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         # Room for a burst (a slow control cycle at 7 kHz streaming); the kernel caps it at rmem_max.
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
-        self.sock.bind(("0.0.0.0" if host not in ("127.0.0.1", "localhost") else "127.0.0.1", 0))
+        # Connected to the sensor: the kernel picks the interface (and an ephemeral port) for its route and
+        # drops datagrams from any other sender, so no stray packet to this port is taken for force data.
+        self.sock.connect(self.address)
         self.sock.setblocking(False)
         self._buffer = bytearray(RECORD.size + 64)  # a longer datagram is cut there (and is no record)
         self._poller = select.poll() if hasattr(select, "poll") else None
@@ -97,7 +101,13 @@ class NetFtDriver:
         self.malformed = 0
 
     def _send(self, command: int, sample_count: int = 0) -> None:
-        self.sock.sendto(encode_request(command, sample_count), self.address)
+        request = encode_request(command, sample_count)
+        try:
+            self.sock.send(request)
+        except ConnectionRefusedError:
+            # A connected UDP socket reports an ICMP "port unreachable" of an earlier request on the next
+            # call, once: that error is not this request's, which is sent again.
+            self.sock.send(request)
 
     def start(self) -> None:
         """Start real-time streaming (until stopped)."""

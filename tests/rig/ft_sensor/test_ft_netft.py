@@ -183,3 +183,24 @@ def test_a_new_generator_takes_effect_at_the_next_record():
         sim.step(1.0 / 500.0)
         expected = np.round(np.random.default_rng(4).normal(0.0, 1.0, 6) * std / 1e-6) * 1e-6
         np.testing.assert_array_equal(driver.read(), expected)
+
+
+def test_a_request_after_an_unreachable_one_is_still_sent():
+    # The driver's socket is connected: Linux reports the ICMP "port unreachable" of the start request (no
+    # sensor yet) on the next call. The sensor then comes up on that port; the bias request must reach it
+    # (the 8-byte RDT request, big-endian: header 0x1234, command 0x0042, sample count 0).
+    free = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    free.bind(("127.0.0.1", 0))
+    port = free.getsockname()[1]
+    free.close()
+    driver = NetFtDriver("127.0.0.1", port, calibration=Calibration(), timeout_s=0.05)
+    sensor = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        driver.start()  # to nobody: answered by an ICMP error, pending on the socket (loopback: at once)
+        sensor.bind(("127.0.0.1", port))
+        sensor.settimeout(1.0)
+        driver.bias()
+        assert sensor.recv(64) == bytes.fromhex("1234" + "0042" + "00000000")
+    finally:
+        sensor.close()
+        driver.close()

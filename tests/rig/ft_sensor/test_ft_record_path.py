@@ -98,8 +98,10 @@ def test_record_fields_of_a_receive_buffer():
 
 def test_driver_poll_takes_records_and_drops_short_and_long_datagrams():
     calibration = CALIBRATIONS[1]
-    driver = NetFtDriver("127.0.0.1", 9, calibration=calibration)
+    # the datagrams come from the address the driver talks to (its socket takes no other sender's)
     sender = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sender.bind(("127.0.0.1", 0))
+    driver = NetFtDriver(*sender.getsockname(), calibration=calibration)
     try:
         address = driver.sock.getsockname()
         assert driver.poll() == 0  # nothing waiting
