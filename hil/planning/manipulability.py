@@ -23,7 +23,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from hil.planning.spd import batched_cholesky, inverse_diagonal
 
@@ -196,7 +196,15 @@ def directional_index_screened(
     return np.where(regular, o, 0.0), regular
 
 
-def trajectory_cost(o: Vec) -> Vec:
-    """The cost f_o = 1 / sum_i o_i over the task trajectory, the last axis of o (paper eq. (9))."""
-    total = np.sum(np.asarray(o, dtype=float), axis=-1)
+def index_total(o: ArrayLike) -> Vec:
+    """o_total = sum_i o_i, the denominator of paper eq. (9): the directional indices (eq. (8)) at the task
+    trajectory's points, the last axis of ``o``, summed (numpy's pairwise sum; 0 over no points). The
+    planner's candidates, the monitor's executed trajectory and the run's metric all sum through here."""
+    return np.sum(np.asarray(o, dtype=float), axis=-1)
+
+
+def trajectory_cost(o: ArrayLike) -> Vec:
+    """The cost f_o = 1 / sum_i o_i over the task trajectory, the last axis of o (paper eq. (9)); inf where
+    the sum is not positive."""
+    total = index_total(o)
     return np.divide(1.0, total, out=np.full(np.shape(total), np.inf), where=total > 0.0)

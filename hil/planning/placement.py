@@ -32,6 +32,7 @@ from hil.planning.ik import (
 from hil.planning.manipulability import (
     directional_index_screened,
     index_axis_factors,
+    index_total,
     sigma_min_at_least,
     velocity_last_order,
 )
@@ -66,8 +67,9 @@ class PlacementEvaluation:
 
     @property
     def o_total(self) -> Vec:
-        """o_total = sum_i o_i over the trajectory (Table 3's figure); over the feasible points only."""
-        return np.sum(self.o_points, axis=-1)
+        """o_total = sum_i o_i over the trajectory (eq. (9)'s sum, Table 3's figure); the infeasible points
+        count 0."""
+        return index_total(self.o_points)
 
     @property
     def infeasible_fraction(self) -> Vec:

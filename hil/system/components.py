@@ -32,7 +32,7 @@ from hil.control.arm_controller import ArmCommand, ArmController, ArmInputs
 from hil.engine import NS_PER_S, Component
 from hil.estimation.kalman import BaseMotionFilter
 from hil.frames import Pose
-from hil.planning.manipulability import DirectionalWeights, directional_index
+from hil.planning.manipulability import DirectionalWeights, directional_index, index_total
 from hil.planning.optimize import OptimizationResult, build_problem, optimize_base
 from hil.planning.pso import PsoParams
 from hil.planning.robust import DisturbanceEnvelope
@@ -875,5 +875,5 @@ class MonitorComponent(Component):
 
     @property
     def o_total(self) -> float | None:
-        """Sum of o_i over the trajectory points reached (None if no trajectory ran)."""
-        return float(np.sum(self.o_points)) if self.o_points else None
+        """Sum of o_i over the trajectory points reached (eq. (9)'s sum; None if no trajectory ran)."""
+        return float(index_total(self.o_points)) if self.o_points else None

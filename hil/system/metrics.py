@@ -7,6 +7,8 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike
 
+from hil.planning.manipulability import index_total
+
 
 def _rows(values: ArrayLike, width: int, name: str) -> np.ndarray:
     a = np.asarray(values, dtype=float)
@@ -45,4 +47,4 @@ def o_total(o_points: ArrayLike) -> float | None:
     """The executed trajectory's o_total = sum of o_i (eq. (8)) over its points (eq. (9)'s sum, Table 3);
     None when no trajectory ran (no points)."""
     o = np.asarray(o_points, dtype=float).reshape(-1)
-    return float(np.sum(o)) if len(o) else None
+    return float(index_total(o)) if len(o) else None

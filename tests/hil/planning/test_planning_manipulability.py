@@ -8,6 +8,7 @@ from hil.planning.ik import geometric_jacobian
 from hil.planning.manipulability import (
     DirectionalWeights,
     directional_index,
+    index_total,
     manipulability,
     trajectory_cost,
 )
@@ -85,6 +86,13 @@ def test_manipulability_is_the_product_of_singular_values():
     q = np.random.default_rng(2).uniform(-np.pi, np.pi, (5, 6))
     J = geometric_jacobian(q, DEFAULT_TOOL.tcp)
     assert np.allclose(manipulability(J), np.prod(np.linalg.svd(J, compute_uv=False), axis=-1), rtol=1e-9)
+
+
+def test_index_total_sums_the_last_axis():
+    # Sums by hand (the values are exact in binary): 1 + 2 + 3 = 6, 0.5 + 0.25 + 0.125 = 0.875; no points: 0.
+    np.testing.assert_array_equal(index_total([[1.0, 2.0, 3.0], [0.5, 0.25, 0.125]]), [6.0, 0.875])
+    assert index_total([1.0, 2.0, 3.0]) == 6.0
+    assert index_total(np.zeros((2, 0))).tolist() == [0.0, 0.0]
 
 
 def test_trajectory_cost_is_the_inverse_sum():
