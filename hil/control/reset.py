@@ -50,14 +50,13 @@ Vec = NDArray[np.float64]
 RESET_RULES = ("entry", "every_tick")
 
 
-def in_reset_band(
-    e: Vec | float, e_dot: Vec | float, h: Vec | float, gamma: Vec | float
-) -> NDArray[np.bool_] | bool:
-    """Paper eq. (3): membership of (e, ė) in the variable reset band B_h = {|h ė + e| <= gamma}.
+def in_reset_band(sigma: Vec | float, gamma: Vec | float) -> NDArray[np.bool_] | bool:
+    """Paper eq. (3): membership of (e, ė) in the variable reset band B_h = {|h ė + e| <= gamma}, given
+    the band variable ``sigma`` = h ė + e (the caller forms it once: the reset rule also tests its sign).
 
     Elementwise on arrays, or on plain floats (builtin abs: no numpy call on the per-channel path).
     """
-    return abs(h * e_dot + e) <= gamma
+    return abs(sigma) <= gamma
 
 
 class ResetPI:
@@ -189,8 +188,8 @@ class ResetPI:
                 ed = e_dot[i]
             else:
                 e_dot[i] = ed = a * e_dot[i] + c * (e - e_prev[i])  # filtered difference
-            sigma = h * ed + e
-            in_band = in_reset_band(e, ed, h, gamma)  # eq. (3)
+            sigma = h * ed + e  # eq. (3)'s band variable, ~ e(t + h)
+            in_band = in_reset_band(sigma, gamma)  # eq. (3)
             if first:
                 reset = False
             elif in_band_prev[i]:  # was in the band: no entry and no jump across it

@@ -141,8 +141,10 @@ def test_entry_rule_keeps_the_integral_action_on_a_ramp():
 
 def test_band_test_hand_case():
     # h e_dot + e = 0.15 * (-0.066) + 0.01 = 1e-4 -> inside gamma = 1e-3; e_dot = 0 -> 0.01 outside
-    inside = in_reset_band(np.array([0.01, 0.01]), np.array([-0.066, 0.0]), 0.15, 1e-3)
+    e, e_dot, h = np.array([0.01, 0.01]), np.array([-0.066, 0.0]), 0.15
+    inside = in_reset_band(h * e_dot + e, 1e-3)
     assert inside.tolist() == [True, False]
+    assert in_reset_band(-9e-4, 1e-3) and not in_reset_band(-1.1e-3, 1e-3)  # |sigma|: both signs
 
 
 def test_resets_once_on_entry_not_on_every_tick_in_the_band():
