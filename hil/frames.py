@@ -105,12 +105,14 @@ def wrench_to_task_frame(f_e: Vec, R_te: Vec, p_ts: Vec) -> Vec:
     """Paper §2.1: f_m = [[tRe, 0], [[p_ts]x tRe, tRe]] f_e, the arm's wrench moved to the task frame.
 
     f_e: the wrench the arm applies on the environment, measured at the sensor origin s, in end-effector axes
-    (f_e = `wrench_on_environment(compensate_ft(...))`); R_te: end-effector axes in the task frame; p_ts: the
-    sensor origin in the task frame. Returns f_m about the task-frame origin, in task axes.
+    (f_e = `wrench_on_environment(compensate_ft(...))`), shape (6,); or wrenches as the columns of a (6, n)
+    matrix (the arm controller maps its linear map of the sensor reading once, f_e = -I). R_te: end-effector
+    axes in the task frame; p_ts: the sensor origin in the task frame. Returns f_m about the task-frame
+    origin, in task axes (the same shape as f_e).
     """
     f = np.asarray(f_e, dtype=float)
-    if f.shape != (6,):
-        raise ValueError(f"f_e must have shape (6,), got {f.shape}")
+    if f.ndim not in (1, 2) or f.shape[0] != 6:
+        raise ValueError(f"f_e must have shape (6,) or (6, n), got {f.shape}")
     return wrench_transform(R_te, p_ts) @ f
 
 
@@ -157,30 +159,3 @@ def wrench_on_environment(f_s: Vec) -> Vec:
     """Paper §2.1 (after Jamisola et al. 2005): f_e = -f_s, the wrench the arm applies on the environment is
     the negative of the refined reading (the environment's wrench on the end effector)."""
     return -np.asarray(f_s, dtype=float)
-
-
-def contact_in_base(p_be: Vec, R_be: Vec, p_et: Vec) -> Vec:
-    """Paper §2.1: p_bt = p_be + R_be p_et, the contact point t in the arm-base frame.
-
-    p_be, R_be: end-effector pose in the base (forward kinematics); p_et: the contact point in the
-    end-effector frame. (The paper writes eR_b^T for R_be: the rotation from the base to the end effector,
-    transposed.) The contact frame's orientation is the end effector's: R_bt = R_be.
-    """
-    p_be = np.asarray(p_be, dtype=float)
-    p_et = np.asarray(p_et, dtype=float)
-    R_be = np.asarray(R_be, dtype=float)
-    if p_be.shape != (3,) or p_et.shape != (3,) or R_be.shape != (3, 3):
-        raise ValueError("p_be and p_et must be 3-vectors and R_be a 3x3 matrix")
-    return p_be + R_be @ p_et
-
-
-def contact_in_world(vehicle: Pose, base_in_vehicle: Pose, p_bt: Vec) -> Vec:
-    """Paper §2.1: p_gt = p_gv + R_gv (r_vb + R_vb p_bt), the contact point in the world (global) frame.
-
-    vehicle: the vehicle's pose in the world (p_gv, R_gv); base_in_vehicle: the arm base's mounting on the
-    vehicle (r_vb, R_vb); p_bt: the contact point in the arm base (`contact_in_base`).
-    """
-    p_bt = np.asarray(p_bt, dtype=float)
-    if p_bt.shape != (3,):
-        raise ValueError(f"p_bt must be a 3-vector, got {p_bt}")
-    return vehicle.position + vehicle.rotation @ (base_in_vehicle.position + base_in_vehicle.rotation @ p_bt)

@@ -8,8 +8,9 @@ One tick (``ArmController.step``):
 2. F/T: the raw sensor wrench minus bias and the gripper's weight (``hil.frames.compensate_ft``, applied
    as its linear map in the up axis, sampled once), negated to the wrench the arm applies on the
    environment (``wrench_on_environment``), moved to the task frame at the tcp (§2.1,
-   ``wrench_transform`` of the fixed sensor -> tcp mounting, built once): f_m. Gravity's direction comes
-   from the nominal base's tilt (``nominal_base_rpy``), the measured base rotation and the arm's FK.
+   ``wrench_to_task_frame`` of the fixed sensor -> tcp mounting, its matrix built once): f_m. Gravity's
+   direction comes from the nominal base's tilt (``nominal_base_rpy``), the measured base rotation and the
+   arm's FK.
 3. Reference: the held contact pose (nominal arm_base frame) embedded with the measured base motion p_v
    (``base_stabilised_reference``, the chicken-head stabilisation); pose error e = [p_des - p_tcp;
    log(R_des R_tcp^T)] in arm_base axes, rotated into the task axes (the tcp's axes: tRb = eRb, §2.1).
@@ -60,7 +61,7 @@ from hil.control.reset import (
     rpy_matrix,
     stabilised_reference_values,
 )
-from hil.frames import Pose, compensate_ft, wrench_on_environment, wrench_transform
+from hil.frames import Pose, compensate_ft, wrench_on_environment, wrench_to_task_frame
 from hil.getters import tuple_getter
 from rig import vec3
 from rig.arm.model import GRIPPER_BODY_HEIGHT, GRIPPER_MASS, ArmModel
@@ -286,11 +287,11 @@ class ArmController:
         tool0_tcp = tool.tcp if tool is not None else Pose()
         tcp_ft = tool0_tcp.inverse() @ tool0_ft  # the sensor in the task (tcp) frame, fixed
         # §2.1 composed once into one affine map of the tick's two varying inputs (numpy's per-call cost
-        # dominates 6-vectors): f_m = X N (raw - bias - W u_s), with X = wrench_transform(sensor -> tcp),
-        # N = wrench_on_environment (f_e = -f_s), W the tool-weight map of compensate_ft and u_s the world's
-        # up axis in sensor axes, u_s = R_tf^T (R_tcp^T up). So f_m = [X N, -X N W R_tf^T] [raw; R_tcp^T up]
-        # - X N bias.
-        XN = wrench_transform(tcp_ft.rotation, tcp_ft.position) @ wrench_on_environment(np.eye(6))
+        # dominates 6-vectors): f_m = X N (raw - bias - W u_s), with X the sensor -> tcp map of
+        # wrench_to_task_frame, N = wrench_on_environment (f_e = -f_s), W the tool-weight map of compensate_ft
+        # and u_s the world's up axis in sensor axes, u_s = R_tf^T (R_tcp^T up). So
+        # f_m = [X N, -X N W R_tf^T] [raw; R_tcp^T up] - X N bias. X N is wrench_to_task_frame of N's columns.
+        XN = wrench_to_task_frame(wrench_on_environment(np.eye(6)), tcp_ft.rotation, tcp_ft.position)
         W = _gravity_wrench_map(p.ft_load_mass, np.array(p.ft_load_com), p.gravity)
         # with the bias as a last column: f_m = ft_map [raw; u_tcp; 1], u_tcp = R_tcp^T up
         self._ft_map = np.hstack([XN, -XN @ W @ tcp_ft.rotation.T, (-XN @ np.array(p.ft_bias))[:, None]])

@@ -69,7 +69,10 @@ VALVE_WEIGHTS = DirectionalWeights()
 
 
 def manipulability(J: Vec) -> Vec:
-    """Yoshikawa's manipulability mu = sqrt(det(J J^T)) = prod sigma_i, batched (paper eq. (7))."""
+    """Yoshikawa's manipulability mu = sqrt(det(J J^T)) = prod sigma_i, batched (paper eq. (7)).
+
+    The classic dexterity measure the paper starts from, for users comparing placements by it; the run's
+    planner optimises the directional index of eq. (8) instead (and screens singularities by sigma_min)."""
     J = np.asarray(J, dtype=float)
     return np.sqrt(np.clip(np.linalg.det(J @ np.swapaxes(J, -1, -2)), 0.0, None))
 

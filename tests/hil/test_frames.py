@@ -8,8 +8,6 @@ from scipy.spatial.transform import Rotation
 from hil.frames import (
     Pose,
     compensate_ft,
-    contact_in_base,
-    contact_in_world,
     wrench_on_environment,
     wrench_to_task_frame,
     wrench_transform,
@@ -25,6 +23,12 @@ def test_wrench_to_task_frame_hand_computed():
     # p x f = (0, 0, -0.2) x (0, 1, 0) = (0*0 - (-0.2)*1, (-0.2)*0 - 0*0, 0*1 - 0*0) = (0.2, 0, 0).
     f_m = wrench_to_task_frame(np.array([1.0, 0, 0, 0, 0, 0.1]), RZ90, np.array([0.0, 0.0, -0.2]))
     np.testing.assert_allclose(f_m, [0.0, 1.0, 0.0, 0.2, 0.0, 0.1], atol=1e-15)
+    # wrenches as columns (the arm controller's map): the same case, and its negative (f_m is linear)
+    columns = np.array([[1.0, 0, 0, 0, 0, 0.1], [-1.0, 0, 0, 0, 0, -0.1]]).T
+    f_m2 = wrench_to_task_frame(columns, RZ90, np.array([0.0, 0.0, -0.2]))
+    np.testing.assert_allclose(
+        f_m2.T, [[0.0, 1.0, 0.0, 0.2, 0.0, 0.1], [0.0, -1.0, 0.0, -0.2, 0.0, -0.1]], atol=1e-15
+    )
 
 
 def test_wrench_transform_equals_pinocchio_force_action():
@@ -63,20 +67,30 @@ def test_compensate_ft_removes_bias_and_tool_weight():
     np.testing.assert_allclose(wrench_on_environment(out), -contact)
 
 
-def test_contact_point_equals_pinocchio_tcp_frame():
+def test_contact_point_in_the_base_is_pinocchio_s_tcp_frame():
+    # Paper §2.1: p_bt = p_be + R_be p_et, by hand from tool0's pose and the tool's tcp offset: the run's
+    # contact point is the tcp frame of the arm model (ArmModel.placement(q, "tcp"), Pinocchio's FK).
     arm = ArmModel.ur3()
     for q in np.random.default_rng(7).uniform(-np.pi, np.pi, size=(5, 6)):
         tool0 = arm.placement(q, "tool0")
-        p_bt = contact_in_base(tool0.position, tool0.rotation, DEFAULT_TOOL.tcp.position)
-        np.testing.assert_allclose(p_bt, arm.placement(q, "tcp").position, atol=1e-12)
+        p_bt = tool0.position + tool0.rotation @ DEFAULT_TOOL.tcp.position
+        np.testing.assert_allclose(arm.placement(q, "tcp").position, p_bt, atol=1e-12)
 
 
-def test_contact_in_world_equals_homogeneous_product():
-    vehicle = Pose.from_rpy(np.array([10.0, -3.0, 1.2]), np.array([0.1, -0.2, 1.0]))
-    base = Pose.from_rpy(np.array([0.3, 0.0, -0.4]), np.array([np.pi, 0.0, 0.0]))  # arm hung under the hull
-    p_bt = np.array([0.2, -0.1, 0.3])
-    expected = (vehicle.matrix() @ base.matrix() @ np.append(p_bt, 1.0))[:3]
-    np.testing.assert_allclose(contact_in_world(vehicle, base, p_bt), expected, atol=1e-12)
+def test_contact_point_in_the_world_is_the_base_pose_applied_to_p_bt():
+    # Paper §2.1: p_gt = p_gv + R_gv (r_vb + R_vb p_bt); the world's arm_base pose is the vehicle's
+    # (the platform's) pose composed with the mount, so p_gt = p_gb + R_gb p_bt, by hand, against the run's
+    # World.tcp_in_world (its compiled core), on a platform tilted, turned and shifted off its home.
+    from rig.world import FixedPlatform, World
+
+    platform = Pose.from_rpy(np.array([0.03, -0.02, 1.1]), np.array([0.1, -0.05, 0.4]))
+    world = World(platform=FixedPlatform(platform))
+    world.step(0.05)
+    base = world.base_pose
+    assert abs(base.rotation[2, 2]) < 0.999  # tilted: all three terms of the composition count
+    p_bt = world.arm.model.placement(world.arm.q, "tcp").position
+    tcp, _ = world.tcp_in_world()
+    np.testing.assert_allclose(tcp.position, base.position + base.rotation @ p_bt, atol=1e-12)
 
 
 def test_bad_inputs_raise_naming_the_parameter():
@@ -88,5 +102,5 @@ def test_bad_inputs_raise_naming_the_parameter():
         compensate_ft(np.zeros(6), np.zeros(6), -1.0, np.zeros(3), np.eye(3))
     with pytest.raises(ValueError, match="tool_com"):
         compensate_ft(np.zeros(6), np.zeros(6), 1.0, np.zeros(2), np.eye(3))
-    with pytest.raises(ValueError, match="p_bt"):
-        contact_in_world(Pose(), Pose(), np.zeros(4))
+    with pytest.raises(ValueError, match="f_e"):
+        wrench_to_task_frame(np.zeros((6, 2, 1)), np.eye(3), np.zeros(3))

@@ -5,13 +5,13 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from hil.frames import Pose
-from vehicle_models.coupling import arm_wrench_on_vehicle, wrench_transform
+from vehicle_models.coupling import wrench_transform
 
 
 def test_hand_computed_case():
     # arm_base 1 m above the vehicle origin, turned 90 deg about z; the arm pushes along its base x with 1 N
     mount = Pose(np.array([0.0, 0.0, 1.0]), Rotation.from_euler("z", 90, degrees=True).as_matrix())
-    tau_d = arm_wrench_on_vehicle(np.array([1.0, 0, 0, 0, 0, 0]), mount)
+    tau_d = wrench_transform(mount) @ np.array([1.0, 0, 0, 0, 0, 0])
     # force along vehicle y; moment r x f = (0, 0, 1) x (0, 1, 0) = (-1, 0, 0)
     assert tau_d == pytest.approx([0, 1, 0, -1, 0, 0], abs=1e-15)
 
@@ -29,6 +29,6 @@ def test_power_is_the_same_in_both_frames():
         assert f_b @ xi_b == pytest.approx(tau_d @ np.concatenate((v, w)), rel=1e-12)
 
 
-def test_wrong_shape_is_rejected():
-    with pytest.raises(ValueError, match="f_b must have shape"):
-        arm_wrench_on_vehicle(np.zeros(3), Pose())
+def test_a_non_finite_mount_is_rejected():
+    with pytest.raises(ValueError, match="p_ab"):
+        wrench_transform(Pose(np.array([0.0, np.inf, 0.0])))
