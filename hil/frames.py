@@ -46,10 +46,6 @@ class Pose:
         return Pose(np.array(T[:3, 3], dtype=float), np.array(T[:3, :3], dtype=float))
 
     @staticmethod
-    def from_quat_xyzw(position: Vec, quat_xyzw: Vec) -> Pose:
-        return Pose(np.asarray(position, dtype=float), Rotation.from_quat(quat_xyzw).as_matrix())
-
-    @staticmethod
     def from_rpy(position: Vec, rpy: Vec) -> Pose:
         """Roll-pitch-yaw about fixed x, y, z axes (R = Rz(yaw) Ry(pitch) Rx(roll)), as in URDF."""
         return Pose(np.asarray(position, dtype=float), Rotation.from_euler("xyz", rpy).as_matrix())

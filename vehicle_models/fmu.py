@@ -229,11 +229,6 @@ class VehicleMapping:
         """Input variables in the order FmuVehicle writes them at every step."""
         return [*self.control_wrench.values(), *(self.external_wrench or {}).values()]
 
-    def settable_at_init(self) -> list[str]:
-        """Variables set before initialisation: current, initial pose, parameters."""
-        return [*(self.current or ()), *(self.initial_position or ()), *(self.initial_orientation or ()),
-                *self.parameters]  # fmt: skip
-
 
 CONTROLLER_KEYS = {
     "inertia": "6 positive numbers: the diagonal of the vehicle's mass matrix (kg, kg m^2), body axes",

@@ -28,7 +28,8 @@ at the start is taken as zero).
 The test seam (HardwareOptions.arm): the arm device is made by a function of the start configuration; by
 default it connects ur_rtde to rig.hardware.arm_host. ur_rtde needs a real UR controller (or URSim): there
 is no RTDE server twin, so the tests stand the UR in with the arm interface's simulated implementation
-(WallClockSimulatedArm, SimulatedArm free-running on the wall clock), not with a fake of ur_rtde.
+(SimulatedArm free-running on the wall clock, tests/hil/system/test_system_hardware.py), not with a fake of
+ur_rtde.
 """
 
 from __future__ import annotations
@@ -65,7 +66,6 @@ from hil.system.components import CameraComponent
 from rig._periodic import BackgroundLoop
 from rig.arm.interface import Arm, ArmState, Vec
 from rig.arm.model import ArmModel
-from rig.arm.sim import SimulatedArm
 from rig.camera.frames import CameraRig
 from rig.stewart.cueing import MotionCueing
 from rig.stewart.driver import CanStewartPlatform, open_bus
@@ -280,44 +280,6 @@ class OffloadedCameraComponent(CameraComponent):
         super().__init__(camera)
         period_ns = int(NS_PER_S // camera.rate_hz)
         self.latency_ns = max(period_ns - 1_000_000, 1)
-
-
-class WallClockSimulatedArm(SimulatedArm):
-    """rig.arm.sim.SimulatedArm free-running on the wall clock, as a real arm's controller runs: every
-    read() and servo() first advances its physics to now in sub-steps of at most ``max_step`` (no contact
-    wrench: nothing touches it), catching up at most ``max_catch_up_s`` at once. The stand-in for the UR in a
-    hardware run without one (HardwareOptions.arm), since ur_rtde only talks to a UR controller or URSim."""
-
-    def __init__(
-        self,
-        *args: Any,
-        clock: Callable[[], float] = time.monotonic,
-        max_step: float = 1e-3,
-        max_catch_up_s: float = 0.1,
-        **kwargs: Any,
-    ) -> None:
-        super().__init__(*args, **kwargs)
-        self.clock = clock
-        self.max_step = max_step
-        self.max_catch_up_s = max_catch_up_s
-        self._last: float | None = None
-
-    def _advance(self) -> None:
-        now = self.clock()
-        if self._last is not None:
-            span = min(now - self._last, self.max_catch_up_s)
-            n = math.ceil(span / self.max_step - 1e-9) if span > 0.0 else 0  # 25.0000000004 is 25 steps
-            for _ in range(n):
-                self.step(span / n)
-        self._last = now
-
-    def read(self) -> ArmState:
-        self._advance()
-        return super().read()
-
-    def servo(self, q_cmd: Vec, qd_cmd: Vec) -> None:
-        self._advance()
-        super().servo(q_cmd, qd_cmd)
 
 
 # --- connecting the devices --------------------------------------------------------------------------------

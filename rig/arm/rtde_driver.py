@@ -175,16 +175,6 @@ class RtdeArm:
             self._control = None
             self._receive = None
 
-    def wait_period(self, t_start: Any) -> None:
-        """ur_rtde's waitPeriod: sleep to the end of the control period begun with init_period()."""
-        self._require_connection()
-        self._control.waitPeriod(t_start)
-
-    def init_period(self) -> Any:
-        """ur_rtde's initPeriod: the start of one control period (for real-time pacing by the driver)."""
-        self._require_connection()
-        return self._control.initPeriod()
-
     def __enter__(self) -> RtdeArm:
         self.connect()
         return self

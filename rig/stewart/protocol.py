@@ -20,9 +20,8 @@ import can
 import cantools
 import numpy as np
 
-from rig import vec3
 from rig.native import StewartCanWriter
-from rig.stewart.geometry import StewartGeometry, rows_to_rpy, rpy_to_rows
+from rig.stewart.geometry import StewartGeometry, rows_to_rpy
 
 DBC_PATH = Path(__file__).with_name("stewart.dbc")
 COUNTER_MODULO = 16
@@ -636,13 +635,6 @@ def pose_values(p: Sequence[float], R: Sequence[float]) -> tuple[float, ...]:
     """The values of a pose as floats (position 3-tuple, row-major rotation 9-tuple, rig.vec3), in
     :data:`POSE_SIGNALS` order: X, Y, Z (m) and Roll, Pitch, Yaw (rad)."""
     return (p[0], p[1], p[2], *rows_to_rpy(R))
-
-
-def pose_floats_from_values(values: Sequence[float]) -> tuple[vec3.V3, vec3.M3]:
-    """The pose of a PoseSetpoint or PoseFeedback value (inverse of :func:`pose_values`): (position 3-tuple,
-    row-major rotation 9-tuple)."""
-    x, y, z, roll, pitch, yaw = values
-    return (x, y, z), rpy_to_rows(roll, pitch, yaw)
 
 
 def pending_frames(bus: can.BusABC, max_frames: int) -> Iterator[can.Message]:

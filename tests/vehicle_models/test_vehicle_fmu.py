@@ -86,6 +86,38 @@ def test_world_disturbance_force_pushes_in_world_axes(fmu_dir):
     vehicle.close()
 
 
+def test_a_current_set_mid_run_carries_the_vehicle_with_the_water(fmu_dir, tmp_path):
+    """set_current: the FMU's current inputs get the world current in NED (n = x, e = -y, d = -z, by hand),
+    the same as a current given at construction; a neutral vehicle at rest, with no input, then drifts with
+    the water: drag acts on the velocity relative to the water, so its world velocity tends to the current
+    (quadratic drag: within 0.015 m/s after 10 s, slower the closer)."""
+    vehicle = FmuVehicle(fmu_dir / "auv_fmi2.fmu", MAPPING, parameters=NEUTRAL)
+    vehicle.reset(Pose())
+    vr = {v.name: v.valueReference for v in vehicle.model_description.modelVariables}
+    current_vrs = [vr["current_n"], vr["current_e"], vr["current_d"]]
+    still = VehicleInputs()
+    for _ in range(33):
+        state = vehicle.step(1 / 33, still)
+    assert np.all(state.twist == 0.0) and np.all(state.pose.position == 0.0)  # still water: at rest
+    current = np.array([0.3, -0.2, 0.05])
+    vehicle.set_current(current)
+    assert vehicle.fmu.getReal(current_vrs) == [0.3, 0.2, -0.05]
+    for _ in range(330):
+        state = vehicle.step(1 / 33, still)
+    assert state.twist[:3] == pytest.approx(current, abs=0.015)
+    vehicle.close()
+    at_construction = FmuVehicle(fmu_dir / "auv_fmi2.fmu", MAPPING, parameters=NEUTRAL, current=current)
+    at_construction.reset(Pose())
+    assert at_construction.fmu.getReal(current_vrs) == [0.3, 0.2, -0.05]
+    at_construction.close()
+    no_current = tmp_path / "no_current.toml"
+    no_current.write_text(
+        "\n".join(line for line in MAPPING.read_text().splitlines() if not line.startswith("current"))
+    )
+    with pytest.raises(BadInputError, match="maps no current input"):
+        FmuVehicle(fmu_dir / "auv_fmi2.fmu", no_current).set_current(current)
+
+
 def test_nan_input_is_rejected_naming_the_field(fmu_dir):
     vehicle = FmuVehicle(fmu_dir / "auv_fmi2.fmu", MAPPING)
     vehicle.reset(Pose())

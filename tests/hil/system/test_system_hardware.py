@@ -14,12 +14,16 @@ RTDE server twin, so HardwareOptions.arm gives the arm interface's simulated imp
 
 from __future__ import annotations
 
+import math
 import os
 import subprocess
 import sys
 import threading
+import time
 import uuid
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import can.interfaces.virtual as virtual_can
 import cv2
@@ -32,8 +36,9 @@ from hil.log import iter_messages, log_info
 from hil.scenario import load_scenario
 from hil.system.build import HIL_PLATFORM_GEOMETRY, SERVO, build_system, task_side_camera_rig
 from hil.system.cli_support import summary
-from hil.system.hardware import HardwareOptions, WallClockSimulatedArm
+from hil.system.hardware import HardwareOptions
 from hil.system.run import HARDWARE_PACING_NOTE, run_scenario
+from rig.arm.interface import ArmState, Vec
 from rig.arm.sim import SimulatedArm
 from rig.camera.render import TagRenderer
 from rig.ft_sensor.simulated import DEFAULT_BIAS
@@ -157,6 +162,44 @@ def _scenario_file(tmp_path: Path, addresses: dict[str, object], duration_s: flo
     path = tmp_path / "hw.toml"
     path.write_text("\n".join(lines) + "\n")
     return path
+
+
+class WallClockSimulatedArm(SimulatedArm):
+    """rig.arm.sim.SimulatedArm free-running on the wall clock, as a real arm's controller runs: every
+    read() and servo() first advances its physics to now in sub-steps of at most ``max_step`` (no contact
+    wrench: nothing touches it), catching up at most ``max_catch_up_s`` at once. The stand-in for the UR in a
+    hardware run without one (HardwareOptions.arm), since ur_rtde only talks to a UR controller or URSim."""
+
+    def __init__(
+        self,
+        *args: Any,
+        clock: Callable[[], float] = time.monotonic,
+        max_step: float = 1e-3,
+        max_catch_up_s: float = 0.1,
+        **kwargs: Any,
+    ) -> None:
+        super().__init__(*args, **kwargs)
+        self.clock = clock
+        self.max_step = max_step
+        self.max_catch_up_s = max_catch_up_s
+        self._last: float | None = None
+
+    def _advance(self) -> None:
+        now = self.clock()
+        if self._last is not None:
+            span = min(now - self._last, self.max_catch_up_s)
+            n = math.ceil(span / self.max_step - 1e-9) if span > 0.0 else 0  # 25.0000000004 is 25 steps
+            for _ in range(n):
+                self.step(span / n)
+        self._last = now
+
+    def read(self) -> ArmState:
+        self._advance()
+        return super().read()
+
+    def servo(self, q_cmd: Vec, qd_cmd: Vec) -> None:
+        self._advance()
+        super().servo(q_cmd, qd_cmd)
 
 
 def _stand_in_arm(q_start):
