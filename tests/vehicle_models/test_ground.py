@@ -27,7 +27,26 @@ def coast(vehicle: OmniGroundVehicle, seconds: float, inputs: VehicleInputs | No
 
 
 def test_is_a_vehicle_model():
-    assert isinstance(OmniGroundVehicle(), VehicleModel)
+    # VehicleModel's methods on a frictionless vehicle with no controller: reset holds it at the pose, at
+    # rest; step with a constant world force F for 1 s gives v = F t / m and x = F t^2 / (2 m) (by hand,
+    # F = 8 N, m = 80 kg: 0.1 m/s, 5 cm), along world x whatever the heading, the heading unchanged.
+    params = OmniGroundParams(mu_coulomb=0.0, viscous_n_s_m=0.0, viscous_yaw_nm_s=0.0)
+    vehicle = OmniGroundVehicle(params, controller=None)
+    assert isinstance(vehicle, VehicleModel) and vehicle.rate_hz == 33.0
+    start = Pose.from_rpy(np.array([1.0, 2.0, 0.0]), [0, 0, 0.7])
+    vehicle.reset(start)
+    state = vehicle.step(DT, VehicleInputs())
+    np.testing.assert_array_equal(state.pose.position, start.position)
+    assert not np.any(state.twist)
+    vehicle.reset(start)
+    push = VehicleInputs(disturbance=np.array([8.0, 0.0, 0.0, 0.0, 0.0, 0.0]))
+    for _ in range(33):
+        state = vehicle.step(DT, push)
+    assert state.twist[0] == pytest.approx(0.1, rel=1e-9) and state.twist[1] == pytest.approx(0.0, abs=1e-12)
+    # semi-implicit Euler at 1 ms: x runs ahead by a h t / 2 = 5e-5 m
+    assert state.pose.position[0] - 1.0 == pytest.approx(0.05, abs=6e-5)
+    assert state.pose.position[1] == pytest.approx(2.0, abs=1e-12)
+    assert state.pose.rpy()[2] == pytest.approx(0.7, abs=1e-12)
 
 
 @pytest.mark.parametrize("heading", [0.0, 0.7])

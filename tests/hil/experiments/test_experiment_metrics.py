@@ -8,7 +8,6 @@ import pytest
 from hil.experiments import json_summary
 from hil.experiments.exp3 import optimum_offset, task_start
 from hil.experiments.metrics import joint_effort_index, relative_change
-from hil.system.metrics import position_error_norm
 
 
 def test_joint_effort_index_is_the_norm_of_the_mean_torque_vector():
@@ -27,14 +26,14 @@ def test_joint_effort_index_rejects_bad_windows(bad):
         joint_effort_index(bad)
 
 
-def test_position_error_norm_of_exp1():
-    # ||E|| = sqrt(sum over x, y, z and samples of e^2): (3, 4, 0) and (0, 0, 12) mm -> 13 mm (by hand)
-    e = np.array([[3.0, 4.0, 0.0], [0.0, 0.0, 12.0]]) * 1e-3
-    assert position_error_norm(e) == pytest.approx(0.013, rel=1e-12)
-    # the paper's two numbers give its -27 %: (0.154 - 0.212) / 0.212 = -0.2736
+def test_relative_change_gives_the_paper_s_percentages():
+    # (exp1's ||E|| is hil.system.metrics.position_error_norm, tested in tests/hil/system.) The paper's two
+    # numbers give its -27 %: (0.154 - 0.212) / 0.212 = -0.2736 (by hand); an increase is positive.
     assert relative_change(0.212, 0.154) == pytest.approx(-0.27358, abs=1e-5)
-    with pytest.raises(ValueError):
-        relative_change(0.0, 1.0)
+    assert relative_change(2.0, 3.0) == 0.5
+    for before, after in ((0.0, 1.0), (math.nan, 1.0), (1.0, math.inf)):
+        with pytest.raises(ValueError, match="relative_change"):
+            relative_change(before, after)
 
 
 def test_optimum_and_task_start_from_the_run_events():

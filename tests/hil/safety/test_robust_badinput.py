@@ -55,7 +55,13 @@ def test_valid_scenario_text_is_accepted_by_the_loader(tmp_path: Path) -> None:
     # The bad-scenario cases below are one edit away from this text, so it must itself load.
     from hil.scenario.loader import load_scenario
 
-    load_scenario(_scenario(tmp_path, VALID))
+    scenario = load_scenario(_scenario(tmp_path, VALID))
+    # every value as VALID writes it (the loader neither drops nor coerces them)
+    assert (scenario.name, scenario.duration_s, scenario.seed) == ("robust-check", 0.2, 1)
+    kinds = (scenario.vehicle.kind, scenario.task.kind, scenario.disturbance.kind)
+    assert kinds == ("ground", "valve", "none")
+    assert (scenario.task.angle_rad, scenario.task.turn_time_s) == (1.5707963267948966, 5.0)
+    assert scenario.optimise.dims == 0
 
 
 def test_malformed_toml(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

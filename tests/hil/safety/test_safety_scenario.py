@@ -2,9 +2,10 @@
 that must give BadInputError and never another exception."""
 
 import json
+import tomllib
 
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from hil.errors import BadInputError
@@ -117,10 +118,39 @@ def test_fault_tables_load_or_give_bad_input_error(tmp_path, faults, limits):
 
 @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(st.text(max_size=200))
+@example("\n# a comment\n")  # adds nothing: loads
+@example("start_s = 0.5\n")  # a valid key of faults[0]: loads
+@example("leeg = 2\n")  # an unknown key of faults[0]: named
+@example("[safety]\ncontinue_on_fault = true\n")  # a valid new table: loads
+@example("[zzz]\n")  # an unknown table: named
+@example("kind = ")  # not TOML
 def test_garbage_after_a_faults_table_gives_bad_input_error(tmp_path, tail):
+    # The expectation of each case from Python's own TOML parser (tomllib), independent of the loader:
+    # text it refuses must give one line of "malformed TOML"; text that adds nothing (blank lines,
+    # comments) must load with the one fault; text that adds keys or tables loads with the faults tomllib
+    # reads, or gives one line naming what was added (a key of faults[0], or a new top-level key).
+    head = 'name = "g"\n[[faults]]\nkind = "nan"\n'
     path = tmp_path / "garbage.toml"
-    path.write_text('name = "g"\n[[faults]]\nkind = "nan"\n' + tail, encoding="utf-8")
+    path.write_text(head + tail, encoding="utf-8")
     try:
-        load_scenario(path)
-    except BadInputError:
-        pass
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError:
+        with pytest.raises(BadInputError) as info:
+            load_scenario(path)
+        assert "\n" not in str(info.value) and f"{path}: malformed TOML" in str(info.value)
+        return
+    base = tomllib.loads(head)
+    if data == base:
+        assert [f.kind for f in load_scenario(path).faults] == ["nan"]
+        return
+    added = [key for key in data if key not in base]
+    if data["faults"] != base["faults"]:
+        added.append("faults")
+    try:
+        scenario = load_scenario(path)
+    except BadInputError as exc:
+        message = str(exc)
+        assert "\n" not in message and message.startswith(f"{path}: ")
+        assert any(key in message for key in added), (message, added)
+        return
+    assert [f.kind for f in scenario.faults] == [table.get("kind") for table in data["faults"]]

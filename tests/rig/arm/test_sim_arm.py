@@ -19,7 +19,32 @@ def settle(arm: SimulatedArm, seconds: float, wrench: np.ndarray | None = None) 
 
 
 def test_simulated_arm_is_an_arm():
-    assert isinstance(SimulatedArm(), Arm)
+    arm = SimulatedArm()
+    assert isinstance(arm, Arm) and arm.is_connected
+    # read: at t = 0 the arm stands at its start configuration, at rest
+    state = arm.read()
+    assert state.t == 0.0 and np.array_equal(state.q, UR3_HOME) and not np.any(state.qd)
+    # servo: a set point 0.02 rad away on the base joint, streamed every 8 ms for ~0.5 s, is reached (servoJ
+    # follows positions; the settling time of its reference is a few lookahead times, 0.05 s)
+    target = UR3_HOME + np.array([0.02, 0.0, 0.0, 0.0, 0.0, 0.0])
+    for _ in range(63):
+        arm.servo(target, np.zeros(6))
+        settle(arm, T)
+    state = arm.read()
+    assert state.t == pytest.approx(63 * T)
+    np.testing.assert_allclose(state.q, target, atol=5e-5)
+    # stop: moving at speed v towards a far set point, servoStop decelerates at stop_deceleration (3 rad/s^2)
+    # to rest: it comes to rest having run about v^2 / (2 a) further (the joint loop's lag adds a few %)
+    for _ in range(10):
+        arm.servo(UR3_HOME + np.array([0.5, 0.0, 0.0, 0.0, 0.0, 0.0]), np.zeros(6))
+        settle(arm, T)
+    moving = arm.read()
+    arm.stop()
+    settle(arm, 2.0)
+    stopped = arm.read()
+    assert np.all(np.abs(stopped.qd) < 1e-3)
+    v = moving.qd[0]
+    assert stopped.q[0] - moving.q[0] == pytest.approx(v * v / (2 * arm.stop_deceleration), rel=0.1)
 
 
 def test_tracker_step_response_matches_the_second_order_filter():

@@ -12,9 +12,26 @@ from rig.camera.worker import MAX_KEPT_ERRORS, AsyncTagDetector
 
 
 def test_cameras_implement_the_protocol():
+    # Camera's methods on a platform displaced by a known pose (5 mm sideways, 1 cm up): capture stamps the
+    # frame at t and makes it available latency_s later, and measures that displacement (the fast camera
+    # without noise to round-off; the rendered one within 2 mm, its detection's error); close releases.
     rig = CameraRig()
-    assert isinstance(FastCamera(lambda t: rig.platform_nominal, rig), Camera)
-    assert isinstance(RenderedCamera(lambda t: rig.platform_nominal, rig), Camera)
+    displacement = Pose(np.array([0.0, 0.005, 0.01]))
+
+    def truth(t: float) -> Pose:
+        return rig.platform_nominal @ displacement
+
+    cameras = [
+        (FastCamera(truth, rig, position_std=np.zeros(3), rotation_std=np.zeros(3), latency_s=0.05), 1e-9),
+        (RenderedCamera(truth, rig, latency_s=0.05), 2e-3),
+    ]
+    for camera, tolerance in cameras:
+        assert isinstance(camera, Camera)
+        measurement = camera.capture(10**9)
+        assert measurement is not None
+        assert (measurement.t_capture_ns, measurement.t_available_ns) == (10**9, 10**9 + 50_000_000)
+        np.testing.assert_allclose(measurement.displacement.position, displacement.position, atol=tolerance)
+        camera.close()
 
 
 def test_fast_camera_noise_spread_matches_the_propagated_covariance():
