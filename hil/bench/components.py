@@ -44,6 +44,8 @@ CAMERA_FRAME_NS = 33_333_333
 
 
 def run(quick: bool = False) -> dict[str, Any]:
+    """The benchmark's result (module docstring: run_us, focused_us, CPU and wall time); ``quick``: 1 s of
+    the scenario and short focused loops, for a smoke test."""
     scenario = load_scenario("valve-uvms-disturbed", {"duration_s": 1.0} if quick else None)
     cpu, wall = time.process_time(), time.perf_counter()
     result = run_scenario(scenario)

@@ -51,6 +51,8 @@ def test_system() -> System:
 
 
 def run(quick: bool = False) -> dict[str, Any]:
+    """The benchmark's result (module docstring: pacing lateness and misses, the test system's and the
+    scenario's real-time factors); ``quick``: 2 s paced and 1 s of the scenario, for a smoke test."""
     duration_s = 2 if quick else 60
     duration_ns = duration_s * NS_PER_S
     # as a HIL machine would run it: SCHED_FIFO where permitted (the result names the policy in force),

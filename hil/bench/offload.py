@@ -255,6 +255,9 @@ def engine_only(duration_s: float) -> dict[str, Any]:
 
 
 def run(quick: bool = False) -> dict[str, Any]:
+    """The benchmark's result (module docstring: the scenario with and without a worker, the stall of a
+    paced loop, the real-time runs); ``quick``: one round of each, 3 s of the scenario and 1 s in real time,
+    for a smoke test."""
     return {
         "name": "offload",
         "scenario": scenario_runs(quick, 1 if quick else 5),

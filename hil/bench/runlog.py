@@ -54,6 +54,8 @@ def _one(mode: str, duration_s: float, where: Path) -> dict[str, Any]:
 
 
 def run(quick: bool = False) -> dict[str, Any]:
+    """The benchmark's result (module docstring: per mode wall time, RTF, CPU and log size); ``quick``: one
+    round of 2 s runs, for a smoke test."""
     duration_s = 2.0 if quick else 12.0
     rounds = 1 if quick else 3
     samples: dict[str, list[dict[str, Any]]] = {m: [] for m in MODES}

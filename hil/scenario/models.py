@@ -66,6 +66,9 @@ class HardwareAddresses(_Config):
 
 
 class RigConfig(_Config):
+    """The [rig] table: the simulated rig (how its F/T and camera are simulated) or the hardware one (the
+    devices' addresses)."""
+
     kind: Literal["sim", "hardware"] = "sim"
     hardware: HardwareAddresses | None = None
     ft_transport: Literal["rdt", "direct"] = Field(
@@ -238,6 +241,9 @@ class FdcConfig(_Config):
 
 
 class ControlConfig(_Config):
+    """The [control] table: the arm controller's reset PI, admittance and FDC parameters and the force
+    reference f_r (paper §2.2, Table 1)."""
+
     reset: ResetControlConfig = ResetControlConfig()
     admittance: AdmittanceConfig = AdmittanceConfig()
     fdc: FdcConfig = FdcConfig()
@@ -291,6 +297,8 @@ _TEMPLATE_FIELDS = {"name", "time", "seed"}
 
 
 class LogConfig(_Config):
+    """The [log] table: where the run's MCAP log goes (a template) and whether the run is also served live."""
+
     path: str = Field("runs/{name}-{time}.mcap", description="fields: {name}, {time} (UTC), {seed}")
     live: bool = Field(False, description="also serve the run over the Foxglove WebSocket protocol")
     live_port: int = Field(8765, ge=0, le=65535, description="0: any free port")

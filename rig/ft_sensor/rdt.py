@@ -55,6 +55,8 @@ class RdtDecodeError(ValueError):
 
 @dataclass(frozen=True)
 class RdtRequest:
+    """A decoded RDT request: the command (one of COMMANDS) and its sample count (0 = until stopped)."""
+
     command: int
     sample_count: int = 0
 
@@ -131,6 +133,8 @@ def _counts(values: Iterable[float], tare: Iterable[float], si_per_count: Sequen
 
 
 def encode_request(command: int, sample_count: int = 0) -> bytes:
+    """The 8-byte RDT request the driver sends to the sensor; ValueError for an unknown command or a sample
+    count outside uint32."""
     if command not in COMMANDS:
         raise ValueError(f"command: unknown RDT command {command:#06x}")
     if not 0 <= sample_count <= 0xFFFFFFFF:
@@ -139,6 +143,7 @@ def encode_request(command: int, sample_count: int = 0) -> bytes:
 
 
 def decode_request(data: bytes) -> RdtRequest:
+    """The request in a datagram the sensor received; RdtDecodeError for a wrong size, header or command."""
     if len(data) != REQUEST.size:
         raise RdtDecodeError(f"RDT request of {len(data)} bytes, expected {REQUEST.size}")
     header, command, sample_count = REQUEST.unpack(data)
@@ -150,6 +155,7 @@ def decode_request(data: bytes) -> RdtRequest:
 
 
 def encode_record(record: RdtRecord) -> bytes:
+    """The 36-byte RDT record of ``record`` (the reference encoding; the sensor packs with RecordPacker)."""
     return RECORD.pack(record.rdt_sequence, record.ft_sequence, record.status, *record.counts)
 
 
@@ -194,14 +200,17 @@ def record_fields(data: bytes | bytearray, size: int | None = None) -> tuple[int
 
 
 def encode_calibration_request() -> bytes:
+    """The 20-byte READCALINFO request (byte 0 = 1, the rest 0) the driver sends over TCP."""
     return bytes([READCALINFO]) + bytes(CALIBRATION_REQUEST_SIZE - 1)
 
 
 def is_calibration_request(data: bytes) -> bool:
+    """Whether ``data`` is a READCALINFO request (the sensor's test before it answers)."""
     return len(data) == CALIBRATION_REQUEST_SIZE and data[0] == READCALINFO
 
 
 def encode_calibration_response(calibration: Calibration) -> bytes:
+    """The 24-byte READCALINFO response the sensor sends for ``calibration``."""
     c = calibration
     return CALIBRATION_RESPONSE.pack(
         HEADER, c.force_units, c.torque_units, c.counts_per_force, c.counts_per_torque, *c.scale_factors
@@ -209,6 +218,8 @@ def encode_calibration_response(calibration: Calibration) -> bytes:
 
 
 def decode_calibration_response(data: bytes) -> Calibration:
+    """The Calibration in a READCALINFO response; RdtDecodeError for a wrong size or header, or units and
+    counts the Calibration refuses."""
     if len(data) != CALIBRATION_RESPONSE.size:
         raise RdtDecodeError(
             f"calibration response of {len(data)} bytes, expected {CALIBRATION_RESPONSE.size}"
