@@ -359,6 +359,7 @@ class FmuReport:
 
     @property
     def ok(self) -> bool:
+        """Whether the check found no problem."""
         return not self.problems
 
     def __str__(self) -> str:

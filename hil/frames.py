@@ -43,6 +43,7 @@ class Pose:
 
     @staticmethod
     def from_matrix(T: Vec) -> Pose:
+        """The Pose of a 4x4 homogeneous transform (copies of its blocks)."""
         return Pose(np.array(T[:3, 3], dtype=float), np.array(T[:3, :3], dtype=float))
 
     @staticmethod
@@ -51,15 +52,18 @@ class Pose:
         return Pose(np.asarray(position, dtype=float), Rotation.from_euler("xyz", rpy).as_matrix())
 
     def matrix(self) -> Vec:
+        """The 4x4 homogeneous transform [[R, p], [0, 1]]."""
         T = np.eye(4)
         T[:3, :3] = self.rotation
         T[:3, 3] = self.position
         return T
 
     def quat_xyzw(self) -> Vec:
+        """The rotation as a unit quaternion ordered (x, y, z, w), as Foxglove and ROS order it."""
         return Rotation.from_matrix(self.rotation).as_quat()
 
     def rpy(self) -> Vec:
+        """Roll, pitch, yaw about fixed x, y, z (the inverse of :meth:`from_rpy`)."""
         return Rotation.from_matrix(self.rotation).as_euler("xyz")
 
     def __matmul__(self, other: Pose) -> Pose:
@@ -67,10 +71,12 @@ class Pose:
         return Pose(self.rotation @ other.position + self.position, self.rotation @ other.rotation)
 
     def inverse(self) -> Pose:
+        """The inverse transform, child <- parent: (-R^T p, R^T)."""
         Rt = self.rotation.T
         return Pose(-Rt @ self.position, Rt)
 
     def apply(self, point: Vec) -> Vec:
+        """A point of the child frame in the parent frame: R point + p."""
         return self.rotation @ point + self.position
 
 

@@ -31,6 +31,7 @@ class BackgroundLoop:
 
     @property
     def running(self) -> bool:
+        """Whether the loop's thread is running."""
         return self._thread is not None
 
     def start(self) -> None:

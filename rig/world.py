@@ -87,7 +87,9 @@ class PlatformSample:
 class PlatformMotion(Protocol):
     """Where the platform is at time t (s). Called with non-decreasing t; stateful sources advance to t."""
 
-    def sample(self, t: float) -> PlatformSample: ...
+    def sample(self, t: float) -> PlatformSample:
+        """The platform's pose, twist and acceleration at time ``t``."""
+        ...
 
 
 class FixedPlatform:
@@ -97,6 +99,7 @@ class FixedPlatform:
         self._sample = PlatformSample(pose, np.zeros(6), np.zeros(6))
 
     def sample(self, t: float) -> PlatformSample:
+        """The pose at rest, whatever ``t``."""
         return self._sample
 
 
@@ -111,6 +114,7 @@ class PlatformTrajectory:
         self.h = float(h)
 
     def sample(self, t: float) -> PlatformSample:
+        """The pose at ``t``, its velocity and acceleration by central differences."""
         h = self.h
         before, now, after = self.pose_at(t - h), self.pose_at(t), self.pose_at(t + h)
         v = (after.position - before.position) / (2.0 * h)
@@ -201,6 +205,7 @@ class FollowedPlatform:
         return self._target_pose
 
     def sample(self, t: float) -> PlatformSample:
+        """The followed platform's state after advancing its filter to ``t``."""
         self._filter.advance(t)
         p, R, v, w, a, alpha = floats = self.floats()
         return PlatformSample(vec3.pose(p, R), np.array(v + w), np.array(a + alpha), floats)

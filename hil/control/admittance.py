@@ -95,6 +95,7 @@ class Admittance:
 
     @reference_wrench.setter
     def reference_wrench(self, value: ArrayLike) -> None:
+        """Set f_r, the wrench the admittance regulates to (6 numbers, [f; tau] task axes)."""
         self._f_r = per_axis("reference_wrench", value, 6).tolist()
 
     @classmethod

@@ -51,6 +51,7 @@ class Rate:
 
     @property
     def hz(self) -> float:
+        """The rate in Hz (a float; the exact ratio is kept internally for the tick arithmetic)."""
         return float(self._hz)
 
     def time_ns(self, k: int) -> int:

@@ -108,12 +108,14 @@ class Component:
 
     @offload.setter
     def offload(self, kind: str | None) -> None:
+        """Set where the component's work runs: None (inline), 'thread' or 'process'; ValueError otherwise."""
         if kind not in (None, "thread", "process"):
             raise ValueError(f"component {self.name!r}: offload must be 'thread' or 'process', got {kind!r}")
         self._offload = kind
 
     @property
     def rate_hz(self) -> float | None:
+        """The component's rate in Hz, None for a component without a rate."""
         return None if self.rate is None else self.rate.hz
 
     def step(self, t_ns: int, inputs: dict[str, Any]) -> PortValues:
@@ -155,4 +157,5 @@ class FunctionComponent(Component):
         self._fn = fn
 
     def step(self, t_ns: int, inputs: dict[str, Any]) -> PortValues:
+        """The wrapped function's outputs for ``inputs`` at ``t_ns``."""
         return self._fn(t_ns, inputs)

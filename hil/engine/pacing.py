@@ -29,6 +29,7 @@ class AsFastAsPossible:
     realtime = False
 
     def start(self) -> None:
+        """Nothing to set up: no instant is paced."""
         self._t0 = time.perf_counter_ns()
 
     def stop(self) -> None:
@@ -36,6 +37,7 @@ class AsFastAsPossible:
 
     @property
     def policy(self) -> str:
+        """'none': no scheduling policy is set when nothing is paced."""
         return "none"
 
     def wait_until(self, t_ns: int, record: bool = True) -> int | None:
@@ -43,9 +45,11 @@ class AsFastAsPossible:
         return None
 
     def deadline_wall_ns(self, t_ns: int) -> int | None:
+        """None: no instant has a wall-clock deadline."""
         return None
 
     def lateness_us(self) -> dict[str, float] | None:
+        """None: there is no wake-up lateness without pacing."""
         return None
 
 
@@ -75,6 +79,8 @@ class RealTime:
         return self._policy
 
     def start(self) -> None:
+        """Start the run's wall clock, under SCHED_FIFO at ``fifo_priority`` where the OS permits it (else the
+        default policy, named by :attr:`policy`)."""
         self._lateness = array("q")
         self._policy = "SCHED_OTHER"
         if self.fifo_priority is not None and hasattr(os, "sched_setscheduler"):

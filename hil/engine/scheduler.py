@@ -109,6 +109,7 @@ class RunResult:
 
     @property
     def sim_time_s(self) -> float:
+        """The simulated time reached, s."""
         return self.sim_time_ns / NS_PER_S
 
     @property
@@ -123,6 +124,7 @@ class RunResult:
         return sum(self.overruns.values())
 
     def to_dict(self) -> dict[str, Any]:
+        """The result as a JSON-serialisable dict (what ``hil run --json`` reports of the engine)."""
         return {
             "sim_time_s": self.sim_time_s,
             "wall_time_s": self.wall_time_s,

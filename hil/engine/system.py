@@ -56,10 +56,12 @@ class System:
 
     @property
     def components(self) -> dict[str, Component]:
+        """The components by name (a copy: the system is changed through its methods)."""
         return dict(self._components)
 
     @property
     def connections(self) -> list[Connection]:
+        """The connections in the order they were made (a copy)."""
         return list(self._connections)
 
     def add(self, component: Component) -> Component:

@@ -45,6 +45,7 @@ class ComponentTiming:
     skipped: int
 
     def to_dict(self) -> dict[str, object]:
+        """The figures as a JSON-serialisable dict."""
         return asdict(self)
 
 

@@ -99,12 +99,14 @@ class InlineWorker:
         """Nothing to start."""
 
     def submit(self, t_ns: int, work: Work) -> None:
+        """Run ``work`` now, in the caller's thread; its result (or exception) is held for :meth:`result`."""
         try:
             self._pending = (t_ns, _timed(work), None)
         except Exception as exc:  # held back to the delivery instant; Ctrl-C is not held back
             self._pending = (t_ns, None, exc)
 
     def done(self) -> bool:
+        """Always True: the work ran in :meth:`submit`."""
         return True
 
     def result(self) -> tuple[Any, int]:
@@ -118,6 +120,7 @@ class InlineWorker:
         return value
 
     def close(self) -> None:
+        """Drop a result not collected."""
         self._pending = None
 
 
@@ -131,17 +134,21 @@ class ThreadWorker:
         self._t_ns = 0
 
     def start(self) -> None:
+        """Start the worker thread (a one-thread pool)."""
         self._pool = ThreadPoolExecutor(1, thread_name_prefix=self.name)
 
     def submit(self, t_ns: int, work: Work) -> None:
+        """Hand ``work`` to the worker thread; returns at once."""
         assert self._pool is not None, "submit() before start()"
         self._t_ns = t_ns
         self._future = self._pool.submit(_timed, work)
 
     def done(self) -> bool:
+        """Whether the work in flight has finished."""
         return self._future is not None and self._future.done()
 
     def result(self) -> tuple[Any, int]:
+        """(the work's result, its duration in ns); re-raises the work's exception."""
         assert self._future is not None, "result() without a step in flight"
         future, self._future = self._future, None
         try:
@@ -150,6 +157,7 @@ class ThreadWorker:
             raise _with_note(exc, self.name, self._t_ns) from None
 
     def close(self) -> None:
+        """Stop the thread, cancelling work not started, waiting for work running."""
         if self._pool is not None:
             self._pool.shutdown(wait=True, cancel_futures=True)
             self._pool = None
@@ -207,6 +215,8 @@ class ProcessWorker:
         self._t_ns = 0
 
     def start(self) -> None:
+        """Start the worker process (stdout and stderr flushed first: a forked child would repeat what they
+        buffer)."""
         for stream in (sys.stdout, sys.stderr):  # a forked child would flush a copy of what they buffer
             if stream is not None:
                 stream.flush()
@@ -220,6 +230,7 @@ class ProcessWorker:
         self._process, self._conn = process, parent
 
     def submit(self, t_ns: int, work: Work) -> None:
+        """Send ``work`` (pickled) to the worker process; returns at once."""
         assert self._conn is not None, "submit() before start()"
         self._t_ns = t_ns
         try:
@@ -229,9 +240,12 @@ class ProcessWorker:
         self._in_flight = True
 
     def done(self) -> bool:
+        """Whether the worker's answer is waiting."""
         return self._conn is not None and self._in_flight and self._conn.poll()
 
     def result(self) -> tuple[Any, int]:
+        """(the work's result, its duration in ns); re-raises the work's exception, or a RuntimeError if the
+        worker died."""
         assert self._conn is not None and self._in_flight, "result() without a step in flight"
         try:
             ok, value, duration_ns, text = self._conn.recv()

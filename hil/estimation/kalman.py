@@ -110,6 +110,7 @@ class BaseMotionEstimate:
 
     @property
     def covariance(self) -> np.ndarray:
+        """The estimate's covariance, computed when first read (most ticks never read it)."""
         if self._covariance is None:
             assert self._covariance_of is not None
             self._covariance = self._covariance_of()

@@ -199,6 +199,7 @@ class FaultSchedule:
         return max(delays, default=0)
 
     def fmu_error(self, t_ns: int) -> bool:
+        """Whether an ``fmu_error`` fault is active at ``t_ns`` (the vehicle's step then fails)."""
         return bool(self.active_indexed(t_ns, ("fmu_error",)))
 
     def stuck_legs(self, t_ns: int) -> set[int]:

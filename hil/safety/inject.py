@@ -40,12 +40,15 @@ class SignalFaults:
         self.schedule = schedule
 
     def drops(self, stream: str, t_ns: int) -> bool:
+        """Whether ``stream``'s reading is lost at ``t_ns`` (its loss fault); ValueError for an unknown
+        stream."""
         kind = self.STREAM_KINDS.get(stream)
         if kind is None:
             raise ValueError(f"stream must be one of {', '.join(self.STREAM_KINDS)}, got {stream!r}")
         return self.schedule.lose(t_ns, kind)
 
     def apply(self, t_ns: int, signals: Mapping[str, Any]) -> dict[str, Any]:
+        """A copy of ``signals`` with the NaN and noise-spike faults active at ``t_ns`` applied."""
         out = dict(signals)
         for i, f in self.schedule.active_indexed(t_ns, ("nan", "noise_spike")):
             if f.signal not in out or out[f.signal] is None:
@@ -93,6 +96,7 @@ class ImpairedCanBus(can.BusABC):
             self.bus.send(self._tx.popleft()[1])
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        """Send ``msg`` subject to the schedule: lost, held back by the CAN delay, or passed on."""
         now = self.clock()
         self._release_tx(now)
         if self.schedule.lose(now, "can_loss", "command"):
@@ -133,6 +137,7 @@ class ImpairedCanBus(can.BusABC):
         self._rx.append((now + delay, msg))
 
     def shutdown(self) -> None:
+        """Shut down this bus and the bus it wraps."""
         super().shutdown()
         self.bus.shutdown()
 
@@ -199,6 +204,7 @@ class LossyUdpRelay:
         return forwarded
 
     def close(self) -> None:
+        """Close both of the relay's sockets."""
         self.front.close()
         self.back.close()
 
@@ -214,12 +220,14 @@ class DroppingCamera:
         self.dropped = 0
 
     def capture(self, t_ns: int) -> Any:
+        """The wrapped camera's frame, or None (counted in ``dropped``) during a camera dropout."""
         if self.schedule.lose(t_ns, "camera_dropout"):
             self.dropped += 1
             return None
         return self.camera.capture(t_ns)
 
     def close(self) -> None:
+        """Close the wrapped camera."""
         self.camera.close()
 
     def __getattr__(self, name: str) -> Any:  # the wrapped camera's other attributes (covariance, ...)
@@ -239,6 +247,7 @@ class LossyLink:
         self.lost = 0
 
     def poll(self, max_messages: int = 256) -> list[Any]:
+        """The wrapped link's messages, less those lost to an active ``mavlink_loss`` fault."""
         now = self.clock()
         kept = []
         for msg in self.link.poll(max_messages):
@@ -249,6 +258,7 @@ class LossyLink:
         return kept
 
     def close(self) -> None:
+        """Close the wrapped link."""
         self.link.close()
 
     def __getattr__(self, name: str) -> Any:  # local_port, rejected, ... of the wrapped link
@@ -280,10 +290,12 @@ class FailingVehicle:
         return self.clock() if self.clock is not None else self._t_ns
 
     def reset(self, pose: Any) -> None:
+        """Reset the wrapped vehicle at ``pose`` and the fault clock to 0."""
         self._t_ns = 0
         self.vehicle.reset(pose)
 
     def step(self, dt: float, inputs: Any) -> Any:
+        """The wrapped vehicle's step, or FmuStepError while an ``fmu_error`` fault is active."""
         self._t_ns += round(dt * NS_PER_S)  # a failed step is a step attempted: the next one is at t + dt
         t_ns = self.clock() if self.clock is not None else self._t_ns
         if self.schedule.fmu_error(t_ns):
@@ -302,6 +314,7 @@ class StuckLegs:
         self.schedule = schedule
 
     def apply(self, t_ns: int, controller: Any) -> set[int]:
+        """Tell the platform ``controller`` which legs are stuck at ``t_ns``; returns them (0-based)."""
         stuck = self.schedule.stuck_legs(t_ns)
         controller.stuck_legs = frozenset(stuck)
         return stuck

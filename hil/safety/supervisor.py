@@ -451,6 +451,7 @@ class SafetySupervisor:
 
     @property
     def streams(self) -> tuple[str, ...]:
+        """The names of the watched streams."""
         return tuple(self.watchdogs.watchdogs)
 
     def reset(self, t0_ns: int = 0) -> None:
@@ -740,6 +741,7 @@ class SafeStopHold:
     _vehicle: Pose | None = field(default=None, repr=False)
 
     def reset(self) -> None:
+        """Forget the held poses and configuration (a new run)."""
         self._q = self._platform = self._platform_seen = self._vehicle = None
 
     def arm(self, stop: bool, q_meas: Vec, q_cmd: Vec, qd_cmd: Vec) -> tuple[Vec, Vec]:
@@ -820,10 +822,13 @@ class SafetySupervisorComponent(Component):
         self._outputs: dict[str, Any] = {}
 
     def reset(self) -> None:
+        """Restart the supervisor's watchdogs at t = 0 and drop the last verdict."""
         self.supervisor.reset(0)
         self._verdict, self._outputs = None, {}
 
     def step(self, t_ns: int, inputs: dict[str, Any]) -> dict[str, Any]:
+        """The supervisor's verdict on this tick's signals (their adapters applied) and stream stamps:
+        stop_arm, hold_platform, hold_vehicle, stop_reason, and the events of a tick that has any."""
         signals = {name: value for name in self.signal_ports if (value := inputs[name]) is not None}
         for port, adapt in self._adapter_items:
             if (value := inputs[port]) is not None:

@@ -66,6 +66,7 @@ class Watchdog:
             self.last_ns = max(self.last_ns, int(stamp_ns))
 
     def silent_ns(self, t_ns: int) -> int:
+        """How long the stream has been silent at ``t_ns`` (ns since its last reading)."""
         return int(t_ns) - self.last_ns
 
     def expired(self, t_ns: int) -> bool:
@@ -99,6 +100,7 @@ class WatchdogBank:
         )
 
     def reset(self, t0_ns: int = 0) -> None:
+        """Restart every watchdog as if each stream had spoken at ``t0_ns``."""
         for watchdog in self.watchdogs.values():
             watchdog.reset(t0_ns)
 

@@ -285,10 +285,12 @@ class TimingConfig(_Config):
 
     @property
     def camera_latency_ns(self) -> int:
+        """camera_latency_s in integer ns (the engine's time unit)."""
         return seconds_to_ns(self.camera_latency_s)
 
     @property
     def can_latency_ns(self) -> int:
+        """can_latency_s in integer ns (the engine's time unit)."""
         return seconds_to_ns(self.can_latency_s)
 
 

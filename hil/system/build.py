@@ -198,6 +198,7 @@ class SystemHandles:
 
     @property
     def monitor(self) -> MonitorComponent:
+        """The run's monitor component (its samples give the run's metrics)."""
         return self.components["monitor"]
 
 

@@ -101,6 +101,8 @@ class WorldComponent(Component):
         self._stopped = False
 
     def step(self, t_ns: int, inputs: dict[str, Any]) -> dict[str, Any]:
+        """The physics advanced to ``t_ns``, then the arm command (or the safe stop) and the platform target
+        that arrived applied; outputs the joints (q, qd)."""
         self._tick(t_ns, inputs)
         arm = self.world.arm
         return {"joints": (arm.q, arm.qd)}  # SimulatedArm.q and qd are copies
@@ -249,6 +251,7 @@ class FtSensorComponent(Component):
         return {"wrench": wrench, "stamp": t_ns}
 
     def close(self) -> None:
+        """Close the driver, the relay and the sensor twin."""
         if self.driver is not None:
             self.driver.close()
         if self.relay is not None:
@@ -267,12 +270,15 @@ class CameraComponent(Component):
         self.camera = camera
 
     def step(self, t_ns: int, inputs: dict[str, Any]) -> dict[str, Any]:
+        """A frame captured at ``t_ns``: the measurement and its capture stamp; nothing if the tag is not
+        seen."""
         measurement = self.camera.capture(t_ns)
         if measurement is None:
             return {}
         return {"measurement": measurement, "stamp": measurement.t_capture_ns}
 
     def close(self) -> None:
+        """Close the camera."""
         self.camera.close()
 
 
@@ -303,6 +309,8 @@ class EstimatorComponent(Component):
         kf.reset(0, start)  # the platform's start displacement (measured before the run)
 
     def step(self, t_ns: int, inputs: dict[str, Any]) -> dict[str, Any]:
+        """A new camera measurement fused at its capture time; outputs the base motion predicted at ``t_ns``
+        (arm_base frame), and the tag measurement on the tick it was fused."""
         m = inputs["measurement"]
         if m is not None and m is not self._last:
             self._last = m
@@ -368,6 +376,8 @@ class ArmControllerComponent(Component):
         self._fault: str | None = None
 
     def step(self, t_ns: int, inputs: dict[str, Any]) -> dict[str, Any]:
+        """One control tick (ArmController.step): the arm command from the joints, the F/T wrench, the base
+        motion estimate and the reference."""
         q, qd = inputs["joints"]
         reference = inputs["reference"]
         new_reference = None
@@ -446,6 +456,7 @@ class VehicleComponent(Component):
         return out
 
     def close(self) -> None:
+        """Close the vehicle model if it holds resources (an FMU)."""
         close = getattr(self.vehicle, "close", None)
         if close is not None:
             close()
@@ -505,6 +516,9 @@ class PlatformComponent(Component):
         self._safe_stop = SafeStopHold()
 
     def step(self, t_ns: int, inputs: dict[str, Any]) -> dict[str, Any]:
+        """The vehicle's pose plus the disturbance offset, cued to the platform's workspace, sent as the
+        setpoint (the last one held on a safe stop); outputs the platform's pose, the command, the legs and
+        the feedback stamp."""
         # on floats (rig.vec3) from the vehicle pose to the outputs: numpy's 3-vector and 3x3 calls cost more
         # than their arithmetic here (each Pose @ Pose ~14 us); Poses are made only for the outputs
         t_s = t_ns / NS_PER_S
@@ -554,6 +568,7 @@ class PlatformComponent(Component):
         return vec3.pose(vec3.add(vec3.mv(R_base, p), p_base), vec3.mm(R_base, R))
 
     def close(self) -> None:
+        """Close the driver and the simulated controller."""
         self.driver.close()
         if self.controller is not None:
             self.controller.close()
@@ -570,6 +585,7 @@ class ContactComponent(Component):
         self.t_contact_ns: int | None = None
 
     def step(self, t_ns: int, inputs: dict[str, Any]) -> dict[str, Any]:
+        """Output the time of first contact (|f_m| > f_th) once, on the tick it happens."""
         if self.t_contact_ns is None and self.detector.update(inputs["f_m"]):
             self.t_contact_ns = t_ns
             return {"contact": t_ns}
@@ -627,6 +643,7 @@ class PlannerComponent(Component):
         return functools.partial(optimize_base, *config)
 
     def finish(self, t_ns: int, result: OptimizationResult) -> dict[str, Any]:
+        """The plan of a finished optimisation: its offset turned into world axes, with the result."""
         return {"plan": Plan(self.R_world_base @ np.asarray(result.best_offset_m), result)}
 
     def step(self, t_ns: int, inputs: dict[str, Any]) -> dict[str, Any]:
@@ -650,6 +667,8 @@ class VehiclePathComponent(Component):
         self._arrived = False
 
     def step(self, t_ns: int, inputs: dict[str, Any]) -> dict[str, Any]:
+        """The vehicle's setpoint along the quartic path to the plan's offset; ``arrived`` (t_ns) once at
+        its end."""
         plan: Plan | None = inputs["plan"]
         if plan is None or self._arrived:
             return {}
@@ -694,6 +713,8 @@ class TaskReferenceComponent(Component):
         self.t_start_ns: int | None = 0 if start_at_zero else None
 
     def step(self, t_ns: int, inputs: dict[str, Any]) -> dict[str, Any]:
+        """The reference and progress at ``t_ns`` along the quartic timing law once the task has started
+        (nothing before it starts or after it ends)."""
         start = inputs["start"]
         if start is None or self._done:
             return {}
@@ -776,10 +797,12 @@ class MonitorSample:
 
     @property
     def o(self) -> float:
+        """The directional index o (eq. (8)) at the sample's configuration, computed when first read."""
         return self._values()[0]
 
     @property
     def sigma_min(self) -> float:
+        """The smallest singular value of the tcp Jacobian at the sample's configuration (when first read)."""
         return self._values()[1]
 
 
@@ -837,6 +860,7 @@ class MonitorComponent(Component):
         return o, sigma
 
     def step(self, t_ns: int, inputs: dict[str, Any]) -> dict[str, Any]:
+        """Record the tick's tcp, reference, error and (at trajectory points) o_i; outputs the sample."""
         tcp, _ = self.world.tcp_in_world()
         task_reference = inputs["reference"]
         if task_reference is not self._task_reference:  # a new sample (Poses are immutable: kept as is)

@@ -143,6 +143,7 @@ class MeasuredArm:
         self._t: float | None = None
 
     def update(self, state: ArmState, t_s: float) -> None:
+        """Take a reading at ``t_s``: q, qd, and qdd by the difference of qd since the last reading."""
         qd = np.asarray(state.qd, dtype=float)
         if self._t is not None and t_s > self._t:
             self.qdd = (qd - self.qd) / (t_s - self._t)
@@ -201,13 +202,16 @@ class ArmStateComponent(Component):
         self.end_bring_up = end_bring_up
 
     def reset(self) -> None:
+        """End the platform's bring-up heartbeat: the engine's platform ticks take over."""
         if self.end_bring_up is not None:
             self.end_bring_up()
 
     def close(self) -> None:
+        """As :meth:`reset` (the heartbeat must not outlive the run)."""
         self.reset()
 
     def step(self, t_ns: int, inputs: dict[str, Any]) -> dict[str, Any]:
+        """Read the arm: outputs the joints (q, qd) and the measured state the controller uses."""
         t_s = t_ns / NS_PER_S
         state = self.arm.read()
         self.measured.arm.update(state, t_s)
@@ -229,6 +233,8 @@ class ArmServoComponent(Component):
         self._stopped = False
 
     def step(self, t_ns: int, inputs: dict[str, Any]) -> dict[str, Any]:
+        """A new servo set point of the controller sent to the arm; on the safety's stop, Arm.stop once and
+        nothing after it."""
         if self._stopped:
             return {}
         if inputs["stop_arm"]:
@@ -242,6 +248,7 @@ class ArmServoComponent(Component):
         return {}
 
     def close(self) -> None:
+        """Close the arm (RtdeArm: servoStop and disconnect)."""
         close = getattr(self.arm, "close", None)  # RtdeArm: servoStop and disconnect
         if close is not None:
             close()
@@ -259,6 +266,7 @@ class FtDriverComponent(Component):
         self._received = driver.stats().received
 
     def step(self, t_ns: int, inputs: dict[str, Any]) -> dict[str, Any]:
+        """Take the records that arrived: the newest wrench and its stamp, nothing when none is new."""
         self.driver.poll()
         received = self.driver.stats().received
         if received == self._received:  # nothing new: hold the last reading
@@ -267,6 +275,7 @@ class FtDriverComponent(Component):
         return {"wrench": self.driver.read_sample().wrench.copy(), "stamp": t_ns}
 
     def close(self) -> None:
+        """Stop the stream and close the driver."""
         self.driver.close()
 
 
@@ -294,6 +303,7 @@ class HardwareRig:
         self.heartbeat: BackgroundLoop | None = None
 
     def close(self) -> None:
+        """Close every device opened so far, in reverse order; a failing close does not stop the others."""
         while self._close:
             close = self._close.pop()
             try:
@@ -353,6 +363,8 @@ class HardwareRig:
 
     # arm: ur_rtde (or the seam), at the start configuration
     def connect_arm(self, q_start: Vec, model: ArmModel, factory: Callable[[Vec], Arm] | None) -> Arm:
+        """The arm (ur_rtde at rig.hardware.arm_host, or ``factory``'s stand-in), checked to stand at the
+        task's first contact; BadInputError naming the device if it cannot be reached or stands elsewhere."""
         host = self.addresses.arm_host
         if factory is not None:
             arm = factory(q_start)
@@ -387,6 +399,8 @@ class HardwareRig:
 
     # F/T sensor: calibration over TCP, the RDT stream, the start bias
     def connect_ft(self, R_sensor_in_world: np.ndarray) -> tuple[Any, Vec]:
+        """The Net F/T driver, streaming, and its bias at the start pose (the mean of FT_BIAS_RECORDS records
+        less the tool's weight); BadInputError naming the device if it does not answer."""
         from rig.ft_sensor.driver import NetFtDriver
 
         a = self.addresses
@@ -411,6 +425,8 @@ class HardwareRig:
 
     # gripper: activate and close on the object, then leave it holding
     def close_gripper(self) -> None:
+        """Activate the Robotiq and close it on the object (the run starts grasped), then release the link: it
+        keeps holding. BadInputError naming the device if it does not answer."""
         from rig.gripper.driver import GripperError, RobotiqGripper
 
         a = self.addresses
@@ -445,6 +461,8 @@ class HardwareRig:
 
     # camera: OpenCV VideoCapture
     def connect_camera(self, rig: CameraRig, rate_hz: float, latency_s: float) -> Any:
+        """The OpenCV camera (rig.hardware.camera_serial); BadInputError naming the device if it cannot
+        open."""
         import cv2
 
         from rig.camera.hardware import OpenCVCamera

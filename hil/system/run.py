@@ -44,6 +44,7 @@ class RunResult:
     """The scenario's rig.kind ("hardware": paced by the wall clock, whatever was asked)."""
 
     def to_dict(self) -> dict[str, Any]:
+        """The result as the JSON line of ``hil run --json``."""
         return {
             "scenario": self.scenario,
             "sim_time_s": self.sim_time_s,

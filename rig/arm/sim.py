@@ -281,6 +281,7 @@ class SimulatedArm:
 
     @property
     def is_connected(self) -> bool:
+        """Always True: the simulated arm is connected from its construction."""
         return self._connected
 
     def servo(self, q_cmd: Vec, qd_cmd: Vec) -> None:

@@ -114,6 +114,7 @@ class NetFtDriver:
         self._send(CMD_START_REALTIME, 0)
 
     def stop(self) -> None:
+        """Ask the sensor to stop streaming."""
         self._send(CMD_STOP_STREAMING)
 
     def bias(self) -> None:
@@ -215,9 +216,11 @@ class NetFtDriver:
         return self._latest
 
     def read(self) -> NDArray[np.float64]:
+        """The newest wrench (a copy), [f; tau] N and N m in the sensor frame."""
         return self.read_sample().wrench.copy()
 
     def stats(self) -> StreamStats:
+        """The stream's counters: received, lost, out of order, malformed."""
         return StreamStats(self.received, self.lost, self.out_of_order, self.malformed)
 
     def close(self) -> None:

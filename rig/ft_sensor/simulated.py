@@ -152,6 +152,7 @@ class SimulatedNetFt:
 
     @property
     def streaming(self) -> bool:
+        """Whether a client asked for records and has not stopped them."""
         return self._client is not None
 
     def raw_reading(self, t: float) -> NDArray[np.float64]:
@@ -189,6 +190,8 @@ class SimulatedNetFt:
         return (normals * self._noise_std_array).tolist()  # a list of 6 per record
 
     def handle_request(self, data: bytes, sender: tuple[str, int]) -> None:
+        """Act on one RDT request from ``sender``: start streaming to it, stop, or bias; a malformed one is
+        counted and ignored."""
         try:
             request = decode_request(data)
         except RdtDecodeError:

@@ -87,6 +87,7 @@ class RobotiqGripper:
             raise GripperError(f"gripper write answered {response}")
 
     def status(self) -> GripperStatus:
+        """The gripper's status registers, read over Modbus; GripperError if it does not answer."""
         try:
             response = self.client.read_holding_registers(
                 STATUS_ADDRESS, count=REGISTER_COUNT, device_id=self.device_id
@@ -131,4 +132,5 @@ class RobotiqGripper:
         return self.wait_until_stopped(timeout_s).object_detected
 
     def close(self) -> None:
+        """Close the Modbus connection (the gripper keeps its last request)."""
         self.client.close()

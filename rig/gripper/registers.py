@@ -68,11 +68,13 @@ class GripperCommand:
             _byte(name, getattr(self, name))
 
     def registers(self) -> list[int]:
+        """The command's three output registers (action request, position, speed and force)."""
         action = int(self.activate) | int(self.go) << 3 | int(self.auto_release) << 4
         return [action << 8, self.position, self.speed << 8 | self.force]
 
     @staticmethod
     def from_registers(registers: list[int]) -> GripperCommand:
+        """The command in three output registers; ValueError for a wrong count or a value beyond 16 bits."""
         if len(registers) != REGISTER_COUNT or any(not 0 <= r <= 0xFFFF for r in registers):
             raise ValueError(f"registers must be {REGISTER_COUNT} 16-bit values, got {registers!r}")
         action = registers[0] >> 8
@@ -101,6 +103,7 @@ class GripperStatus:
 
     @property
     def ready(self) -> bool:
+        """Activated and without a fault: the gripper takes motion requests."""
         return self.activation == ActivationStatus.COMPLETED and self.fault == Fault.NONE
 
     @property
@@ -109,6 +112,7 @@ class GripperStatus:
         return self.object in (ObjectStatus.CONTACT_OPENING, ObjectStatus.CONTACT_CLOSING)
 
     def registers(self) -> list[int]:
+        """The status's three input registers (gripper status, fault, position echo, position, current)."""
         status = int(self.activated) | int(self.go) << 3 | (int(self.activation) & 0x3) << 4
         status |= int(self.object) << 6
         return [
@@ -119,6 +123,7 @@ class GripperStatus:
 
     @staticmethod
     def from_registers(registers: list[int]) -> GripperStatus:
+        """The status in three input registers; ValueError for a wrong count or a value beyond 16 bits."""
         if len(registers) != REGISTER_COUNT or any(not 0 <= r <= 0xFFFF for r in registers):
             raise ValueError(f"registers must be {REGISTER_COUNT} 16-bit values, got {registers!r}")
         status = registers[0] >> 8
@@ -151,12 +156,15 @@ class GripperModel:
         return self.stroke_m * (1.0 - position / 255.0)
 
     def position_for_opening(self, opening_m: float) -> float:
+        """The position request (0 open .. 255 closed) of a finger opening in m."""
         return 255.0 * (1.0 - opening_m / self.stroke_m)
 
     def speed_mps(self, speed: int) -> float:
+        """The finger speed in m/s of a speed request 0..255 (linear between the model's limits)."""
         return self.speed_min_mps + (self.speed_max_mps - self.speed_min_mps) * speed / 255.0
 
     def force_n(self, force: int) -> float:
+        """The grip force in N of a force request 0..255 (linear between the model's limits)."""
         return self.force_min_n + (self.force_max_n - self.force_min_n) * force / 255.0
 
 

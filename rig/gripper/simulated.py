@@ -88,6 +88,7 @@ class SimulatedGripper:
             return self.status().registers()
 
     def status(self) -> GripperStatus:
+        """The twin's status as the real gripper reports it."""
         c = self.command
         gripping = self.object in (ObjectStatus.CONTACT_CLOSING, ObjectStatus.CONTACT_OPENING)
         return GripperStatus(

@@ -53,6 +53,7 @@ class CueResult:
 
     @property
     def clipped(self) -> bool:
+        """Whether any axis was clipped to the workspace."""
         return bool(self.clips)
 
 

@@ -116,14 +116,17 @@ class CanStewartPlatform:
 
     # --- commands (sent with the next cycle) ---
     def enable(self) -> None:
+        """Request the drives enabled (sent with the next cycle's Command); clears a stop."""
         with self._lock:
             self._enable, self._stop = True, False
 
     def disable(self) -> None:
+        """Request the drives disabled (sent with the next cycle's Command)."""
         with self._lock:
             self._enable, self._stop = False, False
 
     def stop(self) -> None:
+        """Request a controlled stop (sent with the next cycle's Command)."""
         with self._lock:
             self._stop = True
 
@@ -173,6 +176,7 @@ class CanStewartPlatform:
         self.send_cycle()
 
     def send_cycle(self) -> None:
+        """Send one cycle: Command (enable, stop, mode, counter) and the pose or leg setpoint."""
         with self._lock:
             counter = self._tx_counter
             self._tx_counter = (counter + 1) % COUNTER_MODULO
@@ -226,6 +230,8 @@ class CanStewartPlatform:
         return self._reader.malformed_frames
 
     def read_status(self) -> PlatformStatus:
+        """The last feedback (state, fault, legs, pose) and the link's health (counter gaps, malformed
+        frames, stale)."""
         with self._lock:
             age = float("inf") if self._status_time is None else self.clock() - self._status_time
             return PlatformStatus(

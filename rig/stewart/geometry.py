@@ -218,6 +218,7 @@ class StewartGeometry:
         return Pose(np.array([0.0, 0.0, self.home_height]), np.eye(3))
 
     def home_leg_lengths(self) -> Vec:
+        """The six leg lengths at the home pose (inverse kinematics)."""
         return inverse_kinematics(self, self.home_pose())
 
 

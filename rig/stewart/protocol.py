@@ -185,10 +185,14 @@ class MessageLayout:
         self.packing: struct.Struct | None = _packing(values)
 
     def signal(self, name: str) -> _SignalLayout:
+        """The layout of the signal ``name``."""
         return next(s for s in self.signals if s.name == name)
 
     @classmethod
     def of(cls, message: Any) -> MessageLayout | None:
+        """The fast codec's layout of a DBC message, or None when the message does not fit it: a container
+        or multiplexed message, another length, other Counter/Checksum framing, or a signal that is not a
+        little-endian integer with an identity or linear conversion (cantools then codes it)."""
         if message.is_container or message.is_multiplexed() or message.length != _MESSAGE_LENGTH:
             return None
         framing = {  # plain unsigned integers whose DBC range admits every raw value (none is checked)
