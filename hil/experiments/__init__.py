@@ -80,10 +80,10 @@ def _report(chosen: list[str], sections: list[str], summary: dict[str, Any], qui
         + (" (quick smoke runs: NOT the experiments' numbers)" if quick else "")
         + ". Paper: Tugal et al., §3.2. "
         f"Wall time {summary['wall_time_s']:.1f} s (CPU {summary['cpu_time_s']:.1f} s on "
-        f"{os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f}); the runs' MCAP logs are written to `logs/` "
-        "beside this report (open them in Foxglove; a repository keeps the report and its figures, not the "
-        "logs: `hil experiment all --out DIR` writes them again). Where and why our numbers differ from the paper's, measured: "
-        "docs/experiments.md.",
+        f"{os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f}); the runs' MCAP logs are written "
+        "to `logs/` beside this report (open them in Foxglove; a repository keeps the report and its "
+        "figures, not the logs: `hil experiment all --out DIR` writes them again). Where and why our "
+        "numbers differ from the paper's, measured: docs/experiments.md.",
         "",
     ]  # fmt: skip
     runs = ["## Runs", "", "| run | sim time (s) | wall time (s) | log |", "|---|---|---|---|"]

@@ -397,8 +397,8 @@ def _build_simulated(
     nominal_base = NOMINAL_PLATFORM_POSE @ DEFAULT_ARM_MOUNT
     contact_in_world = nominal_base @ first_contact
 
-    # the platform loop: cueing -> CAN driver -> in-process CAN bus -> simulated controller. Before the run the
-    # platform is driven to its start pose (the vehicle's start pose plus the disturbance at t = 0: the
+    # the platform loop: cueing -> CAN driver -> in-process CAN bus -> simulated controller. Before the run
+    # the platform is driven to its start pose (the vehicle's start pose plus the disturbance at t = 0: the
     # paper's phases start x at +A), as the rig's platform is before a run.
     offset = disturbance_offset(scenario)
     cueing = MotionCueing(HIL_PLATFORM_GEOMETRY, origin=NOMINAL_PLATFORM_POSE)
