@@ -34,10 +34,7 @@ from multiprocessing.connection import Connection
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from hil.engine.worker import close_inherited, default_start_method, may_have_children, wait_for_message
-from hil.frames import Pose
 from hil.log import schemas
 
 BATCH_ATOMS = 16384  # atoms per batch: the main job sends 39 batches (615 000 atoms, 4.3 MB pickled)
@@ -65,27 +62,16 @@ def finite(*rows: Sequence[float]) -> bool:
 
 
 def flat_transform(pose: schemas.Transform, out: list[Any]) -> float:
-    """Append a Transform's atoms to ``out`` and return the sum of its numbers (finite iff they are, but
-    for an overflow): ``"P"``, position (3), rotation rows (9) for a Pose; ``"M"`` and the first three rows
-    (4 numbers each) of a homogeneous matrix's rows."""
-    if isinstance(pose, Pose):
-        p = schemas.floats(pose.position)[:3]
-        R = np.asarray(pose.rotation).ravel().tolist()  # row-major: the rows, one after the other
-        out.append("P")
-        out += p
-        out += R
-        return sum(p) + sum(R)
-    r0, r1, r2 = pose[0][:4], pose[1][:4], pose[2][:4]
-    out.append("M")
-    out += r0
-    out += r1
-    out += r2
-    return sum(r0) + sum(r1) + sum(r2)
+    """Append a Transform's 12 numbers (schemas.TransformNumbers: the encoders' form, so the worker builds no
+    Pose and no rows) to ``out`` and return their sum (finite iff they are, but for an overflow)."""
+    numbers = schemas.transform_numbers(pose)
+    out += numbers
+    return sum(numbers)
 
 
 def flat_edges(edges: Sequence[tuple[str, str, schemas.Transform]]) -> tuple[list[Any], bool]:
     """A frame tree's (parent, child, Transform) edges as atoms (their count, then parent, child and the
-    transform's atoms per edge) and whether their numbers are all finite (one total for the tree)."""
+    transform's 12 numbers per edge) and whether their numbers are all finite (one total for the tree)."""
     out: list[Any] = [len(edges)]
     total = 0.0
     for parent, child, pose in edges:
@@ -97,7 +83,7 @@ def flat_edges(edges: Sequence[tuple[str, str, schemas.Transform]]) -> tuple[lis
 def flat_pose(frame_id: str, pose: schemas.Transform) -> tuple[list[Any], bool]:
     out: list[Any] = [frame_id]
     total = flat_transform(pose, out)
-    return out, total - total == 0.0 or finite(out[2:])
+    return out, total - total == 0.0 or finite(out[1:])
 
 
 def flat_wrench(frame_id: str, wrench: Any) -> tuple[list[Any], bool]:
@@ -113,14 +99,6 @@ def flat_joints(
     return [len(names), *names, len(q), *q, len(qd), *qd, len(tau), *tau], finite(q, qd, tau)
 
 
-def _transform(atoms: Sequence[Any], i: int) -> tuple[schemas.Transform, int]:
-    """The Transform whose atoms start at ``atoms[i]``, and the index after them."""
-    v = atoms[i + 1 : i + 13]
-    if atoms[i] == "P":  # the Pose rebuilt from its floats: the same bits
-        return Pose(np.array(v[:3]), np.array([v[3:6], v[6:9], v[9:12]])), i + 13
-    return [v[0:4], v[4:8], v[8:12]], i + 13
-
-
 def _sequences(atoms: Sequence[Any], count: int) -> list[Sequence[Any]]:
     """``count`` length-prefixed sequences from ``atoms``."""
     out, i = [], 0
@@ -134,15 +112,11 @@ def _sequences(atoms: Sequence[Any], count: int) -> list[Sequence[Any]]:
 def encode(kind: str, t_ns: int, atoms: Sequence[Any]) -> str:
     """The JSON text of one shipped message: the encoder of hil.log.schemas the in-process log calls, on the
     same values."""
-    if kind == "tf":
-        edges, i = [], 1
-        for _ in range(atoms[0]):
-            pose, j = _transform(atoms, i + 2)
-            edges.append((atoms[i], atoms[i + 1], pose))
-            i = j
-        return schemas.frame_transforms_json(t_ns, edges)
+    if kind == "tf":  # per edge: parent, child, 12 numbers
+        edges = [(atoms[i], atoms[i + 1], atoms[i + 2 : i + 14]) for i in range(1, 1 + 14 * atoms[0], 14)]
+        return schemas.frame_transforms_numbers_json(t_ns, edges)
     if kind == "pose":
-        return schemas.pose_in_frame_json(t_ns, atoms[0], _transform(atoms, 1)[0])
+        return schemas.pose_in_frame_numbers_json(t_ns, atoms[0], atoms[1:13])
     if kind == "wrench":
         return schemas.wrench_json(t_ns, atoms[0], atoms[1:])
     if kind == "joints":

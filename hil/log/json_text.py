@@ -42,6 +42,27 @@ def template(schema: dict[str, Any]) -> str:
     raise ValueError(f"schema: no fixed JSON layout for a leaf of type {kind!r}")
 
 
+def template_parts(schema: dict[str, Any], *keys: str) -> list[str]:
+    """``template(schema)`` cut before each of the object's properties ``keys`` (in the schema's order):
+    ``"".join(template_parts(schema, *keys)) == template(schema)``.
+
+    A message's parts can then be filled separately: the timestamp once for a whole frame tree, the frame
+    names once per edge, a transform's numbers once for as long as they stay the same (hil.log.schemas).
+    """
+    if schema.get("type") != "object":
+        raise ValueError("schema: template_parts cuts an object's properties")
+    names = list(schema["properties"])
+    cuts = [names.index(key) for key in keys]  # a ValueError for a key the schema does not have
+    if cuts != sorted(set(cuts)) or 0 in cuts:
+        raise ValueError(f"keys: {keys} are not later properties of the schema in its order")
+    fields = [f"{json.dumps(k).replace('%', '%%')}:{template(v)}" for k, v in schema["properties"].items()]
+    bounds = [0, *cuts, len(fields)]
+    parts = [",".join(fields[a:b]) + "," for a, b in zip(bounds, bounds[1:], strict=False)]
+    parts[0] = "{" + parts[0]
+    parts[-1] = parts[-1][:-1] + "}"
+    return parts
+
+
 @functools.lru_cache(maxsize=1024)
 def string(text: str) -> str:
     """A JSON string (frame ids and names repeat: each is encoded once)."""
@@ -60,4 +81,10 @@ def numbers(values: Sequence[float]) -> str:
 
 
 def strings(values: Sequence[str]) -> str:
+    """A JSON array of strings (a joint state's names repeat: each tuple of names is encoded once)."""
+    return _strings(tuple(values))
+
+
+@functools.lru_cache(maxsize=256)
+def _strings(values: tuple[str, ...]) -> str:
     return "[" + ",".join(map(string, values)) + "]"

@@ -15,7 +15,9 @@ Both give the text ``json.dumps(message, separators=(",", ":"), allow_nan=False)
 
 from __future__ import annotations
 
+import functools
 import math
+import struct
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -130,80 +132,141 @@ def time_msg(t_ns: int) -> Message:
 
 
 def quat_xyzw(R: np.ndarray | Sequence[Sequence[float]]) -> tuple[float, float, float, float]:
-    """Unit quaternion (x, y, z, w), w >= 0, of a rotation matrix (Shepperd's method).
+    """Unit quaternion (x, y, z, w), w >= 0, of a rotation matrix (Shepperd's method: ``quaternion``).
 
     R: a 3x3 array, or its rows as sequences of floats (what ``ndarray.tolist()`` gives; a 3x4 or 4x4
-    homogeneous matrix's rows also do, the translation column is ignored). Written out on Python floats
-    instead of scipy's Rotation because the log converts a frame tree every control tick (Rotation.from_matrix
-    costs ~20 us a call, indexing a numpy array element by element ~0.4 us a read); tested against scipy.
+    homogeneous matrix's rows also do, the translation column is ignored). Tested against scipy.
     """
     rows = R.tolist() if isinstance(R, np.ndarray) else R
     (m00, m01, m02, *_), (m10, m11, m12, *_), (m20, m21, m22, *_) = rows[0], rows[1], rows[2]
+    return quaternion(m00, m01, m02, m10, m11, m12, m20, m21, m22)
+
+
+def quaternion(
+    m00: float, m01: float, m02: float, m10: float, m11: float, m12: float, m20: float, m21: float, m22: float
+) -> tuple[float, float, float, float]:
+    """Unit quaternion (x, y, z, w), w >= 0, of the rotation matrix of entries m<row><column> (Python floats).
+
+    Shepperd's method written out on Python floats instead of scipy's Rotation because the log converts a
+    frame tree every control tick (Rotation.from_matrix costs ~20 us a call, indexing a numpy array element by
+    element ~0.4 us a read). Squares are ``x ** 2`` (libm's pow, as the log always wrote them: x * x may
+    round differently), the sums in this order.
+    """
     trace = m00 + m11 + m22
     if trace >= max(m00, m11, m22):
         s = 2.0 * math.sqrt(max(1.0 + trace, 0.0))
-        q = ((m21 - m12) / s, (m02 - m20) / s, (m10 - m01) / s, 0.25 * s)
+        x, y, z, w = (m21 - m12) / s, (m02 - m20) / s, (m10 - m01) / s, 0.25 * s
     elif m00 >= m11 and m00 >= m22:
         s = 2.0 * math.sqrt(max(1.0 + m00 - m11 - m22, 0.0))
-        q = (0.25 * s, (m01 + m10) / s, (m02 + m20) / s, (m21 - m12) / s)
+        x, y, z, w = 0.25 * s, (m01 + m10) / s, (m02 + m20) / s, (m21 - m12) / s
     elif m11 >= m22:
         s = 2.0 * math.sqrt(max(1.0 + m11 - m00 - m22, 0.0))
-        q = ((m01 + m10) / s, 0.25 * s, (m12 + m21) / s, (m02 - m20) / s)
+        x, y, z, w = (m01 + m10) / s, 0.25 * s, (m12 + m21) / s, (m02 - m20) / s
     else:
         s = 2.0 * math.sqrt(max(1.0 + m22 - m00 - m11, 0.0))
-        q = ((m02 + m20) / s, (m12 + m21) / s, 0.25 * s, (m10 - m01) / s)
-    if q[3] < 0.0:
-        q = (-q[0], -q[1], -q[2], -q[3])
-    n = math.sqrt(q[0] ** 2 + q[1] ** 2 + q[2] ** 2 + q[3] ** 2)
-    return (q[0] / n, q[1] / n, q[2] / n, q[3] / n)
+        x, y, z, w = (m02 + m20) / s, (m12 + m21) / s, 0.25 * s, (m10 - m01) / s
+    if w < 0.0:
+        x, y, z, w = -x, -y, -z, -w
+    n = math.sqrt(x**2 + y**2 + z**2 + w**2)
+    return (x / n, y / n, z / n, w / n)
 
 
 def floats(v: Any) -> list[float]:
     """A vector as Python floats: one ``tolist`` for a float64 array (no per-element numpy scalar)."""
     if isinstance(v, np.ndarray) and v.dtype == np.float64:
         return v.tolist()
-    return [float(x) for x in v]
+    return list(map(float, v))
 
 
 Transform = Pose | Sequence[Sequence[float]]
 """A frame tree edge's pose: a Pose, or a 4x4 (or 3x4) homogeneous matrix as rows of floats, e.g.
 ``pinocchio.SE3.homogeneous.tolist()`` (one call instead of a Pose and two arrays per edge)."""
 
+TransformNumbers = Sequence[float]
+"""A Transform as 12 Python floats: the top three rows of its homogeneous matrix, row after row
+(R00 R01 R02 x R10 R11 R12 y R20 R21 R22 z). The form the encoders work on, and the background writer
+ships (hil.log.background)."""
 
-def _translation_quaternion(pose: Transform) -> tuple[float, ...]:
-    """(x, y, z, qx, qy, qz, qw) of a Transform, finite."""
+
+def transform_numbers(pose: Transform) -> list[float]:
+    """A Transform's 12 numbers (TransformNumbers), each as a Python float."""
     if isinstance(pose, Pose):
-        values = (*floats(pose.position)[:3], *quat_xyzw(pose.rotation))
-    else:
-        values = (float(pose[0][3]), float(pose[1][3]), float(pose[2][3]), *quat_xyzw(pose))
-    json_text.check_finite(values)
-    return values
+        p = floats(pose.position)
+        r = floats(np.ravel(pose.rotation))
+        return [r[0], r[1], r[2], p[0], r[3], r[4], r[5], p[1], r[6], r[7], r[8], p[2]]
+    return [*map(float, pose[0][:4]), *map(float, pose[1][:4]), *map(float, pose[2][:4])]
 
 
 # Messages of a fixed layout are written as JSON text filled into their schema's template (hil.log.json_text);
-# a non-finite number raises json_text.NonFiniteError.
+# a non-finite number raises json_text.NonFiniteError. A frame tree edge's and a pose's template is cut in
+# three (json_text.template_parts): the timestamp (once per message), the frame names, the numbers.
 _FRAME_TRANSFORMS = json_text.template(FRAME_TRANSFORMS)
-_FRAME_TRANSFORM = json_text.template(FRAME_TRANSFORM)
-_POSE_IN_FRAME = json_text.template(POSE_IN_FRAME)
+_EDGE_STAMP, _EDGE_NAMES, _EDGE_NUMBERS = json_text.template_parts(
+    FRAME_TRANSFORM, "parent_frame_id", "translation"
+)
+_POSE_STAMP, _POSE_FRAME, _POSE_NUMBERS = json_text.template_parts(POSE_IN_FRAME, "frame_id", "pose")
 _WRENCH = json_text.template(WRENCH)
 _JOINT_STATE = json_text.template(JOINT_STATE)
+
+# The numbers' text of the transforms seen last, by the bits of their 12 numbers and the template: six of the
+# frame tree's sixteen edges are fixed (mount, tool, contact, camera, valve) and the vehicle's moves at a
+# quarter of the tree's rate, so about a third of a run's transforms repeat the text of one already written.
+# Keyed by the bits (struct), not by the floats: -0.0 == 0.0 but their text differs. Emptied when full.
+_NUMBERS_CACHE_SIZE = 1024
+_numbers_cache: dict[tuple[str, bytes], str] = {}
+_pack_numbers = struct.Struct("12d").pack
+
+
+def _numbers_text(template: str, numbers: TransformNumbers) -> str:
+    """``template % (x, y, z, qx, qy, qz, qw)`` of a transform's 12 numbers (the translation and the
+    ``quaternion`` of the rotation), finite; the text is computed once for numbers of the same bits."""
+    key = (template, _pack_numbers(*numbers))
+    text = _numbers_cache.get(key)
+    if text is None:
+        m00, m01, m02, x, m10, m11, m12, y, m20, m21, m22, z = numbers
+        values = (x, y, z, *quaternion(m00, m01, m02, m10, m11, m12, m20, m21, m22))
+        json_text.check_finite(values)
+        text = template % values
+        if len(_numbers_cache) >= _NUMBERS_CACHE_SIZE:
+            _numbers_cache.clear()
+        _numbers_cache[key] = text
+    return text
+
+
+@functools.lru_cache(maxsize=1024)
+def _edge_names(parent: str, child: str) -> str:
+    return _EDGE_NAMES % (json_text.string(parent), json_text.string(child))
 
 
 def frame_transforms_json(t_ns: int, edges: Sequence[tuple[str, str, Transform]]) -> str:
     """foxglove.FrameTransforms of (parent, child, pose of child in parent) edges, all stamped t_ns."""
-    sec, nsec = divmod(int(t_ns), 1_000_000_000)
-    string = json_text.string
+    return frame_transforms_numbers_json(
+        t_ns, [(parent, child, transform_numbers(pose)) for parent, child, pose in edges]
+    )
+
+
+def frame_transforms_numbers_json(t_ns: int, edges: Sequence[tuple[str, str, TransformNumbers]]) -> str:
+    """``frame_transforms_json`` of edges whose poses are given as their TransformNumbers."""
+    stamp = _EDGE_STAMP % divmod(int(t_ns), 1_000_000_000)
     transforms = ",".join(
-        _FRAME_TRANSFORM % (sec, nsec, string(parent), string(child), *_translation_quaternion(pose))
-        for parent, child, pose in edges
+        stamp + _edge_names(parent, child) + _numbers_text(_EDGE_NUMBERS, numbers)
+        for parent, child, numbers in edges
     )
     return _FRAME_TRANSFORMS % f"[{transforms}]"
 
 
-def pose_in_frame_json(t_ns: int, frame_id: str, pose: Pose) -> str:
+def pose_in_frame_json(t_ns: int, frame_id: str, pose: Transform) -> str:
     """foxglove.PoseInFrame."""
-    sec, nsec = divmod(int(t_ns), 1_000_000_000)
-    return _POSE_IN_FRAME % (sec, nsec, json_text.string(frame_id), *_translation_quaternion(pose))
+    return pose_in_frame_numbers_json(t_ns, frame_id, transform_numbers(pose))
+
+
+def pose_in_frame_numbers_json(t_ns: int, frame_id: str, numbers: TransformNumbers) -> str:
+    """``pose_in_frame_json`` of a pose given as its TransformNumbers."""
+    return (
+        _POSE_STAMP % divmod(int(t_ns), 1_000_000_000)
+        + _POSE_FRAME % json_text.string(frame_id)
+        + _numbers_text(_POSE_NUMBERS, numbers)
+    )
 
 
 def wrench_json(t_ns: int, frame_id: str, wrench: Any) -> str:
