@@ -5,7 +5,9 @@ logs ~18,000 messages, most of them of a fixed layout (foxglove.FrameTransform, 
 hil.Wrench, hil.JointState). The schema stays the one definition of the layout: ``template`` turns it into a
 printf template with the keys in the schema's property order, and an encoder fills in the leaves in that
 order. The text is what ``json.dumps(message, separators=(",", ":"), allow_nan=False)`` gives for the same
-message as a dict (tests/hil/log/test_log_encoding.py checks it byte for byte).
+message as a dict (tests/hil/log/test_log_encoding.py checks it byte for byte). A number's text is its
+``float.__repr__`` (what json writes), computed a row at a time by ``texts`` and ``numbers``: in the compiled
+module of hil.log.native where it is available (the same characters, ~10x cheaper), else by float.__repr__.
 """
 
 from __future__ import annotations
@@ -13,20 +15,30 @@ from __future__ import annotations
 import functools
 import json
 import math
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from typing import Any
 
+from hil.log import native
+from hil.log.native import NonFiniteError
 
-class NonFiniteError(ValueError):
-    """A NaN or an infinity where JSON has no number."""
+__all__ = [
+    "NonFiniteError",
+    "check_finite",
+    "numbers",
+    "string",
+    "strings",
+    "template",
+    "template_parts",
+    "texts",
+]
 
 
 def template(schema: dict[str, Any]) -> str:
     """A printf template of the JSON text of a message of ``schema`` (an object of objects and leaves).
 
-    Leaves, in the schema's property order: a number is ``%r`` (a finite Python float: its repr is JSON's
-    number, as json writes it), an integer ``%d``, a string or an array ``%s`` (JSON text from ``string``,
-    ``numbers`` or ``strings``).
+    Leaves, in the schema's property order: a number is ``%s``, filled with its text from ``texts`` (or a
+    finite Python float itself: ``%s`` of a float is its repr, JSON's number as json writes it), an integer
+    ``%d``, a string or an array ``%s`` (JSON text from ``string``, ``numbers`` or ``strings``).
     """
     kind = schema.get("type")
     if kind == "object":
@@ -34,7 +46,7 @@ def template(schema: dict[str, Any]) -> str:
         fields = [f"{json.dumps(k).replace('%', '%%')}:{template(v)}" for k, v in props]
         return "{" + ",".join(fields) + "}"
     if kind == "number":
-        return "%r"
+        return "%s"
     if kind == "integer":
         return "%d"
     if kind in ("string", "array"):
@@ -74,10 +86,38 @@ def check_finite(values: Iterable[float]) -> None:
         raise NonFiniteError("NaN or inf in a message")
 
 
+def _load_texts(values: Sequence[float]) -> tuple[str, ...] | None:
+    global _texts, _join
+    _texts, _join = native.functions()
+    return _texts(values)
+
+
+def _load_join(values: Sequence[float]) -> str | None:
+    global _texts, _join
+    _texts, _join = native.functions()
+    return _join(values)
+
+
+# hil.log.native's (texts, join), bound at the first call (the module is built and checked then)
+_texts: Callable[[Sequence[float]], tuple[str, ...] | None] = _load_texts
+_join: Callable[[Sequence[float]], str | None] = _load_join
+
+
+def texts(values: Sequence[float]) -> tuple[str, ...]:
+    """The JSON texts of finite Python floats: ``tuple(map(float.__repr__, values))``; NonFiniteError if one
+    is NaN or infinite."""
+    out = _texts(values)
+    if out is None:
+        raise NonFiniteError("NaN or inf in a message")
+    return out
+
+
 def numbers(values: Sequence[float]) -> str:
-    """A JSON array of finite Python floats."""
-    check_finite(values)
-    return "[" + ",".join(map(float.__repr__, values)) + "]"
+    """A JSON array of finite Python floats; NonFiniteError if one is NaN or infinite."""
+    out = _join(values)
+    if out is None:
+        raise NonFiniteError("NaN or inf in a message")
+    return "[" + out + "]"
 
 
 def strings(values: Sequence[str]) -> str:

@@ -224,9 +224,7 @@ def _numbers_text(template: str, numbers: TransformNumbers) -> str:
     text = _numbers_cache.get(key)
     if text is None:
         m00, m01, m02, x, m10, m11, m12, y, m20, m21, m22, z = numbers
-        values = (x, y, z, *quaternion(m00, m01, m02, m10, m11, m12, m20, m21, m22))
-        json_text.check_finite(values)
-        text = template % values
+        text = template % json_text.texts((x, y, z, *quaternion(m00, m01, m02, m10, m11, m12, m20, m21, m22)))
         if len(_numbers_cache) >= _NUMBERS_CACHE_SIZE:
             _numbers_cache.clear()
         _numbers_cache[key] = text
@@ -272,9 +270,7 @@ def pose_in_frame_numbers_json(t_ns: int, frame_id: str, numbers: TransformNumbe
 def wrench_json(t_ns: int, frame_id: str, wrench: Any) -> str:
     """hil.Wrench of a 6-vector [f; tau] (the project's order)."""
     sec, nsec = divmod(int(t_ns), 1_000_000_000)
-    f = floats(wrench)[:6]
-    json_text.check_finite(f)
-    return _WRENCH % (sec, nsec, json_text.string(frame_id), *f)
+    return _WRENCH % (sec, nsec, json_text.string(frame_id), *json_text.texts(floats(wrench)[:6]))
 
 
 def joint_state_json(
@@ -302,7 +298,12 @@ def scalars_json(t_ns: int, values: Mapping[str, Any]) -> str:
     """hil.Scalars: the timestamp, then the named numbers in the order given (NaN and inf as null)."""
     sec, nsec = divmod(int(t_ns), 1_000_000_000)
     string = json_text.string
-    fields = "".join(f",{string(k)}:{_number_json(v)}" for k, v in values.items())
+    numbers = list(map(float, values.values()))
+    try:
+        texts: Sequence[str] = json_text.texts(numbers)
+    except json_text.NonFiniteError:
+        texts = [_number_json(v) for v in numbers]
+    fields = "".join(f",{string(k)}:{text}" for k, text in zip(values, texts, strict=True))
     return f'{{"timestamp":{{"sec":{sec},"nsec":{nsec}}}{fields}}}'
 
 
