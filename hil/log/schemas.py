@@ -189,12 +189,13 @@ ships (hil.log.background)."""
 
 
 def transform_numbers(pose: Transform) -> list[float]:
-    """A Transform's 12 numbers (TransformNumbers), each as a Python float."""
+    """A Transform's 12 numbers (TransformNumbers), as the Pose's arrays or the rows hold them (Python floats
+    for float64 arrays and ``tolist`` rows; the encoders take each as ``float``)."""
     if isinstance(pose, Pose):
         p = floats(pose.position)
-        r = floats(np.ravel(pose.rotation))
-        return [r[0], r[1], r[2], p[0], r[3], r[4], r[5], p[1], r[6], r[7], r[8], p[2]]
-    return [*map(float, pose[0][:4]), *map(float, pose[1][:4]), *map(float, pose[2][:4])]
+        r0, r1, r2 = np.asarray(pose.rotation).tolist()
+        return [*r0, p[0], *r1, p[1], *r2, p[2]]
+    return [*pose[0][:4], *pose[1][:4], *pose[2][:4]]
 
 
 # Messages of a fixed layout are written as JSON text filled into their schema's template (hil.log.json_text);
@@ -218,12 +219,13 @@ _pack_numbers = struct.Struct("12d").pack
 
 
 def _numbers_text(template: str, numbers: TransformNumbers) -> str:
-    """``template % (x, y, z, qx, qy, qz, qw)`` of a transform's 12 numbers (the translation and the
-    ``quaternion`` of the rotation), finite; the text is computed once for numbers of the same bits."""
+    """``template % (x, y, z, qx, qy, qz, qw)`` of a transform's 12 numbers, each taken as ``float`` (the
+    translation and the ``quaternion`` of the rotation), finite; the text is computed once for numbers of
+    the same bits (``struct`` packs each number as ``float`` gives it: the key determines the text)."""
     key = (template, _pack_numbers(*numbers))
     text = _numbers_cache.get(key)
     if text is None:
-        m00, m01, m02, x, m10, m11, m12, y, m20, m21, m22, z = numbers
+        m00, m01, m02, x, m10, m11, m12, y, m20, m21, m22, z = map(float, numbers)
         text = template % json_text.texts((x, y, z, *quaternion(m00, m01, m02, m10, m11, m12, m20, m21, m22)))
         if len(_numbers_cache) >= _NUMBERS_CACHE_SIZE:
             _numbers_cache.clear()
