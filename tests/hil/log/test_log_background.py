@@ -56,8 +56,11 @@ def read_log(path) -> dict:
 
 
 def write_sample(path, background_writer: bool) -> None:
-    """A little of every record kind, including a Pose with non-trivial floats and a NaN scalar (null)."""
+    """A little of every record kind, including a Pose with non-trivial floats, transforms that repeat,
+    signed zeros, rows of numpy floats, and a NaN scalar (null)."""
     scenario = load_scenario("valve-uvms-disturbed")
+    plus = np.eye(4)[:3].tolist()
+    signed_zeros = [[1.0, -0.0, 0.0, -0.0], [0.0, 1.0, -0.0, 0.0], [-0.0, 0.0, 1.0, -0.0]]
     with RunLog(path, background=background_writer) as log:
         system_run.write_run_header(log, scenario)
         for k in range(300):
@@ -68,9 +71,12 @@ def write_sample(path, background_writer: bool) -> None:
                 [
                     ("world", "vehicle", pose),
                     ("vehicle", "platform", pose.matrix()[:3].tolist()),  # a matrix's rows
+                    ("tool0", "tcp", Pose()),  # the same numbers at every step (their text is kept)
+                    ("tcp", "contact", signed_zeros if k % 2 else [[np.float64(v) for v in r] for r in plus]),
                 ],
             )
             log.pose("/tcp/pose", t, "world", pose)
+            log.pose("/tcp/reference", t, "world", Pose() if k % 3 else Pose(np.array([-0.0, 0.0, -0.0])))
             log.wrench("/ft/wrench", t, "ft_sensor", np.arange(6.0) / 7 + k)
             log.joints("/arm/joints", t, ["j1", "j2"], np.array([0.1, k / 3]), [0.0, 1e-300], [])
             # numpy strings as names: they cross the pipe as numpy strings (pickled)
@@ -85,7 +91,7 @@ def test_background_file_equals_in_process_file(tmp_path):
     write_sample(tmp_path / "inproc.mcap", background_writer=False)
     write_sample(tmp_path / "bg.mcap", background_writer=True)
     inproc, bg = read_log(tmp_path / "inproc.mcap"), read_log(tmp_path / "bg.mcap")
-    assert len(inproc["messages"]) == 300 * 7 + 1  # seven messages a step, one event
+    assert len(inproc["messages"]) == 300 * 8 + 1  # eight messages a step, one event
     # the same bytes; the attachment's create_time (the wall clock at attach) is not compared
     assert bg == inproc
 

@@ -146,3 +146,120 @@ def test_frame_edge_as_pinocchio_matrix_equals_pose_composition():
             assert a[part].keys() == b[part].keys()
             for k, v in a[part].items():
                 assert abs(v - b[part][k]) < 1e-12
+
+
+def quat_xyzw_before(rows: list) -> tuple[float, float, float, float]:
+    """The quaternion as hil.log.schemas wrote it before ``quaternion`` (a tuple q indexed), kept here as the
+    bitwise reference: the log's bytes must not change."""
+    import math
+
+    (m00, m01, m02, *_), (m10, m11, m12, *_), (m20, m21, m22, *_) = rows[0], rows[1], rows[2]
+    trace = m00 + m11 + m22
+    if trace >= max(m00, m11, m22):
+        s = 2.0 * math.sqrt(max(1.0 + trace, 0.0))
+        q = ((m21 - m12) / s, (m02 - m20) / s, (m10 - m01) / s, 0.25 * s)
+    elif m00 >= m11 and m00 >= m22:
+        s = 2.0 * math.sqrt(max(1.0 + m00 - m11 - m22, 0.0))
+        q = (0.25 * s, (m01 + m10) / s, (m02 + m20) / s, (m21 - m12) / s)
+    elif m11 >= m22:
+        s = 2.0 * math.sqrt(max(1.0 + m11 - m00 - m22, 0.0))
+        q = ((m01 + m10) / s, 0.25 * s, (m12 + m21) / s, (m02 - m20) / s)
+    else:
+        s = 2.0 * math.sqrt(max(1.0 + m22 - m00 - m11, 0.0))
+        q = ((m02 + m20) / s, (m12 + m21) / s, 0.25 * s, (m10 - m01) / s)
+    if q[3] < 0.0:
+        q = (-q[0], -q[1], -q[2], -q[3])
+    n = math.sqrt(q[0] ** 2 + q[1] ** 2 + q[2] ** 2 + q[3] ** 2)
+    return (q[0] / n, q[1] / n, q[2] / n, q[3] / n)
+
+
+def bits(values) -> list[bytes]:
+    return [np.float64(v).tobytes() for v in values]
+
+
+def test_quaternion_is_the_former_quaternion_to_the_bit():
+    """Rotations (random, half turns), rotations with exact zeros of either sign, and non-orthogonal
+    matrices (every branch and the normalisation at work): the same bits as the former code."""
+    rng = np.random.default_rng(17)
+    matrices = list(rotations_with_half_turns())
+    signed_zeros = [np.diag([1.0, -1.0, -1.0]), np.diag([-1.0, 1.0, -1.0]), np.diag([-1.0, -1.0, 1.0])]
+    for M in signed_zeros:
+        M = M.copy()
+        M[M == 0.0] = -0.0
+        matrices.append(M)
+    matrices += list(rng.normal(size=(2000, 3, 3)))
+    for M in matrices:
+        rows = M.tolist()
+        expected = quat_xyzw_before(rows)
+        assert bits(schemas.quat_xyzw(rows)) == bits(expected)
+        assert bits(schemas.quaternion(*rows[0], *rows[1], *rows[2])) == bits(expected)
+
+
+def test_template_parts_join_to_the_template():
+    for schema, keys in (
+        (schemas.FRAME_TRANSFORM, ("parent_frame_id", "translation")),
+        (schemas.POSE_IN_FRAME, ("frame_id", "pose")),
+        (schemas.WRENCH, ("force",)),
+    ):
+        parts = json_text.template_parts(schema, *keys)
+        assert "".join(parts) == json_text.template(schema) and len(parts) == len(keys) + 1
+    assert json_text.template_parts(schemas.POSE_IN_FRAME, "pose")[1].startswith('"pose":')
+    for keys in (("timestamp",), ("pose", "frame_id"), ("nope",)):
+        with pytest.raises(ValueError):
+            json_text.template_parts(schemas.POSE_IN_FRAME, *keys)
+
+
+def test_transform_numbers_are_the_homogeneous_rows():
+    R = Rotation.from_rotvec([0.3, -1.2, 2.9]).as_matrix()
+    p = np.array([0.1, -2.5e-17, 1e16])
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = R, p
+    expected = T[:3].ravel().tolist()
+    assert schemas.transform_numbers(Pose(p, R)) == expected
+    assert schemas.transform_numbers(T.tolist()) == expected == schemas.transform_numbers(T[:3].tolist())
+
+
+def test_repeated_transforms_give_the_text_of_their_bits():
+    """The numbers' text is kept by the numbers' bits: a transform met again gives its text again; a signed
+    zero (== 0.0, other text) and a different number each get their own; rows of numpy floats or integers
+    give the text of the same values as Python floats (each is taken as float); and all of it is the text
+    json.dumps writes, also after the store was emptied."""
+    plus = [[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]]
+    minus = [[1.0, -0.0, 0.0, -0.0], [0.0, 1.0, -0.0, 0.0], [-0.0, 0.0, 1.0, 0.0]]
+    as_numpy = np.array(plus).tolist()
+    as_numpy_scalars = [[np.float64(v) for v in row] for row in plus]
+    as_ints = [[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0]]
+
+    def expected(rows: list) -> dict:
+        x, y, z, w = quat_xyzw_before(rows)
+        return {
+            "transforms": [
+                {
+                    "timestamp": {"sec": 0, "nsec": 5},
+                    "parent_frame_id": "a",
+                    "child_frame_id": "b",
+                    "translation": {"x": float(rows[0][3]), "y": float(rows[1][3]), "z": float(rows[2][3])},
+                    "rotation": {"x": x, "y": y, "z": z, "w": w},
+                }
+            ]
+        }
+
+    float_rows = [[float(v) for v in row] for row in minus]
+    assert '"x":-0.0' in dumps(expected(float_rows))  # the signed zero shows in the text
+    for _ in range(2):
+        for rows, reference in (
+            (plus, plus),
+            (minus, float_rows),
+            (plus, plus),
+            (as_numpy, plus),
+            (as_numpy_scalars, plus),
+            (as_ints, plus),
+        ):
+            assert schemas.frame_transforms_json(5, [("a", "b", rows)]) == dumps(expected(reference))
+        schemas._numbers_cache.clear()
+    # more distinct transforms than the store holds: it is emptied, the texts stay right
+    rng = np.random.default_rng(2)
+    for _ in range(schemas._NUMBERS_CACHE_SIZE + 10):
+        rows = np.c_[Rotation.random(random_state=int(rng.integers(1 << 30))).as_matrix(), rng.normal(size=3)]
+        assert schemas.frame_transforms_json(5, [("a", "b", rows.tolist())]) == dumps(expected(rows.tolist()))
+    assert len(schemas._numbers_cache) <= schemas._NUMBERS_CACHE_SIZE
