@@ -122,7 +122,7 @@ def encode(kind: str, t_ns: int, atoms: Sequence[Any]) -> str:
     if kind == "joints":
         return schemas.joint_state_json(t_ns, *_sequences(atoms, 4))
     if kind == "scalars":
-        return schemas.scalars_json(t_ns, dict(zip(atoms[0::2], atoms[1::2], strict=True)))
+        return schemas.scalars_fields_json(t_ns, atoms[0::2], atoms[1::2])
     if kind == "text":
         return str(atoms[0])
     raise ValueError(f"kind: no encoder {kind!r}")

@@ -298,15 +298,25 @@ def _number_json(x: Any) -> str:
 
 def scalars_json(t_ns: int, values: Mapping[str, Any]) -> str:
     """hil.Scalars: the timestamp, then the named numbers in the order given (NaN and inf as null)."""
-    sec, nsec = divmod(int(t_ns), 1_000_000_000)
-    string = json_text.string
-    numbers = list(map(float, values.values()))
+    return scalars_fields_json(t_ns, tuple(values), list(values.values()))
+
+
+def scalars_fields_json(t_ns: int, names: Sequence[str], values: Sequence[Any]) -> str:
+    """``scalars_json`` of the fields ``names`` with the numbers ``values`` (each taken as ``float``)."""
+    numbers = list(map(float, values))
     try:
         texts: Sequence[str] = json_text.texts(numbers)
     except json_text.NonFiniteError:
         texts = [_number_json(v) for v in numbers]
-    fields = "".join(f",{string(k)}:{text}" for k, text in zip(values, texts, strict=True))
-    return f'{{"timestamp":{{"sec":{sec},"nsec":{nsec}}}{fields}}}'
+    return _scalars_template(tuple(names)) % (*divmod(int(t_ns), 1_000_000_000), *texts)
+
+
+@functools.lru_cache(maxsize=256)
+def _scalars_template(names: tuple[str, ...]) -> str:
+    """The printf template of a hil.Scalars message of these fields (a channel's fields come in the same
+    order at every message): the timestamp's %d, then a %s per number."""
+    fields = "".join(f",{json_text.string(name).replace('%', '%%')}:%s" for name in names)
+    return '{"timestamp":' + json_text.template(TIME) + fields + "}"
 
 
 def component_timing_msg(timing: Any) -> Message:

@@ -263,3 +263,14 @@ def test_repeated_transforms_give_the_text_of_their_bits():
         rows = np.c_[Rotation.random(random_state=int(rng.integers(1 << 30))).as_matrix(), rng.normal(size=3)]
         assert schemas.frame_transforms_json(5, [("a", "b", rows.tolist())]) == dumps(expected(rows.tolist()))
     assert len(schemas._numbers_cache) <= schemas._NUMBERS_CACHE_SIZE
+
+
+def test_scalars_with_odd_field_names_and_the_fields_form():
+    """Names with '%' and quotes go through the template as their JSON text; the (names, values) form the
+    background writer calls is the same text; a field order of its own gets its own template."""
+    values = {'a%d"b': 1.5, "%s": -0.0, "c": np.nan}
+    expected = {"timestamp": {"sec": 1, "nsec": 2}, 'a%d"b': 1.5, "%s": -0.0, "c": None}
+    assert schemas.scalars_json(1_000_000_002, values) == dumps(expected)
+    assert schemas.scalars_fields_json(1_000_000_002, list(values), list(values.values())) == dumps(expected)
+    swapped = {"c": 2.0, "%s": 1.0}
+    assert schemas.scalars_json(0, swapped) == dumps({"timestamp": {"sec": 0, "nsec": 0}, "c": 2.0, "%s": 1.0})
