@@ -273,4 +273,5 @@ def test_scalars_with_odd_field_names_and_the_fields_form():
     assert schemas.scalars_json(1_000_000_002, values) == dumps(expected)
     assert schemas.scalars_fields_json(1_000_000_002, list(values), list(values.values())) == dumps(expected)
     swapped = {"c": 2.0, "%s": 1.0}
-    assert schemas.scalars_json(0, swapped) == dumps({"timestamp": {"sec": 0, "nsec": 0}, "c": 2.0, "%s": 1.0})
+    expected = {"timestamp": {"sec": 0, "nsec": 0}, "c": 2.0, "%s": 1.0}
+    assert schemas.scalars_json(0, swapped) == dumps(expected)
