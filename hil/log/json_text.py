@@ -88,13 +88,13 @@ def check_finite(values: Iterable[float]) -> None:
 
 def _load_texts(values: Sequence[float]) -> tuple[str, ...] | None:
     global _texts, _join
-    _texts, _join = native.functions()
+    _texts, _join, _ = native.functions()
     return _texts(values)
 
 
 def _load_join(values: Sequence[float]) -> str | None:
     global _texts, _join
-    _texts, _join = native.functions()
+    _texts, _join, _ = native.functions()
     return _join(values)
 
 

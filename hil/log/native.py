@@ -1,17 +1,21 @@
-"""The compiled repr of floats (rig/native/repr_core.c): the text ``float.__repr__`` gives, a row at a time.
+"""The log's compiled numbers (rig/native/log_core.c): the text ``float.__repr__`` gives, a row at a time,
+and a transform's translation and quaternion as that text.
 
 The log's JSON text is mostly numbers: a 12 s run writes ~290 000 of them, and ``float.__repr__`` (David
 Gay's dtoa, on arbitrary-precision integers) costs ~1 us each on this machine, most of the log writer's CPU
-once the rest was made cheap. repr_core.c writes the same characters with Ryu's shortest-digit algorithm
-on 64- and 128-bit integers. ``texts`` and ``joined`` are the entry points (hil.log.json_text uses them);
-without a C compiler or Python's headers, or if the module's text differs from ``repr`` on the sample
-checked at load (``sample``: a RuntimeWarning then), they are ``float.__repr__`` in Python.
+once the rest was made cheap. log_core.c writes the same characters with Ryu's shortest-digit algorithm on
+64- and 128-bit integers (``texts``, ``join``), and runs hil.log.schemas.quaternion's floating-point
+operations in their order, libm's pow and sqrt as Python calls them (``transform_texts``; None where the
+Python code would raise or give a non-finite number: the caller then runs it). Without a C compiler or
+Python's headers, or if the module's results differ from the Python code's on the sample checked at load
+(``sample``, ``sample_transforms``: a RuntimeWarning then), the Python code answers (``functions``).
 
-repr_core.c is a CPython extension module, not a ctypes library like the rest of rig/native: a message's
+log_core.c is a CPython extension module, not a ctypes library like the rest of rig/native: a message's
 row is a few numbers, and a ctypes call with its argument conversions costs ~4 us, more than the reprs it
-saves. It is compiled at first use like rig.native's core (``$CC``, default gcc, -O2: integer arithmetic
-only, no floating-point flag matters) into rig.native's build directory, named by the digest of its source
-and this module and by the interpreter's ABI tag. Ryu's power-of-5 tables are computed here exactly with
+saves. It is compiled at first use like rig.native's core (``$CC``, default gcc) into rig.native's build
+directory, named by the digest of its source and this module and by the interpreter's ABI tag: -O2,
+-ffp-contract=off (no fused multiply-adds) and -fno-builtin (pow and sqrt are libm's calls, as in CPython;
+gcc would otherwise fold pow(x, 2.0) into x * x). Ryu's power-of-5 tables are computed here exactly with
 Python integers and handed to the module once.
 """
 
@@ -33,9 +37,9 @@ import numpy as np
 import rig.native
 from hil.errors import BadInputError
 
-SOURCE = Path(rig.native.__file__).parent / "repr_core.c"
-FLAGS = ("-O2",)
-POW5_INV_TABLE_SIZE, POW5_TABLE_SIZE, POW5_BITS = 342, 326, 125  # repr_core.c's
+SOURCE = Path(rig.native.__file__).parent / "log_core.c"
+FLAGS = ("-O2", "-ffp-contract=off", "-fno-builtin")
+POW5_INV_TABLE_SIZE, POW5_TABLE_SIZE, POW5_BITS = 342, 326, 125  # log_core.c's
 _MASK64 = (1 << 64) - 1
 
 
@@ -88,6 +92,38 @@ def python_join(values: Sequence[float]) -> str | None:
     return ",".join(map(float.__repr__, values))
 
 
+def sample_transforms() -> list[list[float]]:
+    """Transforms (12 numbers, hil.log.schemas.TransformNumbers) the module is checked on at load: random
+    rotations (each of Shepperd's four branches), half turns, the identity with signed zeros, and random
+    non-orthogonal matrices (seeded)."""
+    from scipy.spatial.transform import Rotation
+
+    rng = np.random.default_rng(20261214)
+    rotations = [*Rotation.random(64, random_state=3).as_matrix()]
+    rotations += [*Rotation.from_rotvec(np.pi * np.eye(3)).as_matrix(), -np.diag([1.0, -1.0, 1.0])]
+    rotations += [*rng.normal(size=(32, 3, 3))]
+    out = []
+    for R in rotations:
+        T = np.c_[R, rng.normal(size=3)]
+        out.append(T.ravel().tolist())
+    out.append([1.0, -0.0, 0.0, -0.0, 0.0, 1.0, -0.0, 0.0, -0.0, 0.0, 1.0, -0.0])
+    return out
+
+
+def python_transform_texts(numbers: Sequence[float]) -> tuple[str, ...] | None:
+    """The texts of (x, y, z, quaternion) of a transform's 12 numbers by hil.log.schemas.quaternion and
+    ``python_texts``: what ``transform_texts`` computes where it answers."""
+    from hil.log.schemas import quaternion
+
+    m00, m01, m02, x, m10, m11, m12, y, m20, m21, m22, z = map(float, numbers)
+    return python_texts((x, y, z, *quaternion(m00, m01, m02, m10, m11, m12, m20, m21, m22)))
+
+
+def _no_transform_texts(numbers: Sequence[float]) -> None:
+    """Without the module: None (the Python code answers)."""
+    return None
+
+
 _lock = threading.Lock()
 _module: ModuleType | None = None
 _loaded = False
@@ -100,21 +136,27 @@ def _build() -> ModuleType | None:
     if not include or not (Path(include) / "Python.h").is_file():
         return None
     tag = sys.implementation.cache_tag or "python"
-    stem = f"repr-core-{tag}"
+    stem = f"log-core-{tag}"
     digest = rig.native.digest((SOURCE, Path(__file__)))
     try:
         path = rig.native.compile_shared(stem, (SOURCE,), (*FLAGS, f"-I{include}"), digest)
     except BadInputError:
         return None
-    loader = importlib.machinery.ExtensionFileLoader("repr_core", str(path))
-    spec = importlib.util.spec_from_file_location("repr_core", str(path), loader=loader)
+    loader = importlib.machinery.ExtensionFileLoader("log_core", str(path))
+    spec = importlib.util.spec_from_file_location("log_core", str(path), loader=loader)
     if spec is None:
         return None
     module = importlib.util.module_from_spec(spec)
     loader.exec_module(module)
     module.init(*pow5_tables())
     values = sample()
-    if module.texts(values) != python_texts(values) or module.join(values) != python_join(values):
+    transforms = sample_transforms()
+    if (
+        module.texts(values) != python_texts(values)
+        or module.join(values) != python_join(values)
+        or [module.transform_texts(t) or python_transform_texts(t) for t in transforms]
+        != [python_transform_texts(t) for t in transforms]
+    ):
         warnings.warn(
             f"{SOURCE.name}: the compiled repr differs from float.__repr__ on its check sample; the log "
             "writes its numbers with float.__repr__ instead",
@@ -136,9 +178,13 @@ def load() -> ModuleType | None:
     return _module
 
 
-def functions() -> tuple[Callable[[Sequence[float]], tuple[str, ...] | None], Callable[..., str | None]]:
-    """(texts, join) of this process: the module's, or ``python_texts`` and ``python_join``."""
+Texts = Callable[[Sequence[float]], tuple[str, ...] | None]
+
+
+def functions() -> tuple[Texts, Callable[[Sequence[float]], str | None], Texts]:
+    """(texts, join, transform_texts) of this process: the module's, or ``python_texts``, ``python_join`` and
+    a ``transform_texts`` that always leaves the answer to the Python code (None)."""
     module = load()
     if module is None:
-        return python_texts, python_join
-    return module.texts, module.join
+        return python_texts, python_join, _no_transform_texts
+    return module.texts, module.join, module.transform_texts

@@ -1,6 +1,7 @@
-"""The compiled repr of the log's numbers (hil.log.native, rig/native/repr_core.c): the characters of
-float.__repr__ (the reference: CPython's own repr) on random doubles of every kind, and the Python path where
-the module is not there or fails its check."""
+"""The log's compiled numbers (hil.log.native, rig/native/log_core.c): the characters of float.__repr__ (the
+reference: CPython's own repr) on random doubles of every kind, a transform's texts against
+hil.log.schemas.quaternion's (the Python code) to the bit, and the Python path where the module is not there
+or fails its check."""
 
 import math
 import sys
@@ -115,3 +116,77 @@ def test_encoders_use_the_texts():
     values = random_doubles(4, 100)[:6]
     text = schemas.wrench_json(0, "f", np.array(values))
     assert all(repr(v) in text for v in values)
+
+
+def random_transforms(seed: int) -> list[list[float]]:
+    """Transforms' 12 numbers: random rotations and half turns (all four of Shepperd's branches, w ~ 0),
+    rotations with their exact zeros signed, random non-orthogonal matrices at scales 1e-160..1e160 (tiny
+    and huge squares, overflowing traces), matrices whose normalisation divides by zero."""
+    from scipy.spatial.transform import Rotation
+
+    rng = np.random.default_rng(seed)
+    axes = rng.normal(size=(300, 3))
+    axes /= np.linalg.norm(axes, axis=1, keepdims=True)
+    angles = rng.choice([np.pi, np.pi - 1e-9, np.pi - 1e-6, np.pi - 1e-3, 1e-9], size=300)
+    matrices = [*Rotation.random(3000, random_state=seed).as_matrix()]
+    matrices += [*Rotation.from_rotvec(axes * angles[:, None]).as_matrix()]
+    for d in ([1.0, -1.0, -1.0], [-1.0, 1.0, -1.0], [-1.0, -1.0, 1.0], [1.0, 1.0, 1.0]):
+        M = np.diag(d)
+        M[M == 0.0] = -0.0
+        matrices.append(M)
+    scales = 10.0 ** rng.integers(-160, 161, size=(3000, 1, 1))
+    matrices += [*(rng.normal(size=(3000, 3, 3)) * scales)]
+    matrices += [np.zeros((3, 3)), -np.eye(3), np.diag([-1.0, -1.0, -1.0]) * 1e308]
+    out = []
+    for M in matrices:
+        T = np.c_[M, rng.normal(size=3) * 10.0 ** rng.integers(-5, 6)]
+        out.append(T.ravel().tolist())
+    return out
+
+
+def schemas_transform_texts(numbers: list) -> tuple[str, ...] | BaseException:
+    """The Python code's answer: the texts, or the exception it raises."""
+    m00, m01, m02, x, m10, m11, m12, y, m20, m21, m22, z = map(float, numbers)
+    try:
+        return json_text.texts((x, y, z, *schemas.quaternion(m00, m01, m02, m10, m11, m12, m20, m21, m22)))
+    except (ArithmeticError, ValueError) as exc:
+        return exc
+
+
+@needs_module
+def test_compiled_transform_texts_are_the_python_codes_to_the_bit():
+    """~9 600 transforms, 6 000+ answered by the module: where it answers, the texts (so the bits) of
+    schemas.quaternion and repr; where the Python code raises (a zero norm, an overflowing square) or meets
+    a non-finite number, and where a square is out of the normal range, it leaves the Python code the
+    answer (None)."""
+    answered = declined = 0
+    for numbers in random_transforms(1):
+        compiled = module.transform_texts(numbers)
+        expected = schemas_transform_texts(numbers)
+        if compiled is None:
+            declined += 1
+        else:
+            answered += 1
+            assert compiled == expected, numbers
+    assert answered > 6_000 and declined > 0  # the scaled matrices reach the Python code
+
+
+@needs_module
+def test_compiled_transform_texts_decline_what_is_not_12_finite_floats():
+    identity = np.eye(4)[:3].ravel().tolist()
+    assert module.transform_texts(identity) == ("0.0", "0.0", "0.0", "0.0", "0.0", "0.0", "1.0")
+    for bad in (identity[:11], [*identity[:3], 1, *identity[4:]], [*identity[:3], math.nan, *identity[4:]]):
+        assert module.transform_texts(bad) is None
+    # a zero matrix: trace 0 >= max 0, s = 2 sqrt(1) = 2, (0, 0, 0, 0.5) normalised to (0, 0, 0, 1) by hand
+    assert module.transform_texts([0.0] * 12) == ("0.0", "0.0", "0.0", "0.0", "0.0", "0.0", "1.0")
+
+
+def test_transforms_encode_the_same_without_the_module(monkeypatch):
+    """The frame tree's text with the module's transform_texts and with the Python code alone."""
+    edges = [("a", "b", [n[0:4], n[4:8], n[8:12]]) for n in random_transforms(2)[:3000:7]]
+    edges = [e for e in edges if not isinstance(schemas_transform_texts(sum(e[2], [])), BaseException)]
+    with_module = schemas.frame_transforms_json(5, edges)
+    schemas._numbers_cache.clear()
+    monkeypatch.setattr(schemas, "_transform_texts", lambda numbers: None)
+    assert schemas.frame_transforms_json(5, edges) == with_module
+    schemas._numbers_cache.clear()

@@ -1,4 +1,5 @@
-/* The shortest round-trip text of doubles, as Python's repr(float) writes it (hil.log.json_text).
+/* The run log's numbers (hil.log.json_text, hil.log.schemas): the shortest round-trip text of doubles, as
+ * Python's repr(float) writes it, and a transform's translation and quaternion as that text.
  *
  * The digits are Ryu's (Ulf Adams, "Ryu: fast float-to-string conversion", PLDI 2018; the reference
  * implementation's d2s.c, Apache-2.0/Boost, restated here): the shortest decimal in the double's rounding
@@ -8,7 +9,7 @@
  * Py_DTSF_ADD_DOT_0): positional when the decimal point's position decpt (value = 0.d1d2... x 10^decpt)
  * is in -4 < decpt <= 16, with ".0" after an integer; else d.ddde+XX, at least two exponent digits.
  *
- * A CPython extension module (``repr_core``: texts, join, init), loaded by hil.log.native, not a ctypes
+ * A CPython extension module (``log_core``: texts, join, transform_texts, init), loaded by hil.log.native, not a ctypes
  * library as the rest of rig/native: a row of a message is a few numbers, and a ctypes call with its
  * conversions costs more than the reprs it saves. The power-of-5 tables (125-bit splits of 5^i and of
  * 2^k / 5^i) are computed exactly by the loader with Python integers and handed over once by init; the
@@ -16,6 +17,8 @@
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
+#include <float.h>
+#include <math.h>
 #include <stdint.h>
 #include <string.h>
 
@@ -250,7 +253,7 @@ static int doubles(Py_ssize_t n, PyObject **items, double *values)
 {
     for (Py_ssize_t i = 0; i < n; ++i) {
         if (!PyFloat_Check(items[i])) {
-            PyErr_Format(PyExc_TypeError, "repr_core: item %zd is not a float", i);
+            PyErr_Format(PyExc_TypeError, "log_core: item %zd is not a float", i);
             return -1;
         }
         const double x = PyFloat_AS_DOUBLE(items[i]);
@@ -270,10 +273,10 @@ static PyObject *join(PyObject *self, PyObject *arg)
 {
     (void)self;
     if (!initialised) {
-        PyErr_SetString(PyExc_RuntimeError, "repr_core: init() first");
+        PyErr_SetString(PyExc_RuntimeError, "log_core: init() first");
         return NULL;
     }
-    PyObject *seq = PySequence_Fast(arg, "repr_core.join: a sequence of floats");
+    PyObject *seq = PySequence_Fast(arg, "log_core.join: a sequence of floats");
     if (seq == NULL)
         return NULL;
     const Py_ssize_t n = PySequence_Fast_GET_SIZE(seq);
@@ -314,10 +317,10 @@ static PyObject *texts(PyObject *self, PyObject *arg)
 {
     (void)self;
     if (!initialised) {
-        PyErr_SetString(PyExc_RuntimeError, "repr_core: init() first");
+        PyErr_SetString(PyExc_RuntimeError, "log_core: init() first");
         return NULL;
     }
-    PyObject *seq = PySequence_Fast(arg, "repr_core.texts: a sequence of floats");
+    PyObject *seq = PySequence_Fast(arg, "log_core.texts: a sequence of floats");
     if (seq == NULL)
         return NULL;
     const Py_ssize_t n = PySequence_Fast_GET_SIZE(seq);
@@ -354,6 +357,124 @@ done:
     return result;
 }
 
+/* Python's x ** 2 for a finite x (CPython's float_pow: 0 for a zero, libm's pow of |x| else), or -1 where
+ * Python would raise (an overflow) or flag a range error (a subnormal or zero square of a nonzero x: glibc
+ * may set ERANGE, which CPython turns into OverflowError unless the result is 0): the caller then leaves the
+ * transform to the Python code. Built with -fno-builtin: pow is the libm call, never folded into x * x. */
+static double python_square(double x)
+{
+    if (x == 0.0)
+        return 0.0;
+    const double square = pow(fabs(x), 2.0);
+    if (!(square >= DBL_MIN && square <= DBL_MAX))
+        return -1.0;
+    return square;
+}
+
+/* hil.log.schemas.quaternion's operations in its order (Shepperd's method; Python's max: the first of the
+ * largest; max(v, 0.0) is v unless 0.0 > v). Returns 0 where the Python code would raise or give a
+ * non-finite number (a zero or non-finite s or norm, a square out of range): the caller falls back to it. */
+static int quaternion(const double m[12], double q[4])
+{
+    const double m00 = m[0], m01 = m[1], m02 = m[2], m10 = m[4], m11 = m[5], m12 = m[6];
+    const double m20 = m[8], m21 = m[9], m22 = m[10];
+    const double trace = m00 + m11 + m22;
+    double largest = m00;
+    if (m11 > largest)
+        largest = m11;
+    if (m22 > largest)
+        largest = m22;
+    double v, s, x, y, z, w;
+    if (trace >= largest) {
+        v = 1.0 + trace;
+        if (0.0 > v)
+            v = 0.0;
+        s = 2.0 * sqrt(v);
+        if (!(s != 0.0 && s <= DBL_MAX))
+            return 0;
+        x = (m21 - m12) / s, y = (m02 - m20) / s, z = (m10 - m01) / s, w = 0.25 * s;
+    } else if (m00 >= m11 && m00 >= m22) {
+        v = 1.0 + m00 - m11 - m22;
+        if (0.0 > v)
+            v = 0.0;
+        s = 2.0 * sqrt(v);
+        if (!(s != 0.0 && s <= DBL_MAX))
+            return 0;
+        x = 0.25 * s, y = (m01 + m10) / s, z = (m02 + m20) / s, w = (m21 - m12) / s;
+    } else if (m11 >= m22) {
+        v = 1.0 + m11 - m00 - m22;
+        if (0.0 > v)
+            v = 0.0;
+        s = 2.0 * sqrt(v);
+        if (!(s != 0.0 && s <= DBL_MAX))
+            return 0;
+        x = (m01 + m10) / s, y = 0.25 * s, z = (m12 + m21) / s, w = (m02 - m20) / s;
+    } else {
+        v = 1.0 + m22 - m00 - m11;
+        if (0.0 > v)
+            v = 0.0;
+        s = 2.0 * sqrt(v);
+        if (!(s != 0.0 && s <= DBL_MAX))
+            return 0;
+        x = (m02 + m20) / s, y = (m12 + m21) / s, z = 0.25 * s, w = (m10 - m01) / s;
+    }
+    if (w < 0.0)
+        x = -x, y = -y, z = -z, w = -w;
+    const double xx = python_square(x), yy = python_square(y), zz = python_square(z), ww = python_square(w);
+    if (xx < 0.0 || yy < 0.0 || zz < 0.0 || ww < 0.0)
+        return 0;
+    const double n = sqrt(xx + yy + zz + ww);
+    if (!(n != 0.0 && n <= DBL_MAX))
+        return 0;
+    q[0] = x / n, q[1] = y / n, q[2] = z / n, q[3] = w / n;
+    return 1;
+}
+
+/* transform_texts(numbers) -> the texts of (x, y, z, qx, qy, qz, qw) of a transform's 12 numbers (R00 R01
+ * R02 x R10 R11 R12 y R20 R21 R22 z, each a float), or None where hil.log.schemas' Python code must answer
+ * (a number not a float or not finite, and the cases of quaternion above). */
+static PyObject *transform_texts(PyObject *self, PyObject *arg)
+{
+    (void)self;
+    if (!initialised) {
+        PyErr_SetString(PyExc_RuntimeError, "log_core: init() first");
+        return NULL;
+    }
+    PyObject *seq = PySequence_Fast(arg, "log_core.transform_texts: a sequence of 12 floats");
+    if (seq == NULL)
+        return NULL;
+    double m[12], values[7];
+    int ok = PySequence_Fast_GET_SIZE(seq) == 12;
+    PyObject **items = PySequence_Fast_ITEMS(seq);
+    for (int i = 0; ok && i < 12; ++i) {
+        ok = PyFloat_Check(items[i]);
+        if (ok) {
+            m[i] = PyFloat_AS_DOUBLE(items[i]);
+            ok = isfinite(m[i]);
+        }
+    }
+    Py_DECREF(seq);
+    if (!ok || !quaternion(m, values + 3))
+        Py_RETURN_NONE;
+    values[0] = m[3], values[1] = m[7], values[2] = m[11];
+    for (int i = 3; i < 7; ++i)
+        if (!isfinite(values[i]))
+            Py_RETURN_NONE;
+    PyObject *result = PyTuple_New(7);
+    if (result == NULL)
+        return NULL;
+    for (int i = 0; i < 7; ++i) {
+        char text[25];
+        PyObject *item = PyUnicode_DecodeASCII(text, repr_one(values[i], text), NULL);
+        if (item == NULL) {
+            Py_DECREF(result);
+            return NULL;
+        }
+        PyTuple_SET_ITEM(result, i, item);
+    }
+    return result;
+}
+
 /* init(inv, pos): the tables as bytes of native-endian uint64 (low, high) pairs, 342 and 326 of them. */
 static PyObject *init(PyObject *self, PyObject *args)
 {
@@ -363,7 +484,7 @@ static PyObject *init(PyObject *self, PyObject *args)
         return NULL;
     PyObject *result = NULL;
     if (inv.len != (Py_ssize_t)sizeof pow5_inv_split || pos.len != (Py_ssize_t)sizeof pow5_split) {
-        PyErr_Format(PyExc_ValueError, "repr_core.init: tables of %zd and %zd bytes expected",
+        PyErr_Format(PyExc_ValueError, "log_core.init: tables of %zd and %zd bytes expected",
                      (Py_ssize_t)sizeof pow5_inv_split, (Py_ssize_t)sizeof pow5_split);
     } else {
         memcpy(pow5_inv_split, inv.buf, sizeof pow5_inv_split);
@@ -379,10 +500,12 @@ static PyObject *init(PyObject *self, PyObject *args)
 static PyMethodDef methods[] = {
     {"join", join, METH_O, "join(floats) -> ','.join(map(float.__repr__, floats)), or None if one is not finite"},
     {"texts", texts, METH_O, "texts(floats) -> tuple(map(float.__repr__, floats)), or None if one is not finite"},
+    {"transform_texts", transform_texts, METH_O,
+     "transform_texts(numbers) -> texts of (x, y, z, qx, qy, qz, qw) of a transform's 12 floats, or None"},
     {"init", init, METH_VARARGS, "init(inv, pos): Ryu's power-of-5 tables (hil.log.native computes them)"},
     {NULL, NULL, 0, NULL},
 };
 
-static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "repr_core", NULL, -1, methods, NULL, NULL, NULL, NULL};
+static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "log_core", NULL, -1, methods, NULL, NULL, NULL, NULL};
 
-PyMODINIT_FUNC PyInit_repr_core(void) { return PyModule_Create(&module); }
+PyMODINIT_FUNC PyInit_log_core(void) { return PyModule_Create(&module); }
