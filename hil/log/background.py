@@ -122,7 +122,8 @@ def encode(kind: str, t_ns: int, atoms: Sequence[Any]) -> str:
     if kind == "joints":
         return schemas.joint_state_json(t_ns, *_sequences(atoms, 4))
     if kind == "scalars":
-        return schemas.scalars_fields_json(t_ns, atoms[0::2], atoms[1::2])
+        n = atoms[0]  # the count, the names, the numbers
+        return schemas.scalars_fields_json(t_ns, atoms[1 : 1 + n], atoms[1 + n :])
     if kind == "text":
         return str(atoms[0])
     raise ValueError(f"kind: no encoder {kind!r}")

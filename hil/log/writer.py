@@ -259,15 +259,16 @@ class RunLog:
 
     def scalars(self, topic: str, t_ns: int, values: Mapping[str, Any]) -> None:
         """Named numbers on a hil.Scalars channel; names must be the channel's fields."""
-        spec = self.specs.get(topic)
-        if spec is None or spec.schema_name != "hil.Scalars":
+        fields = self._scalar_fields.get(topic)
+        if fields is None:
             raise KeyError(f"no hil.Scalars channel {topic!r} in this log")
-        unknown = values.keys() - self._scalar_fields[topic]
-        if unknown:
-            raise KeyError(f"channel {topic!r} has no fields {sorted(unknown)}")
+        if not values.keys() <= fields:
+            raise KeyError(f"channel {topic!r} has no fields {sorted(values.keys() - fields)}")
         if self._worker is not None:  # NaN and inf are written as null: nothing to check
-            atoms = [a for k, v in values.items() for a in (k, float(v))]
-            self._worker.message("scalars", topic, int(t_ns), atoms)
+            # the count, the names, the numbers (hil.log.background.encode)
+            self._worker.message(
+                "scalars", topic, int(t_ns), [len(values), *values, *map(float, values.values())]
+            )
             self.counts[topic] += 1
         else:
             self._log(topic, t_ns, schemas.scalars_json(t_ns, values))
