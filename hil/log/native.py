@@ -24,6 +24,7 @@ from __future__ import annotations
 import importlib.machinery
 import importlib.util
 import math
+import subprocess
 import sys
 import sysconfig
 import threading
@@ -140,14 +141,14 @@ def _build() -> ModuleType | None:
     digest = rig.native.digest((SOURCE, Path(__file__)))
     try:
         path = rig.native.compile_shared(stem, (SOURCE,), (*FLAGS, f"-I{include}"), digest)
-    except BadInputError:
+        loader = importlib.machinery.ExtensionFileLoader("log_core", str(path))
+        spec = importlib.util.spec_from_file_location("log_core", str(path), loader=loader)
+        if spec is None:
+            return None
+        module = importlib.util.module_from_spec(spec)
+        loader.exec_module(module)
+    except (BadInputError, ImportError, OSError, subprocess.SubprocessError):  # no compiler, a broken build
         return None
-    loader = importlib.machinery.ExtensionFileLoader("log_core", str(path))
-    spec = importlib.util.spec_from_file_location("log_core", str(path), loader=loader)
-    if spec is None:
-        return None
-    module = importlib.util.module_from_spec(spec)
-    loader.exec_module(module)
     module.init(*pow5_tables())
     values = sample()
     transforms = sample_transforms()

@@ -183,7 +183,7 @@ Transform = Pose | Sequence[Sequence[float]]
 ``pinocchio.SE3.homogeneous.tolist()`` (one call instead of a Pose and two arrays per edge)."""
 
 TransformNumbers = Sequence[float]
-"""A Transform as 12 Python floats: the top three rows of its homogeneous matrix, row after row
+"""A Transform as 12 numbers: the top three rows of its homogeneous matrix, row after row
 (R00 R01 R02 x R10 R11 R12 y R20 R21 R22 z). The form the encoders work on, and the background writer
 ships (hil.log.background)."""
 
@@ -210,8 +210,8 @@ _WRENCH = json_text.template(WRENCH)
 _JOINT_STATE = json_text.template(JOINT_STATE)
 
 # The numbers' text of the transforms seen last, by the bits of their 12 numbers and the template: six of the
-# frame tree's sixteen edges are fixed (mount, tool, contact, camera, valve) and the vehicle's moves at a
-# quarter of the tree's rate, so about a third of a run's transforms repeat the text of one already written.
+# main job's fifteen frame tree edges are fixed (mount, ft sensor, tcp, contact, camera, valve) and the
+# vehicle's moves at a quarter of the tree's rate, so about a third of a run's transforms repeat a text.
 # Keyed by the bits (struct), not by the floats: -0.0 == 0.0 but their text differs. Emptied when full.
 _NUMBERS_CACHE_SIZE = 1024
 _numbers_cache: dict[tuple[str, bytes], str] = {}
