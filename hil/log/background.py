@@ -35,7 +35,7 @@ from pathlib import Path
 from typing import Any
 
 from hil.engine.worker import close_inherited, default_start_method, may_have_children, wait_for_message
-from hil.log import native, schemas
+from hil.log import schemas
 
 BATCH_ATOMS = 16384  # atoms per batch: the main job sends 39 batches (615 000 atoms, 4.3 MB pickled)
 # the worker yields to the loop where the cores are busy (it catches up at the end); on an idle core it
@@ -152,7 +152,6 @@ class BackgroundWriter:
         for stream in (sys.stdout, sys.stderr):  # a forked child would flush a copy of what they buffer
             if stream is not None:
                 stream.flush()
-        native.load()  # the compiled repr (built at its first use): loaded once here, a forked child has it
         ctx = multiprocessing.get_context(start_method or default_start_method())
         batches_out, self._batches_in = ctx.Pipe(duplex=False)
         self._status, status_out = ctx.Pipe(duplex=False)

@@ -6,8 +6,7 @@ hil.Wrench, hil.JointState). The schema stays the one definition of the layout: 
 printf template with the keys in the schema's property order, and an encoder fills in the leaves in that
 order. The text is what ``json.dumps(message, separators=(",", ":"), allow_nan=False)`` gives for the same
 message as a dict (tests/hil/log/test_log_encoding.py checks it byte for byte). A number's text is its
-``float.__repr__`` (what json writes), computed a row at a time by ``texts`` and ``numbers``: in the compiled
-module of hil.log.native where it is available (the same characters, ~10x cheaper), else by float.__repr__.
+``float.__repr__`` (what json writes), a row at a time by ``texts`` and ``numbers``.
 """
 
 from __future__ import annotations
@@ -15,11 +14,13 @@ from __future__ import annotations
 import functools
 import json
 import math
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Iterable, Sequence
 from typing import Any
 
-from hil.log import native
-from hil.log.native import NonFiniteError
+
+class NonFiniteError(ValueError):
+    """A NaN or an infinity where JSON has no number."""
+
 
 __all__ = [
     "NonFiniteError",
@@ -86,38 +87,19 @@ def check_finite(values: Iterable[float]) -> None:
         raise NonFiniteError("NaN or inf in a message")
 
 
-def _load_texts(values: Sequence[float]) -> tuple[str, ...] | None:
-    global _texts, _join
-    _texts, _join, _ = native.functions()
-    return _texts(values)
-
-
-def _load_join(values: Sequence[float]) -> str | None:
-    global _texts, _join
-    _texts, _join, _ = native.functions()
-    return _join(values)
-
-
-# hil.log.native's (texts, join), bound at the first call (the module is built and checked then)
-_texts: Callable[[Sequence[float]], tuple[str, ...] | None] = _load_texts
-_join: Callable[[Sequence[float]], str | None] = _load_join
-
-
 def texts(values: Sequence[float]) -> tuple[str, ...]:
     """The JSON texts of finite Python floats: ``tuple(map(float.__repr__, values))``; NonFiniteError if one
     is NaN or infinite."""
-    out = _texts(values)
-    if out is None:
+    if not all(map(math.isfinite, values)):
         raise NonFiniteError("NaN or inf in a message")
-    return out
+    return tuple(map(float.__repr__, values))
 
 
 def numbers(values: Sequence[float]) -> str:
     """A JSON array of finite Python floats; NonFiniteError if one is NaN or infinite."""
-    out = _join(values)
-    if out is None:
+    if not all(map(math.isfinite, values)):
         raise NonFiniteError("NaN or inf in a message")
-    return "[" + out + "]"
+    return "[" + ",".join(map(float.__repr__, values)) + "]"
 
 
 def strings(values: Sequence[str]) -> str:

@@ -18,13 +18,13 @@ from __future__ import annotations
 import functools
 import math
 import struct
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
 
 from hil.frames import Pose
-from hil.log import json_text, native
+from hil.log import json_text
 
 JsonSchema = dict[str, Any]
 Message = dict[str, Any]
@@ -218,17 +218,6 @@ _numbers_cache: dict[tuple[str, bytes], str] = {}
 _pack_numbers = struct.Struct("12d").pack
 
 
-def _load_transform_texts(numbers: TransformNumbers) -> tuple[str, ...] | None:
-    global _transform_texts
-    _transform_texts = native.functions()[2]
-    return _transform_texts(numbers)
-
-
-# hil.log.native's transform_texts (bound at the first call): ``quaternion`` and the texts in C, or None
-# where this module's Python code must answer (tests/hil/log/test_log_native_repr.py: to the bit)
-_transform_texts: Callable[[TransformNumbers], tuple[str, ...] | None] = _load_transform_texts
-
-
 def _numbers_text(template: str, numbers: TransformNumbers) -> str:
     """``template % (x, y, z, qx, qy, qz, qw)`` of a transform's 12 numbers, each taken as ``float`` (the
     translation and the ``quaternion`` of the rotation), finite; the text is computed once for numbers of
@@ -236,10 +225,8 @@ def _numbers_text(template: str, numbers: TransformNumbers) -> str:
     key = (template, _pack_numbers(*numbers))
     text = _numbers_cache.get(key)
     if text is None:
-        texts = _transform_texts(numbers)
-        if texts is None:
-            m00, m01, m02, x, m10, m11, m12, y, m20, m21, m22, z = map(float, numbers)
-            texts = json_text.texts((x, y, z, *quaternion(m00, m01, m02, m10, m11, m12, m20, m21, m22)))
+        m00, m01, m02, x, m10, m11, m12, y, m20, m21, m22, z = map(float, numbers)
+        texts = json_text.texts((x, y, z, *quaternion(m00, m01, m02, m10, m11, m12, m20, m21, m22)))
         text = template % texts
         if len(_numbers_cache) >= _NUMBERS_CACHE_SIZE:
             _numbers_cache.clear()
