@@ -15,6 +15,12 @@ waits for the worker, and a Ctrl-C, which Python delivers to the main thread, ne
 The child creates the file before the run starts (an error is raised by ``RunLog.open``) and finalises it at
 the parent's end-of-log message (``RunLog.close``: at the end of the run, on an exception, on Ctrl-C) or
 when the pipe closes (the parent died); ``close`` raises if the child failed, with its traceback.
+
+A derived message (hil.log.writer.RunLog.derive) crosses as its function's arguments: the child, a fork made
+after the functions were registered, calls its copy of the function and writes the message through a RunLog
+of its own whose sink encodes at once (``RunLog.through``): the checks, atoms and encoders of the parent's
+background path, so the same bytes. The loop then spends nothing on what only the log needs (the main job's
+frame tree kinematics and directional index: ~0.45 s of its ~2 s, docs/perf.md).
 """
 
 from __future__ import annotations
@@ -146,6 +152,7 @@ class BackgroundWriter:
         chunk_size: int,
         overwrite: bool,
         start_method: str | None = None,
+        derived: Mapping[str, Callable[..., Any]] | None = None,
     ) -> None:
         if path.exists() and not overwrite:
             raise FileExistsError(f"cannot create log {path}: the file exists")
@@ -157,7 +164,14 @@ class BackgroundWriter:
         self._status, status_out = ctx.Pipe(duplex=False)
         self._process = ctx.Process(
             target=_serve,
-            args=(batches_out, status_out, os.getpid(), (self._batches_in, self._status)),
+            # forked: the derived functions are the parent's (spawn would pickle them)
+            args=(
+                batches_out,
+                status_out,
+                os.getpid(),
+                (self._batches_in, self._status),
+                dict(derived or {}),
+            ),
             name="hil-log-writer",
             daemon=True,
         )
@@ -173,6 +187,7 @@ class BackgroundWriter:
         self.flush()
         self._closed = False
         self.worker_cpu_s: float | None = None
+        self.derived_counts: dict[str, int] = {}  # the derived messages the worker wrote, once closed
         # the file is created before the run starts, as in-process: an error here, not after the run
         opened: Any = self._status.recv() if self._status.poll(OPEN_TIMEOUT_S) else None
         if opened != "opened":
@@ -245,12 +260,17 @@ class BackgroundWriter:
             raise RuntimeError(
                 f"the log writer process failed (exit code {code}): {status or self._pump_error}"
             )
-        self.worker_cpu_s = float(status[1])  # ("ok", the worker's CPU time)
+        self.worker_cpu_s = float(status[1])  # ("ok", the worker's CPU time, its derived messages' counts)
+        self.derived_counts = dict(status[2])
 
 
 # --- the worker's side -------------------------------------------------------------------------------------
 def _serve(
-    batches: Connection, status: Connection, parent_pid: int, parent_ends: tuple[Connection, ...]
+    batches: Connection,
+    status: Connection,
+    parent_pid: int,
+    parent_ends: tuple[Connection, ...],
+    derived: Mapping[str, Callable[..., Any]],
 ) -> None:
     close_inherited(*parent_ends)  # the parent's death (or its close) is then the pipe's end here
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the run's: it closes the log
@@ -263,8 +283,9 @@ def _serve(
         opened = True
         status.send("opened")
 
+    counts: dict[str, int] = {}
     try:
-        serve(batches, on_open, parent_pid)
+        counts = serve(batches, on_open, parent_pid, derived)
     except BaseException as exc:
         # before the file is open: the exception itself (RunLog.open raises it); later: its traceback
         try:
@@ -272,7 +293,7 @@ def _serve(
         except Exception:  # an exception that does not pickle
             status.send(traceback.format_exc())
     else:
-        status.send(("ok", time.process_time()))  # a forked child's CPU time starts at zero
+        status.send(("ok", time.process_time(), counts))  # a forked child's CPU time starts at zero
     finally:
         status.close()
         batches.close()
@@ -293,15 +314,34 @@ def _batches(conn: Connection, parent_pid: int | None = None) -> Iterator[list[A
         yield pickle.loads(data)
 
 
+class _ChannelSink:
+    """The worker's RunLog's sink (BackgroundWriter's ``message``): a message's atoms encoded and written at
+    once, as a shipped message's are."""
+
+    def __init__(self, channels: Mapping[str, Any]) -> None:
+        self._channels = channels
+
+    def message(self, kind: str, topic: str, t_ns: int, atoms: Sequence[Any]) -> None:
+        self._channels[topic].log(encode(kind, t_ns, atoms).encode(), log_time=t_ns)
+
+
 def serve(
-    conn: Connection, on_open: Callable[[], None] = lambda: None, parent_pid: int | None = None
-) -> None:
-    """Write the file the records of ``conn`` describe (``on_open()`` once it is created); finalise it at
-    their end, when a record fails, or when the process ``parent_pid`` (None: not watched) dies."""
-    from hil.log.writer import open_channels, open_mcap_file  # the in-process log's own file set-up
+    conn: Connection,
+    on_open: Callable[[], None] = lambda: None,
+    parent_pid: int | None = None,
+    derived: Mapping[str, Callable[..., Any]] | None = None,
+) -> dict[str, int]:
+    """Write the file the records of ``conn`` describe (``on_open()`` once it is created), the derived
+    messages with the functions ``derived`` (topic -> RunLog.derive's function); finalise it at their end,
+    when a record fails, or when the process ``parent_pid`` (None: not watched) dies. Returns the number of
+    derived messages written, by topic."""
+    # the in-process log's own file set-up, and its methods for the derived messages
+    from hil.log.channels import ChannelSpec
+    from hil.log.writer import RunLog, open_channels, open_mcap_file
 
     channels: dict[str, Any] = {}
     writer: Any = None
+    derived_log: RunLog | None = None
     try:
         for batch in _batches(conn, parent_pid):
             i = 0
@@ -313,6 +353,8 @@ def serve(
                     specs, compression, chunk_size = args
                     context, channels = open_channels(specs)
                     writer = open_mcap_file(Path(topic), context, compression, chunk_size, overwrite=True)
+                    specs_of_log = [ChannelSpec(t, schema, metadata=m) for t, schema, m in specs]
+                    derived_log = RunLog.through(_ChannelSink(channels), specs_of_log, derived or {})
                     on_open()
                 elif op == "metadata":
                     writer.write_metadata(topic, args[0])
@@ -321,6 +363,9 @@ def serve(
                     writer.attach(
                         log_time=t_ns, create_time=create_time, name=topic, media_type=media_type, data=data
                     )
+                elif op == "derived":
+                    assert derived_log is not None
+                    derived_log.write_derived(topic, t_ns, args)
                 else:
                     channels[topic].log(encode(op, t_ns, args).encode(), log_time=t_ns)
     finally:
@@ -328,3 +373,6 @@ def serve(
             writer.close()
         for channel in channels.values():
             channel.close()
+    if derived_log is None:
+        return {}
+    return {topic: derived_log.counts[topic] for topic in derived or {}}

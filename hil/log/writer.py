@@ -8,6 +8,12 @@ also on an exception or Ctrl-C; a process killed hard loses at most the chunk be
 
 With ``background=True`` (a file, no live view) the messages are checked here and encoded and written by a
 second process (hil.log.background): the same file, and the simulation loop's core spends no time on JSON.
+
+A *derived* message (``RunLog.derive``, ``RunLog.derived``) is one whose content only the log needs and that
+is computed from a few numbers (the frame tree from the joint angles, an index from them): the loop hands the
+log those numbers, and the function registered for the channel makes the message where the file is written,
+in the writer process with ``background=True`` (it starts as a fork of the parent: the same function objects
+and what they close over), in-process otherwise. The same function, so the same message.
 """
 
 from __future__ import annotations
@@ -74,6 +80,12 @@ def open_mcap_file(
         raise FileExistsError(f"cannot create log {path}: {exc}") from None
 
 
+Derive = Callable[..., Any]
+"""A derived message's function: the arguments given to ``RunLog.derived`` -> the message's body for its
+channel's schema (what the channel's RunLog method takes after the topic and time: the edges of a frame tree,
+(frame_id, pose), (frame_id, wrench), (names, position, velocity, effort), a hil.Scalars mapping, or a
+message mapping), or None: no message at this call."""
+
 # kind -> (the in-process JSON encoder, its arguments as atoms for the background writer)
 _ENCODERS: dict[str, tuple[Callable[..., str], Callable[..., tuple[list[Any], bool]]]] = {
     "tf": (schemas.frame_transforms_json, flat_edges),
@@ -130,7 +142,10 @@ class RunLog:
         self._worker: BackgroundWriter | None = None
         self.writer_cpu_s: float | None = None  # the background writer's CPU time, once closed
         self._server: Any = None
+        self._derived: dict[str, Derive] = {}
         self.counts: dict[str, int] = {}
+        """Messages written, by topic (a derived channel's in the background: once closed, as the writer
+        process decides which it writes)."""
 
     # --- lifecycle -----------------------------------------------------------------------------------------
     def __enter__(self) -> RunLog:
@@ -150,7 +165,7 @@ class RunLog:
             assert self.path is not None
             self.path.parent.mkdir(parents=True, exist_ok=True)
             self._worker = BackgroundWriter(
-                self.path, specs, self.compression, self.chunk_size, self.overwrite
+                self.path, specs, self.compression, self.chunk_size, self.overwrite, derived=self._derived
             )
             return
         self._context, self._channels = open_channels(specs)
@@ -170,6 +185,8 @@ class RunLog:
             worker, self._worker = self._worker, None
             worker.close()
             self.writer_cpu_s = worker.worker_cpu_s
+            for topic, count in worker.derived_counts.items():
+                self.counts[topic] += count
         if self._writer is not None:
             writer, self._writer = self._writer, None
             writer.close()
@@ -184,6 +201,67 @@ class RunLog:
     def live_port(self) -> int | None:
         """The port the live server listens on (useful with live_port=0)."""
         return None if self._server is None else int(self._server.port)
+
+    @classmethod
+    def through(cls, sink: Any, channels: Sequence[ChannelSpec], derived: Mapping[str, Derive]) -> RunLog:
+        """A log whose records go to ``sink`` (BackgroundWriter's ``message(kind, topic, t_ns, atoms)``):
+        the writer process writes the derived messages with these very methods (the same checks and
+        atoms as the parent's), its sink encoding them at once (hil.log.background.serve)."""
+        log = cls(Path(), channels, background=True)  # the path is the sink's
+        log._worker = sink
+        log._derived = dict(derived)
+        log.counts = dict.fromkeys(log.specs, 0)
+        return log
+
+    # --- derived messages ----------------------------------------------------------------------------------
+    def derive(self, topic: str, function: Derive) -> None:
+        """Have ``function`` (Derive) make ``topic``'s messages from the arguments of ``derived``.
+
+        Registered before ``open``: the background writer is a fork of this process made at ``open``, so it
+        holds the same function and what the function closes over, as they were then. So a function may
+        close over what stays fixed during the run (a kinematic model, weights, fixed frames), and takes
+        whatever changes as its arguments. (Where the writer is not forked, spawn, the function is pickled
+        at ``open``: a closure then fails there.)"""
+        if self._context is not None or self._worker is not None:
+            raise RuntimeError(f"derive({topic!r}): a derived channel is registered before the log is opened")
+        if topic not in self.specs:
+            raise KeyError(f"no channel {topic!r} in this log (have: {', '.join(self.specs)})")
+        self._derived[topic] = function
+
+    def derived(self, topic: str, t_ns: int, *args: Any) -> None:
+        """Log ``function(*args)`` on ``topic`` at t_ns, ``function`` its ``derive``'d function (no message
+        where it returns None).
+
+        With the background writer, ``args`` (plain values: numbers, strings; they are pickled) cross to the
+        writer process, which calls the function and writes its message through the channel's method: a
+        bad message (or the function's exception) is then the writer's error, raised by ``close`` with the
+        writer's traceback, not an error here; in-process, both are raised here."""
+        if topic not in self._derived:
+            raise KeyError(f"no derived channel {topic!r} in this log (derive it before opening the log)")
+        if self._worker is not None:
+            self._worker.message("derived", topic, int(t_ns), args)
+        else:
+            self.write_derived(topic, t_ns, args)
+
+    def write_derived(self, topic: str, t_ns: int, args: Sequence[Any]) -> None:
+        """Call ``topic``'s derived function on ``args`` and write its message (if any) through the method of
+        the channel's schema: where the file is written (in-process, or in the writer process)."""
+        body = self._derived[topic](*args)
+        if body is None:
+            return
+        name = self._schema_names[topic]
+        if name == "hil.Scalars":
+            self.scalars(topic, t_ns, body)
+        elif name == schemas.FRAME_TRANSFORMS["title"]:
+            self.transforms(t_ns, body, topic)
+        elif name == schemas.POSE_IN_FRAME["title"]:
+            self.pose(topic, t_ns, *body)
+        elif name == schemas.WRENCH["title"]:
+            self.wrench(topic, t_ns, *body)
+        elif name == schemas.JOINT_STATE["title"]:
+            self.joints(topic, t_ns, *body)
+        else:  # a message in the channel's schema
+            self.write(topic, t_ns, body)
 
     # --- records -------------------------------------------------------------------------------------------
     def write(self, topic: str, t_ns: int, message: Mapping[str, Any]) -> None:

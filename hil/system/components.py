@@ -759,9 +759,11 @@ class MonitorSample:
     Made of what the monitor has at the tick (the tcp Pose, the error's floats, the joint angles); the
     reference Pose and the error array are made when first read, and ``o`` and ``sigma_min`` (NaN outside a
     trajectory) are computed from the sample's joint angles when first read (a Jacobian, eq. (8) and an
-    SVD: most of the monitor's tick, and only the log reads them at every tick)."""
+    SVD: most of the monitor's tick, and only the log reads them at every tick). ``q`` holds those joint
+    angles (None where the sample has no index): the run's log computes o from them where it writes the
+    file, with the monitor's own ``index`` (hil.system.run)."""
 
-    __slots__ = ("t_ns", "vehicle", "tcp", "_reference", "_error", "_index", "_index_of")
+    __slots__ = ("t_ns", "vehicle", "tcp", "_reference", "_error", "_index", "_index_of", "q")
 
     def __init__(
         self,
@@ -771,8 +773,10 @@ class MonitorSample:
         reference: Pose | _WorldReference,
         error: Vec | tuple[float, float, float],
         index: tuple[float, float] | Callable[[], tuple[float, float]] = (math.nan, math.nan),
+        q: Vec | None = None,
     ) -> None:
         self.t_ns, self.vehicle, self.tcp, self._reference, self._error = t_ns, vehicle, tcp, reference, error
+        self.q = q
         self._index = index if isinstance(index, tuple) else None
         self._index_of = None if isinstance(index, tuple) else index
 
@@ -850,7 +854,11 @@ class MonitorComponent(Component):
         self._task_reference: Pose | None = None
         self._reference: _WorldReference | None = None
 
-    def _index(self, q: Vec) -> tuple[float, float]:
+    def index(self, q: Vec) -> tuple[float, float]:
+        """The directional index o (eq. (8), hil.planning.manipulability.directional_index, the tcp frame as
+        the contact frame) and the tcp Jacobian's smallest singular value at the joint angles ``q`` (NaN, NaN
+        without weights). Reads only the arm model and the weights, fixed for the run: the log's writer
+        process calls its copy of it (hil.system.run)."""
         if self.weights is None:
             return math.nan, math.nan
         J = self.model.jacobian(q, "tcp")
@@ -888,14 +896,14 @@ class MonitorComponent(Component):
         """The sample of a tick in the trajectory, with its index; o_i at the trajectory points reached."""
         q = self.world.arm.q.copy()
         index: tuple[float, float] | Callable[[], tuple[float, float]]
-        index = functools.partial(self._index, q)  # computed where it is used (the log, the points)
+        index = functools.partial(self.index, q)  # computed where it is used (the points; the log: from q)
         last = self.n_points - 1
         while self._next_point <= last and progress >= self._next_point / last - 1e-12:
             if not isinstance(index, tuple):
                 index = index()
             self.o_points.append(index[0])
             self._next_point += 1
-        return MonitorSample(t_ns, vehicle, tcp, self._reference, error, index)
+        return MonitorSample(t_ns, vehicle, tcp, self._reference, error, index, q)
 
     @property
     def o_total(self) -> float | None:

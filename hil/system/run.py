@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -17,7 +18,7 @@ from hil.engine.progress import progress_bar
 from hil.frames import Pose
 from hil.log import Recorder, RunLog, write_run_header, write_run_result
 from hil.log.channels import ARM_LINKS
-from hil.log.schemas import Transform
+from hil.log.schemas import Transform, transform_numbers
 from hil.safety.supervisor import STOP_ACTION
 from hil.scenario.models import Scenario
 from hil.system import metrics
@@ -76,65 +77,122 @@ class _Events:
 
 
 def _link_edges(
-    handles: SystemHandles, sample: MonitorSample, q: np.ndarray, link_frames: list[tuple[str, int]]
+    model: Any, q: np.ndarray, link_frames: list[tuple[str, int]]
 ) -> list[tuple[str, str, Transform]]:
-    """The frame tree (hil.log.FRAME_PARENT) at one arm tick.
+    """The arm's links and tool0 in the frame tree (hil.log.FRAME_PARENT) at the joint angles q.
 
     link_frames: (name, Pinocchio frame id) of the arm's links and tool0, in chain order. One kinematics
     pass for all of them; each link in its parent link is Pinocchio's SE3.actInv, handed to the log as the
     rows of its homogeneous matrix (plain floats: no Pose and no arrays per edge).
     """
-    world = handles.world
-    model = handles.model
     pm, data = model.pin_model, model.data
     pin.framesForwardKinematics(pm, data, q)
     edges: list[tuple[str, str, Transform]] = []
-    platform = handles.platform_now()
-    edges.append(("world", "vehicle", sample.vehicle))
-    edges.append(("vehicle", "platform", sample.vehicle.inverse() @ platform))
-    edges.append(("platform", "arm_base", world.arm_mount))
     oMf = data.oMf  # placements in arm_base, the model's root
     parent_name, parent = "arm_base", None
     for link, frame_id in link_frames:
         M = oMf[frame_id]
         edges.append((parent_name, link, (M if parent is None else parent.actInv(M)).homogeneous.tolist()))
         parent_name, parent = link, M
-    tool = model.tool
-    if tool is not None:
-        edges.append(("tool0", "ft_sensor", tool.ft_sensor))
-        edges.append(("tool0", "tcp", tool.tcp))
-    edges.append(("tcp", "contact", _IDENTITY))
-    edges.append(("platform", "camera", world.camera_rig.camera_in_platform))
-    obj = world.obj
-    if obj is not None:
-        edges.append(("world", "valve", obj.hinge_pose()))
     return edges
 
 
 _IDENTITY = Pose()
+N_JOINTS = len(JOINT_NAMES)
+
+
+def _rows(numbers: Sequence[float]) -> Transform:
+    """A transform's 12 numbers (hil.log.schemas.TransformNumbers) as its rows: the same numbers."""
+    return (numbers[0:4], numbers[4:8], numbers[8:12])
+
+
+def _frame_tree(handles: SystemHandles) -> Callable[..., list[tuple[str, str, Transform]]]:
+    """The /tf message's function (hil.log.RunLog.derive): the frame tree at one arm tick from the tick's
+    joint angles and the moving frames' transforms (``_tree_arguments``), the arm's links by kinematics
+    (``_link_edges``).
+
+    It runs where the log is written (the writer process, a fork made when the log opens): it closes over
+    what is fixed for the run (the arm model, the mount, the tool, the camera) and takes what moves."""
+    world, model = handles.world, handles.model
+    pm = model.pin_model
+    link_frames = [(link, pm.getFrameId(link)) for link in (*ARM_LINKS, "tool0")]
+    arm_mount, tool, camera = world.arm_mount, model.tool, world.camera_rig.camera_in_platform
+    has_object = world.obj is not None
+
+    def frame_tree(*numbers: float) -> list[tuple[str, str, Transform]]:
+        q = np.array(numbers[:N_JOINTS])
+        moving = numbers[N_JOINTS:]
+        edges: list[tuple[str, str, Transform]] = [
+            ("world", "vehicle", _rows(moving[0:12])),
+            ("vehicle", "platform", _rows(moving[12:24])),
+            ("platform", "arm_base", arm_mount),
+        ]
+        edges += _link_edges(model, q, link_frames)
+        if tool is not None:
+            edges.append(("tool0", "ft_sensor", tool.ft_sensor))
+            edges.append(("tool0", "tcp", tool.tcp))
+        edges.append(("tcp", "contact", _IDENTITY))
+        edges.append(("platform", "camera", camera))
+        if has_object:
+            edges.append(("world", "valve", _rows(moving[24:36])))
+        return edges
+
+    return frame_tree
+
+
+def _tree_arguments(handles: SystemHandles, sample: MonitorSample, q: np.ndarray) -> list[float]:
+    """``_frame_tree``'s arguments at one arm tick: the joint angles, then the 12 numbers of the vehicle in
+    the world, of the platform in the vehicle and (with a task object) of the object's frame in the world."""
+    vehicle = sample.vehicle
+    numbers = [
+        *q.tolist(),
+        *transform_numbers(vehicle),
+        *transform_numbers(vehicle.inverse() @ handles.platform_now()),
+    ]
+    obj = handles.world.obj
+    if obj is not None:
+        numbers += transform_numbers(obj.hinge_pose())
+    return numbers
+
+
+def _planner_index(handles: SystemHandles) -> Callable[..., dict[str, float] | None]:
+    """The /planner/index message's function (hil.log.RunLog.derive): o and sigma_min (eq. (8), the
+    monitor's own ``MonitorComponent.index``) at a sample's joint angles, with the run's o_total so far;
+    no message where o is not finite. It runs where the log is written (the writer process, a fork: the
+    monitor's arm model and weights, fixed for the run, as they were when the log opened)."""
+    monitor = handles.monitor
+
+    def planner_index(o_total: float, *q: float) -> dict[str, float] | None:
+        o, sigma_min = monitor.index(np.array(q))
+        if not math.isfinite(o):
+            return None
+        return {"o": o, "o_total": o_total, "sigma_min": sigma_min}
+
+    return planner_index
+
+
+def _derive_messages(log: RunLog, handles: SystemHandles) -> None:
+    """The log's derived channels (computed where the file is written, from the few numbers shipped):
+    registered before the log opens."""
+    log.derive("/tf", _frame_tree(handles))
+    log.derive("/planner/index", _planner_index(handles))
 
 
 def _make_recorder(log: RunLog, handles: SystemHandles, events: _Events) -> Recorder:
     rec = Recorder(log)
     world = handles.world
-    pm = handles.model.pin_model
-    link_frames = [(link, pm.getFrameId(link)) for link in (*ARM_LINKS, "tool0")]
 
     def monitor(lg: RunLog, t: int, s: MonitorSample) -> None:
         q, qd = world.arm.q, world.arm.qd
-        lg.transforms(t, _link_edges(handles, s, q, link_frames))
+        lg.derived("/tf", t, *_tree_arguments(handles, s, q))
         lg.pose("/tcp/pose", t, "world", s.tcp)
         lg.pose("/tcp/reference", t, "world", s.reference)
         e = s.error
         lg.scalars("/control/error", t, {"x": e[0], "y": e[1], "z": e[2], "norm": float(np.linalg.norm(e))})
         tau = world.arm.tau
         lg.joints("/arm/joints", t, JOINT_NAMES, q, qd, () if tau is None else tau)
-        if math.isfinite(s.o):
-            lg.scalars(
-                "/planner/index",
-                t,
-                {"o": s.o, "o_total": handles.monitor.o_total or 0.0, "sigma_min": s.sigma_min},
-            )
+        if s.q is not None:  # a sample with an index: written where o is finite (planner_index decides)
+            lg.derived("/planner/index", t, handles.monitor.o_total or 0.0, *s.q.tolist())
 
     rec.route("monitor", "sample", monitor)
 
@@ -321,6 +379,7 @@ def _run_scenario(
         result = _result(scenario, handles, engine_dict, sim_time_s, start, safety_stop, events, None)
         return result
     log = log_ctx
+    _derive_messages(log, handles)
     try:
         log.open()
     except BaseException:  # e.g. the live port is taken: close what the build opened (the devices)
