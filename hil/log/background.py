@@ -141,6 +141,13 @@ def available() -> bool:
     return may_have_children()
 
 
+def forks() -> bool:
+    """Whether the writer process is a fork of this one (`hil.engine.worker.default_start_method`: on
+    Linux): only then does it hold the derived messages' functions and what they close over (spawned, it
+    would need them pickled, which a closure is not; RunLog then calls them in this process)."""
+    return default_start_method() == "fork"
+
+
 class BackgroundWriter:
     """The parent's end: starts the worker, batches records, and a pump thread feeds them to the pipe."""
 
@@ -164,7 +171,7 @@ class BackgroundWriter:
         self._status, status_out = ctx.Pipe(duplex=False)
         self._process = ctx.Process(
             target=_serve,
-            # forked: the derived functions are the parent's (spawn would pickle them)
+            # forked (``forks``): the derived functions are the parent's objects, not pickled
             args=(
                 batches_out,
                 status_out,

@@ -35,6 +35,7 @@ from hil.frames import Pose
 from hil.log import schemas
 from hil.log.background import BackgroundWriter, flat_edges, flat_joints, flat_pose, flat_wrench
 from hil.log.background import available as background_available
+from hil.log.background import forks as background_forks
 from hil.log.channels import FRAME_PARENT, HIL_CHANNELS, ChannelSpec, channel_table
 from hil.log.json_text import NonFiniteError
 
@@ -143,6 +144,7 @@ class RunLog:
         self.writer_cpu_s: float | None = None  # the background writer's CPU time, once closed
         self._server: Any = None
         self._derived: dict[str, Derive] = {}
+        self._derived_in_worker = False  # the background writer calls the derived functions (it forks)
         self.counts: dict[str, int] = {}
         """Messages written, by topic (a derived channel's in the background: once closed, as the writer
         process decides which it writes)."""
@@ -164,8 +166,10 @@ class RunLog:
         if self.background and background_available():  # else in-process: the same file
             assert self.path is not None
             self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._derived_in_worker = background_forks()
+            derived = self._derived if self._derived_in_worker else None
             self._worker = BackgroundWriter(
-                self.path, specs, self.compression, self.chunk_size, self.overwrite, derived=self._derived
+                self.path, specs, self.compression, self.chunk_size, self.overwrite, derived=derived
             )
             return
         self._context, self._channels = open_channels(specs)
@@ -220,8 +224,8 @@ class RunLog:
         Registered before ``open``: the background writer is a fork of this process made at ``open``, so it
         holds the same function and what the function closes over, as they were then. So a function may
         close over what stays fixed during the run (a kinematic model, weights, fixed frames), and takes
-        whatever changes as its arguments. (Where the writer is not forked, spawn, the function is pickled
-        at ``open``: a closure then fails there.)"""
+        whatever changes as its arguments. (A writer that is not forked, spawned off Linux, does not hold
+        the function: ``derived`` calls it in this process.)"""
         if self._context is not None or self._worker is not None:
             raise RuntimeError(f"derive({topic!r}): a derived channel is registered before the log is opened")
         if topic not in self.specs:
@@ -235,12 +239,14 @@ class RunLog:
         With the background writer, ``args`` (plain values: numbers, strings; they are pickled) cross to the
         writer process, which calls the function and writes its message through the channel's method: a
         bad message (or the function's exception) is then the writer's error, raised by ``close`` with the
-        writer's traceback, not an error here; in-process, both are raised here."""
+        writer's traceback, not an error here; in-process, both are raised here. (A writer that is not a fork
+        of this process, hil.log.background.forks, does not hold the function: it is called here, and its
+        message shipped.)"""
         if topic not in self._derived:
             raise KeyError(f"no derived channel {topic!r} in this log (derive it before opening the log)")
-        if self._worker is not None:
+        if self._worker is not None and self._derived_in_worker:
             self._worker.message("derived", topic, int(t_ns), args)
-        else:
+        else:  # in-process, or a writer that does not hold the function (spawned): its message is shipped
             self.write_derived(topic, t_ns, args)
 
     def write_derived(self, topic: str, t_ns: int, args: Sequence[Any]) -> None:

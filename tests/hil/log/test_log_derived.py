@@ -77,6 +77,24 @@ def test_a_derived_message_is_the_channel_s_message_in_process_and_in_the_backgr
     assert read_log(tmp_path / "bg.mcap") == direct
 
 
+def test_a_writer_that_does_not_fork_gets_the_derived_messages_computed_here(tmp_path, monkeypatch):
+    """Off Linux the writer is spawned: it does not hold the functions (closures do not pickle), so RunLog
+    calls them in the parent and ships their messages: the same file."""
+    import hil.log.writer as writer
+
+    monkeypatch.setattr(writer, "background_forks", lambda: False)
+    write(tmp_path / "direct.mcap", background_writer=False, derived=False)
+    write(tmp_path / "bg.mcap", background_writer=True, derived=True)
+    assert read_log(tmp_path / "bg.mcap") == read_log(tmp_path / "direct.mcap")
+    scale = [2.0]
+    log = RunLog(tmp_path / "scaled.mcap", background=True)
+    log.derive("/control/error", lambda x: {"x": scale[0] * x})
+    with log:
+        scale[0] = 3.0  # called here: the parent's value at the call
+        log.derived("/control/error", 0, 1.5)
+    assert b'"x":4.5' in read_log(tmp_path / "scaled.mcap")["messages"][0][-1]
+
+
 def fails_at(k: int) -> dict:
     return {"o": 1.0 / (3 - k), "o_total": 0.0, "sigma_min": 0.0}
 
