@@ -25,6 +25,7 @@ from hil.system import metrics
 from hil.system.build import SystemHandles, build_system
 from hil.system.components import MonitorSample, Plan
 from hil.system.hardware import HardwareOptions
+from rig.arm.model import ArmModel
 
 JOINT_NAMES = [f"joint_{i}" for i in range(1, 7)]
 WRENCH_WINDOW_NOTE = "max_force_n / max_torque_nm are taken while the task trajectory runs (and after it)"
@@ -77,7 +78,7 @@ class _Events:
 
 
 def _link_edges(
-    model: Any, q: np.ndarray, link_frames: list[tuple[str, int]]
+    model: ArmModel, q: np.ndarray, link_frames: list[tuple[str, int]]
 ) -> list[tuple[str, str, Transform]]:
     """The arm's links and tool0 in the frame tree (hil.log.FRAME_PARENT) at the joint angles q.
 
@@ -379,8 +380,8 @@ def _run_scenario(
         result = _result(scenario, handles, engine_dict, sim_time_s, start, safety_stop, events, None)
         return result
     log = log_ctx
-    _derive_messages(log, handles)
     try:
+        _derive_messages(log, handles)  # before the writer process forks (at open): it holds them
         log.open()
     except BaseException:  # e.g. the live port is taken: close what the build opened (the devices)
         log.close()
