@@ -44,6 +44,10 @@ class RunResult:
     engine: dict[str, Any] = field(default_factory=dict)
     rig: str = "sim"
     """The scenario's rig.kind ("hardware": paced by the wall clock, whatever was asked)."""
+    log_close_s: float | None = None
+    """Wall time of the log's finalisation after the run (the writer process's backlog, the file's summary):
+    the run's command takes about wall_time_s + log_close_s (None without a log; null in the log's own result
+    record, which is written before the close)."""
 
     def to_dict(self) -> dict[str, Any]:
         """The result as the JSON line of ``hil run --json``."""
@@ -54,6 +58,7 @@ class RunResult:
             "rtf": self.rtf,
             "metrics": self.metrics,
             "log": self.log,
+            "log_close_s": self.log_close_s,
         }
 
 
@@ -405,7 +410,9 @@ def _run_scenario(
         engine_record = {k: v for k, v in engine_dict.items() if k != "timing"}
         write_run_result(log, result.to_dict() | {"engine": engine_record})
     finally:
+        closing = time.perf_counter()
         log.close()  # finalised on every exit path
+    result.log_close_s = time.perf_counter() - closing
     return result
 
 
