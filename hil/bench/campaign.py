@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from hil.campaign.examples import example_path
-from hil.campaign.run import default_workers, local_cluster, run_campaign, same_results
+from hil.campaign.run import default_workers, local_cluster, run_campaign, same_results, scale_local_cluster
 from hil.campaign.spec import Campaign, expand, load_campaign
 
 
@@ -91,8 +91,7 @@ def run(quick: bool = False) -> dict[str, Any]:
             client.wait_for_workers(1)
             startup = time.perf_counter() - t0
             one = _timed_campaign(client, campaign, Path(tmp) / "w1", 1)
-            cluster.scale(2)
-            client.wait_for_workers(2)
+            scale_local_cluster(cluster, client, 2)  # its nanny with the same settings as the first
             two = _timed_campaign(client, campaign, Path(tmp) / "w2", 2)
     r1, r2 = one["result"], two["result"]
     identical = (

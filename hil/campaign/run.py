@@ -21,7 +21,7 @@ import math
 import os
 import time
 import uuid
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -206,6 +206,14 @@ CLUSTER_CONFIG: dict[str, Any] = {
     # every server's event-loop health check (every 20 ms by default); at 1 s it still reports a loop
     # blocked for longer than its 3 s limit
     "distributed.admin.tick.interval": "1s",
+    # each worker and its nanny read the worker process's memory (psutil) every 100 ms by default, for the
+    # spill/pause/terminate thresholds; a run stores nothing in Dask's memory, and at 1 s the nanny still
+    # stops a worker that outgrows its memory limit
+    "distributed.worker.memory.monitor-interval": "1s",
+    # every server's system monitor (CPU, memory, disk and network counters for the dashboard and the
+    # heartbeats) samples every 500 ms by default. With the two: an idle cluster of 2 workers costs 0.012
+    # instead of 0.030 core (the driver 0.006 instead of 0.015, each worker 0.003 instead of 0.007)
+    "distributed.admin.system-monitor.interval": "2s",
 }
 
 
@@ -214,13 +222,14 @@ def local_cluster(workers: int) -> Any:
     CPU-bound Python, threads would share the GIL), everything bound to 127.0.0.1, the dashboard off
     (the scheduler's small HTTP endpoint for health checks on an ephemeral port), logs below ERROR
     silenced, and :data:`CLUSTER_CONFIG` (one run per worker at a time, no profiler). Use it as a context
-    manager; it stops its workers on exit. Workers added later (``cluster.scale``) get the same settings.
+    manager; it stops its workers on exit. Add workers with :func:`scale_local_cluster`, which gives them
+    (and their nannies) the same settings.
     """
     import dask
     from distributed import LocalCluster
 
-    # the scheduler (and the first nannies) read their settings when they are made, here; a worker process,
-    # also one started later by scale(), gets them from its nanny's ``config``
+    # the scheduler and the nannies (in this process) read their settings when they are made, here; a worker
+    # process gets them from its nanny's ``config``
     with dask.config.set(CLUSTER_CONFIG):
         return LocalCluster(
             n_workers=workers,
@@ -232,6 +241,22 @@ def local_cluster(workers: int) -> Any:
             silence_logs=logging.ERROR,
             config=CLUSTER_CONFIG,
         )
+
+
+def scale_local_cluster(cluster: Any, client: Any, workers: int) -> None:
+    """Scale a :func:`local_cluster` to ``workers`` worker processes and wait (``client``) until they are
+    up. The nanny of a worker added by ``cluster.scale`` lives in this process and reads Dask's settings
+    when it is made, i.e. during the wait: made outside :data:`CLUSTER_CONFIG` it would run Dask's default
+    event-loop tick (20 ms), memory monitor (100 ms) and system monitor (500 ms), measured at 0.011 core
+    more for this process than a nanny made by ``local_cluster``.
+    """
+    import dask
+
+    if workers < 1:
+        raise ValueError(f"workers: expected an integer >= 1, found {workers}")
+    with dask.config.set(CLUSTER_CONFIG):
+        cluster.scale(workers)
+        client.wait_for_workers(workers)
 
 
 # --- records on disk ---------------------------------------------------------------------------------------
@@ -307,14 +332,16 @@ def run_campaign(
     prepared: list[SummaryFigure] = []
 
     def prepare_plot(finished: Mapping[str, RunRecord]) -> None:
-        # While the last run executes (a worker, and so a core, is free, or this machine is not the
-        # workers'), build the summary plot's figure for the runs known: the part of the plot that needs
-        # no data, about half its cost, off the campaign's serial end. If the last run changes the layout
-        # (a metric that varied in no other run) the plot is built again at the end.
+        # Called while every run left is executing (none waits for a worker): build the summary plot's
+        # figure, the part of the plot that needs no data (about 40 % of its cost), for the runs known, so
+        # that the campaign's serial end only draws the points. The keys' values are those of the campaign's
+        # runs (known before they finish); the metrics those of the finished runs. Built again if a result
+        # changes the layout (a metric that varied in no run before); at the end, if the finished runs' own
+        # layout is another (a run failed), plot_summary builds its own.
         known = [r for r in (records.get(run.run_id) or finished.get(run.run_id) for run in runs) if r]
-        layout = SummaryLayout.of(known, campaign.swept_keys)
-        if layout is not None:
-            prepared.append(SummaryFigure(layout))
+        layout = SummaryLayout.of(known, campaign.swept_keys, values_of=runs)
+        if layout is not None and (not prepared or prepared[-1].layout != layout):
+            prepared[:] = [SummaryFigure(layout)]
 
     if pending:
         records.update(
@@ -349,10 +376,17 @@ def _execute(
     progress: bool,
     run_fn: RunFn,
     retries: int,
-    on_last_run: Callable[[Mapping[str, RunRecord]], None] | None = None,
+    while_last_runs: Callable[[Mapping[str, RunRecord]], None] | None = None,
 ) -> dict[str, RunRecord]:
     """Submit the pending runs, collect them as they complete (retrying failures), write each record.
-    ``on_last_run(finished)`` is called once, with the records so far, when one run is left to finish."""
+
+    ``while_last_runs(finished)`` is called with the records so far whenever no run is left waiting for a
+    worker: the runs not finished are no more than the cluster's worker threads (one run in flight per
+    thread, CLUSTER_CONFIG), so each is executing and the driver only waits. Measured on the example
+    (docs/campaigns.md): the runs of equal cost end together on 2 workers, so work left for the moment
+    one run is left would run after the last one, with both cores idle; at this moment it shares the
+    cores with the last runs instead (and on one worker it has the second core to itself).
+    """
     from distributed import as_completed
     from tqdm import tqdm
 
@@ -385,14 +419,15 @@ def _execute(
         # the first few would be placed on the workers directly, two on each.
         futures = as_completed(submit(pending, 1))
 
-        def one_left() -> None:
-            nonlocal on_last_run
-            if on_last_run is not None and len(run_of) == 1:
-                callback, on_last_run = on_last_run, None
-                callback(out)
+        # the worker threads when the runs are submitted (workers joining later only make it early)
+        slots = max(1, sum(client.nthreads().values()))
+
+        def none_waiting() -> None:
+            if while_last_runs is not None and 0 < len(run_of) <= slots:
+                while_last_runs(out)
 
         try:
-            one_left()
+            none_waiting()
             for future in futures:
                 rid = run_of.pop(future.key)
                 run = by_id[rid]
@@ -429,7 +464,7 @@ def _execute(
                 _write_record(out_dir, record)
                 out[rid] = record
                 bar.update(1)
-                one_left()
+                none_waiting()
         except BaseException:
             client.cancel(list(futures.futures))
             raise
@@ -492,7 +527,7 @@ def _numeric(values: list[Any]) -> bool:
     return all(isinstance(v, int | float) and not isinstance(v, bool) for v in values)
 
 
-def _x_value(record: RunRecord, key: str) -> Any:
+def _x_value(record: RunRecord | RunSpec, key: str) -> Any:
     return _cell(record.point.get(key, record.overrides.get(key)))
 
 
@@ -507,9 +542,17 @@ class SummaryLayout:
     levels: tuple[tuple[float, ...], ...]
 
     @classmethod
-    def of(cls, records: list[RunRecord], swept_keys: list[str]) -> SummaryLayout | None:
+    def of(
+        cls,
+        records: list[RunRecord],
+        swept_keys: list[str],
+        values_of: Sequence[RunRecord | RunSpec] | None = None,
+    ) -> SummaryLayout | None:
         """The layout for these records; None when there is no swept key, no finished run or no metric
-        that varies (numeric metrics only; a metric equal in every run is left out)."""
+        that varies (numeric metrics only; a metric equal in every run is left out). The keys' values
+        (levels, categories in order of appearance) are those of the finished runs, or of ``values_of``
+        (a campaign's runs, in campaign order: the layout its finished runs will have, before they finish).
+        """
         done = [r for r in records if r.status == "done" and r.result]
         if not done or not swept_keys:
             return None
@@ -527,7 +570,7 @@ class SummaryLayout:
         categories: list[tuple[str, ...] | None] = []
         levels: list[tuple[float, ...]] = []
         for key in swept_keys:
-            xs_raw = [_x_value(r, key) for r in done]
+            xs_raw = [_x_value(r, key) for r in (done if values_of is None else values_of)]
             if _numeric(xs_raw):
                 categories.append(None)
                 levels.append(tuple(sorted({float(x) for x in xs_raw})))
@@ -540,7 +583,7 @@ class SummaryLayout:
 
 class SummaryFigure:
     """The summary plot's figure for a :class:`SummaryLayout`: panels, labels, locators and tick objects,
-    built before the data are known (a campaign builds it while its last run executes, see run_campaign);
+    built before the data are known (a campaign builds it while its last runs execute, see run_campaign);
     :meth:`save` adds the runs' points and writes the PNG. ``figure``: the matplotlib Figure; ``axes``:
     its panels, ``axes[i][j]`` metric i against key j.
 

@@ -99,3 +99,23 @@ def test_no_plot_without_a_metric_that_varies(tmp_path):
     assert not Path(tmp_path / "none.png").exists()
     with pytest.raises(ValueError, match="layout: expected at least one metric"):
         SummaryFigure(SummaryLayout((), tuple(KEYS), (None, None), ((), ())))
+
+
+def test_the_layout_of_a_campaign_part_done_takes_the_keys_values_from_its_runs():
+    """Built while the last runs execute: with ``values_of`` (the campaign's runs) the levels and the
+    categories are those of every run, so the layout of the first runs to finish is the final one; from
+    the finished runs alone a value not reached yet is missing."""
+    records = _grid()
+    first = records[:6]  # the amplitude 0 at every ratio and 0.01 at two: both metrics vary
+    assert SummaryLayout.of(first, KEYS).levels == ((0.0, 0.01), tuple(RATIOS))
+    part_done = SummaryLayout.of(first, KEYS, values_of=records)
+    assert part_done == SummaryLayout.of(records, KEYS)
+    # categories in the order of the campaign's runs, although the finished one is the second kind
+    for r, kind in zip(records, ["auv", "ground"] * 8, strict=True):
+        r.point["vehicle.kind"] = kind
+    keys = [KEYS[0], "vehicle.kind"]
+    assert SummaryLayout.of(records[1:3], keys).categories[1] == ("ground", "auv")
+    assert SummaryLayout.of(records[1:3], keys, values_of=records).categories[1] == ("auv", "ground")
+    # the metrics are still those of the finished runs: none finished, no layout
+    failed = RunRecord("x", "s", {}, {}, "failed", 2, "RuntimeError: diverged")
+    assert SummaryLayout.of([failed], KEYS, values_of=records) is None

@@ -118,7 +118,12 @@ def test_a_campaign_writes_records_logs_table_and_plot(scheduler, campaign_file,
 
     monkeypatch.setattr(campaign_run, "SummaryFigure", CountedFigure)
     result = run_campaign(campaign_file, scheduler=scheduler, out_dir=out, run_fn=formula_run)
-    assert built_with_records == [3]  # one figure, built while the last of the 4 runs executed, used
+    # one figure, built when no run waited for a worker any more: 2 of the 4 runs finished, the other 2
+    # executing on the 2 workers. Its layout is the final one (built once): the keys' values are the
+    # campaign's, and the first two runs to finish make both metrics vary whichever they are (the pairs
+    # with an equal max_abs_position_error_m, dr = 1 at both amplitudes, are runs 2 and 4 in campaign
+    # order, and run 4 starts only after two of runs 1-3 have finished)
+    assert built_with_records == [2]
     assert (result.runs, result.done, result.failed, result.skipped) == (4, 4, 0, 0)
     runs = expand(load_campaign(campaign_file))
     table = pq.read_table(result.table).to_pylist()
@@ -141,7 +146,7 @@ def test_a_campaign_writes_records_logs_table_and_plot(scheduler, campaign_file,
     csv_rows = pacsv.read_csv(result.csv).to_pylist()
     assert [r["run_id"] for r in csv_rows] == [r["run_id"] for r in table]
     assert result.plot is not None and result.plot.stat().st_size > 10_000
-    # the campaign built the plot's figure while its last run executed: the same PNG as one built after
+    # the campaign built the plot's figure while its last runs executed: the same PNG as one built after
     after = plot_summary(result.records, load_campaign(campaign_file).swept_keys, tmp_path / "after.png")
     assert np.array_equal(imread(result.plot), imread(after))
     assert sorted(_calls(out)) == sorted(r.run_id for r in runs)
@@ -262,10 +267,51 @@ def test_the_local_cluster_gives_each_worker_one_run_at_a_time_and_samples_no_pr
         assert client.gather(futures) == list(range(6))
 
 
-def test_the_default_local_cluster(campaign_file, tmp_path):
-    """No scheduler: run_campaign starts (and stops) its own LocalCluster of `workers` processes."""
-    result = run_campaign(campaign_file, workers=1, out_dir=tmp_path / "out", run_fn=formula_run)
+def _intervals_ms(server: Any) -> dict[str, float]:
+    """A Dask server's periodic callbacks and their intervals (ms)."""
+    return {name: pc.callback_time for name, pc in server.periodic_callbacks.items()}
+
+
+def test_a_scaled_local_cluster_runs_its_new_worker_and_nanny_with_the_campaign_settings():
+    """Every server of a local_cluster scaled from 1 to 2 workers, the new worker's nanny (in this process)
+    included, runs the event-loop tick every 1 s, the memory monitor every 1 s and the system monitor every
+    2 s (CLUSTER_CONFIG; Dask's defaults are 20 ms, 100 ms and 500 ms), and no worker the profiler."""
+    from distributed import Client
+
+    expected = {"tick": 1000.0, "monitor": 2000.0, "memory_monitor": 1000.0}
+    with local_cluster(1) as cluster, Client(cluster) as client:
+        with pytest.raises(ValueError, match="workers"):
+            campaign_run.scale_local_cluster(cluster, client, 0)
+        campaign_run.scale_local_cluster(cluster, client, 2)
+        assert len(client.nthreads()) == 2
+        nannies = [_intervals_ms(nanny) for nanny in cluster.workers.values()]
+        workers = list(client.run(_intervals_ms_of_worker).values())
+        for intervals in [*nannies, *workers, _intervals_ms(cluster.scheduler)]:
+            assert {k: intervals[k] for k in ("tick", "monitor")} == {"tick": 1000.0, "monitor": 2000.0}
+        for intervals in [*nannies, *workers]:
+            assert {k: intervals[k] for k in expected} == expected
+        assert len(workers) == 2 and all(not any("profile" in k for k in w) for w in workers)
+
+
+def _intervals_ms_of_worker(dask_worker: Any) -> dict[str, float]:
+    return _intervals_ms(dask_worker)
+
+
+def test_the_default_local_cluster(campaign_file, tmp_path, monkeypatch):
+    """No scheduler: run_campaign starts (and stops) its own LocalCluster of `workers` processes. On one
+    worker the summary figure is built when one run is left (the others finished, none waiting)."""
+    out = tmp_path / "out"
+    built_with_records: list[int] = []
+
+    class CountedFigure(campaign_run.SummaryFigure):
+        def __init__(self, layout: campaign_run.SummaryLayout) -> None:
+            built_with_records.append(len(list((out / "runs").glob("*.json"))))
+            super().__init__(layout)
+
+    monkeypatch.setattr(campaign_run, "SummaryFigure", CountedFigure)
+    result = run_campaign(campaign_file, workers=1, out_dir=out, run_fn=formula_run)
     assert (result.done, result.failed) == (4, 0)
+    assert built_with_records == [3]
 
 
 def test_bad_cluster_options(campaign_file, tmp_path):
