@@ -641,6 +641,13 @@ class SummaryFigure:
                 for i in range(rows):  # the tick objects the draw would make, made now
                     self.axes[i][j].xaxis.get_major_ticks(n_x)
                     self.axes[i][j].yaxis.get_major_ticks(self._Y_TICKS_AHEAD)
+                    # An axis without a label (all but the bottom row's x, the left column's y) fixes its
+                    # empty label's place: else each draw places it clear of the tick labels, measuring
+                    # their boxes and the spine's (5 % of the draw, measured; the pixels are the same).
+                    if i != rows - 1:
+                        self.axes[i][j].xaxis.set_label_coords(0.5, 0.0)
+                    if j != 0:
+                        self.axes[i][j].yaxis.set_label_coords(0.0, 0.5)
 
     def save(self, records: list[RunRecord], path: Path) -> Path:
         """Every finished run a point in each panel, the mean at each value of a key that repeats (a grid

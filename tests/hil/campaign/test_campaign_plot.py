@@ -119,3 +119,24 @@ def test_the_layout_of_a_campaign_part_done_takes_the_keys_values_from_its_runs(
     # the metrics are still those of the finished runs: none finished, no layout
     failed = RunRecord("x", "s", {}, {}, "failed", 2, "RuntimeError: diverged")
     assert SummaryLayout.of([failed], KEYS, values_of=records) is None
+
+
+def test_the_unlabelled_axes_skip_the_label_placement_and_the_png_is_unchanged(tmp_path):
+    """The empty labels of the inner axes have a fixed place (no measuring of tick-label boxes in the
+    draw); the reference is the same figure with matplotlib's automatic placement on every axis."""
+    records = _grid()
+    fixed = SummaryFigure(SummaryLayout.of(records, KEYS))
+    automatic = SummaryFigure(SummaryLayout.of(records, KEYS))
+    rows, cols = len(fixed.axes), len(fixed.axes[0])
+    for i in range(rows):
+        for j in range(cols):
+            x_auto, y_auto = fixed.axes[i][j].xaxis._autolabelpos, fixed.axes[i][j].yaxis._autolabelpos
+            assert (x_auto, y_auto) == (i == rows - 1, j == 0)  # only the labelled axes place their label
+            assert (fixed.axes[i][j].get_xlabel() != "", fixed.axes[i][j].get_ylabel() != "") == (
+                x_auto,
+                y_auto,
+            )
+            automatic.axes[i][j].xaxis._autolabelpos = automatic.axes[i][j].yaxis._autolabelpos = True
+    fixed.save(records, tmp_path / "fixed.png")
+    automatic.save(records, tmp_path / "automatic.png")
+    assert np.array_equal(imread(tmp_path / "fixed.png"), imread(tmp_path / "automatic.png"))
