@@ -56,7 +56,8 @@ def formula_run(scenario: str, overrides: dict[str, Any], log_path: str | Path |
     a, dr = overrides["disturbance.amplitude_m"], overrides["control.reset.dr"]
     Path(log_path).write_text(f"{scenario} {a} {dr}\n", encoding="utf-8")
     metrics = {
-        "max_abs_position_error_m": a * (1.0 - dr) + 0.001,
+        # 1.25, not 1: no two runs of CAMPAIGN share a value of either metric
+        "max_abs_position_error_m": a * (1.25 - dr) + 0.001,
         "max_force_n": 10.0 * a + dr,
         "events": [1],
     }
@@ -120,9 +121,7 @@ def test_a_campaign_writes_records_logs_table_and_plot(scheduler, campaign_file,
     result = run_campaign(campaign_file, scheduler=scheduler, out_dir=out, run_fn=formula_run)
     # one figure, built when no run waited for a worker any more: 2 of the 4 runs finished, the other 2
     # executing on the 2 workers. Its layout is the final one (built once): the keys' values are the
-    # campaign's, and the first two runs to finish make both metrics vary whichever they are (the pairs
-    # with an equal max_abs_position_error_m, dr = 1 at both amplitudes, are runs 2 and 4 in campaign
-    # order, and run 4 starts only after two of runs 1-3 have finished)
+    # campaign's, and any two runs make both metrics vary (no two share a value of either)
     assert built_with_records == [2]
     assert (result.runs, result.done, result.failed, result.skipped) == (4, 4, 0, 0)
     runs = expand(load_campaign(campaign_file))
@@ -131,7 +130,7 @@ def test_a_campaign_writes_records_logs_table_and_plot(scheduler, campaign_file,
     for row in table:
         a, dr = row["disturbance.amplitude_m"], row["control.reset.dr"]
         assert row["status"] == "done" and row["attempts"] == 1 and row["error"] is None
-        assert row["max_abs_position_error_m"] == pytest.approx(a * (1 - dr) + 0.001, rel=1e-12)
+        assert row["max_abs_position_error_m"] == pytest.approx(a * (1.25 - dr) + 0.001, rel=1e-12)
         assert row["max_force_n"] == pytest.approx(10 * a + dr, rel=1e-12)
         assert row["sim_time_s"] == 0.2
         assert "events" not in row  # non-scalar metrics stay in the record, out of the table
