@@ -339,6 +339,8 @@ def run_campaign(
         # changes the layout (a metric that varied in no run before); at the end, if the finished runs' own
         # layout is another (a run failed), plot_summary builds its own.
         known = [r for r in (records.get(run.run_id) or finished.get(run.run_id) for run in runs) if r]
+        if len(known) < 2:  # one run says nothing about which metrics vary (on many workers: the start)
+            return
         layout = SummaryLayout.of(known, campaign.swept_keys, values_of=runs)
         if layout is not None and (not prepared or prepared[-1].layout != layout):
             prepared[:] = [SummaryFigure(layout)]

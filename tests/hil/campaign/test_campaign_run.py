@@ -160,6 +160,25 @@ def test_a_campaign_writes_records_logs_table_and_plot(scheduler, campaign_file,
     }
 
 
+def test_no_figure_is_built_ahead_from_one_finished_run(scheduler, tmp_path, monkeypatch):
+    """2 runs on the 2 workers: no run ever waits, but one finished run cannot tell which metrics vary, so
+    the figure is built once, at the end, with both records."""
+    path = tmp_path / "two.toml"
+    path.write_text(CAMPAIGN.replace("[0.01, 0.02]", "[0.01]"), encoding="utf-8")
+    out = tmp_path / "out"
+    built_with_records: list[int] = []
+
+    class CountedFigure(campaign_run.SummaryFigure):
+        def __init__(self, layout: campaign_run.SummaryLayout) -> None:
+            built_with_records.append(len(list((out / "runs").glob("*.json"))))
+            super().__init__(layout)
+
+    monkeypatch.setattr(campaign_run, "SummaryFigure", CountedFigure)
+    result = run_campaign(path, scheduler=scheduler, out_dir=out, run_fn=formula_run)
+    assert (result.runs, result.done) == (2, 2) and result.plot is not None
+    assert built_with_records == [2]
+
+
 def test_a_second_run_executes_nothing_new_and_an_extended_grid_only_the_new_runs(
     scheduler, campaign_file, tmp_path
 ):
