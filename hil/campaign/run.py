@@ -31,11 +31,11 @@ from hil.campaign.spec import Campaign, RunSpec, check_runs, expand, load_campai
 from hil.errors import BadInputError
 
 #: The run function's signature: (base scenario, overrides, log path or None) -> the run's result dict
-#: (``RunResult.to_dict()``: scenario, sim_time_s, wall_time_s, rtf, metrics {...}, log).
+#: (``RunResult.to_dict()``: scenario, sim_time_s, wall_time_s, rtf, metrics {...}, log, log_close_s).
 RunFn = Callable[[str, dict[str, Any], "str | Path | None"], dict[str, Any]]
 
 #: Result fields that depend on the wall clock or the output location, not on the simulation.
-NONDETERMINISTIC_FIELDS = ("wall_time_s", "rtf", "log")
+NONDETERMINISTIC_FIELDS = ("wall_time_s", "rtf", "log", "log_close_s")
 
 _RECORD_VERSION = 1
 
@@ -709,7 +709,7 @@ def plot_summary(
 
 def same_results(a: Mapping[str, Any], b: Mapping[str, Any]) -> bool:
     """Two run results are the same simulation: equal in every field but the wall-clock ones
-    (wall_time_s, rtf) and the log location."""
+    (wall_time_s, rtf, log_close_s) and the log location."""
 
     def strip(d: Mapping[str, Any]) -> dict[str, Any]:
         return {k: v for k, v in d.items() if k not in NONDETERMINISTIC_FIELDS}
