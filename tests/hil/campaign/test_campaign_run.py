@@ -108,9 +108,10 @@ def campaign_file(tmp_path: Path) -> Path:
     return path
 
 
-def test_a_campaign_writes_records_logs_table_and_plot(scheduler, campaign_file, tmp_path, monkeypatch):
-    out = tmp_path / "out"
-    built_with_records: list[int] = []  # how many run records existed when each summary figure was built
+def count_figure_builds(monkeypatch: pytest.MonkeyPatch, out: Path) -> list[int]:
+    """A list that receives, each time the campaign builds its summary figure, how many run records existed
+    in ``out`` then (the campaign module's SummaryFigure replaced by a counting subclass)."""
+    built_with_records: list[int] = []
 
     class CountedFigure(campaign_run.SummaryFigure):
         def __init__(self, layout: campaign_run.SummaryLayout) -> None:
@@ -118,6 +119,12 @@ def test_a_campaign_writes_records_logs_table_and_plot(scheduler, campaign_file,
             super().__init__(layout)
 
     monkeypatch.setattr(campaign_run, "SummaryFigure", CountedFigure)
+    return built_with_records
+
+
+def test_a_campaign_writes_records_logs_table_and_plot(scheduler, campaign_file, tmp_path, monkeypatch):
+    out = tmp_path / "out"
+    built_with_records = count_figure_builds(monkeypatch, out)
     result = run_campaign(campaign_file, scheduler=scheduler, out_dir=out, run_fn=formula_run)
     # one figure, built when no run waited for a worker any more: 2 of the 4 runs finished, the other 2
     # executing on the 2 workers. Its layout is the final one (built once): the keys' values are the
@@ -166,14 +173,7 @@ def test_no_figure_is_built_ahead_from_one_finished_run(scheduler, tmp_path, mon
     path = tmp_path / "two.toml"
     path.write_text(CAMPAIGN.replace("[0.01, 0.02]", "[0.01]"), encoding="utf-8")
     out = tmp_path / "out"
-    built_with_records: list[int] = []
-
-    class CountedFigure(campaign_run.SummaryFigure):
-        def __init__(self, layout: campaign_run.SummaryLayout) -> None:
-            built_with_records.append(len(list((out / "runs").glob("*.json"))))
-            super().__init__(layout)
-
-    monkeypatch.setattr(campaign_run, "SummaryFigure", CountedFigure)
+    built_with_records = count_figure_builds(monkeypatch, out)
     result = run_campaign(path, scheduler=scheduler, out_dir=out, run_fn=formula_run)
     assert (result.runs, result.done) == (2, 2) and result.plot is not None
     assert built_with_records == [2]
@@ -319,14 +319,7 @@ def test_the_default_local_cluster(campaign_file, tmp_path, monkeypatch):
     """No scheduler: run_campaign starts (and stops) its own LocalCluster of `workers` processes. On one
     worker the summary figure is built when one run is left (the others finished, none waiting)."""
     out = tmp_path / "out"
-    built_with_records: list[int] = []
-
-    class CountedFigure(campaign_run.SummaryFigure):
-        def __init__(self, layout: campaign_run.SummaryLayout) -> None:
-            built_with_records.append(len(list((out / "runs").glob("*.json"))))
-            super().__init__(layout)
-
-    monkeypatch.setattr(campaign_run, "SummaryFigure", CountedFigure)
+    built_with_records = count_figure_builds(monkeypatch, out)
     result = run_campaign(campaign_file, workers=1, out_dir=out, run_fn=formula_run)
     assert (result.done, result.failed) == (4, 0)
     assert built_with_records == [3]
