@@ -35,9 +35,16 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.linalg.lapack import dgesv
-from scipy.stats import chi2
+from scipy.special import gammaincinv
 
 N_AXES = 6
+
+
+def chi2_quantile(probability: float, dof: int) -> float:
+    """The chi-square distribution's quantile: ``scipy.stats.chi2.ppf(probability, dof)``, as that computes
+    it (2 P^-1(dof / 2, probability), the regularised lower incomplete gamma's inverse), without importing
+    scipy.stats: ~0.5 s of every run's start-up for this one number (tests/hil/estimation: the same bits)."""
+    return float(2.0 * gammaincinv(dof / 2, probability))
 
 
 @dataclass(frozen=True)
@@ -154,7 +161,7 @@ class BaseMotionFilter:
             self._R = np.array(p.measurement_covariance, dtype=float)
         else:
             self._R = np.diag(np.r_[np.full(3, p.meas_std_linear**2), np.full(3, p.meas_std_angular**2)])
-        self._gate = chi2.ppf(p.gate_probability, N_AXES) if p.gate_probability < 1 else np.inf
+        self._gate = chi2_quantile(p.gate_probability, N_AXES) if p.gate_probability < 1 else np.inf
         self._history_ns = round(p.history_s * 1e9)
         self._models: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self.accepted = 0

@@ -3,8 +3,9 @@
 import numpy as np
 import pytest
 from filterpy.common import Q_continuous_white_noise
+from scipy.stats import chi2
 
-from hil.estimation.kalman import BaseMotionFilter, BaseMotionFilterParams
+from hil.estimation.kalman import BaseMotionFilter, BaseMotionFilterParams, chi2_quantile
 from hil.frames import Pose
 from rig.camera import CameraRig, FastCamera, RenderedCamera
 from tests.camera_filter import FRAME_NS, TICK_NS, filtered_ticks
@@ -244,3 +245,13 @@ def test_the_gesv_inverse_is_numpys_inverse_to_the_bit():
         assert _inverse(S).tolist() == np.linalg.inv(S).tolist()
     with pytest.raises(np.linalg.LinAlgError):
         _inverse(np.zeros((6, 6)))
+
+
+def test_chi2_quantile_is_scipy_stats_chi2_ppf_to_the_bit():
+    """The gate's threshold without scipy.stats: equal to chi2.ppf on 2000 random probabilities and the
+    filter's default (0.9999, 6 axes: 27.856341236... from the chi-square table's 27.856)."""
+    probabilities = [*np.random.default_rng(7).uniform(0.0, 1.0, 2000).tolist(), 0.9999, 0.5, 1e-12]
+    for dof in (1, 3, 6):
+        for p in probabilities:
+            assert chi2_quantile(p, dof) == chi2.ppf(p, dof), (p, dof)
+    assert abs(chi2_quantile(0.9999, 6) - 27.856) < 1e-3
