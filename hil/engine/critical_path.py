@@ -87,7 +87,9 @@ def recording(system: System) -> Iterator[list[StepRecord]]:
                 comp.advance = timed(name, comp.advance, lambda t, args: args[0])  # (t_to, ticks, inputs)
                 wrapped.append((comp, "advance"))
         else:
-            comp.work = _timed_work(name, comp.work, comp.latency_ns, records)
+            comp.work = _timed_work(
+                name, comp.work, comp.latency_ns, frozenset(comp.output_defaults), records
+            )
             wrapped.append((comp, "work"))
     try:
         yield records
@@ -100,10 +102,11 @@ def _timed_work(
     name: str,
     work: Callable[[int, dict[str, Any]], Callable[[], Any]],
     latency_ns: int,
+    ports: frozenset[str],
     out: list[StepRecord],
 ) -> Callable[[int, dict[str, Any]], Callable[[], Any]]:
-    """An offloaded component's ``work`` whose callable records itself when it runs (all its output ports:
-    what ``finish`` emits is known only at delivery)."""
+    """An offloaded component's ``work`` whose callable records itself when it runs, with all the
+    component's output ``ports`` (what ``finish`` emits is known only at delivery)."""
 
     def make(t_ns: int, inputs: dict[str, Any]) -> Callable[[], Any]:
         job = work(t_ns, inputs)
@@ -112,7 +115,7 @@ def _timed_work(
             start = time.perf_counter_ns()
             value = job()
             end = time.perf_counter_ns()
-            out.append(StepRecord(name, t_ns, t_ns + latency_ns, frozenset(("*",)), end - start))
+            out.append(StepRecord(name, t_ns, t_ns + latency_ns, ports, end - start))
             return value
 
         return run
@@ -151,15 +154,9 @@ def predecessors(system: System, records: Sequence[StepRecord]) -> list[tuple[in
                 found.add(samples[j - 1][1])
         preds.append(tuple(sorted(found)))
         last[rec.name] = n
-        for port in _ports(rec, system):
+        for port in rec.ports:
             bisect.insort(emitted.setdefault((rec.name, port), []), (rec.emitted_ns, n))
     return preds
-
-
-def _ports(rec: StepRecord, system: System) -> frozenset[str]:
-    if "*" in rec.ports:  # an offloaded step: every output port
-        return frozenset(system.components[rec.name].output_defaults)
-    return rec.ports
 
 
 def critical_path(durations: Sequence[int], preds: Sequence[Sequence[int]]) -> tuple[int, list[int]]:

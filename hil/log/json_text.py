@@ -83,6 +83,7 @@ def string(text: str) -> str:
 
 
 def check_finite(values: Iterable[float]) -> None:
+    """NonFiniteError if one of ``values`` is NaN or infinite (JSON has no such number)."""
     if not all(map(math.isfinite, values)):
         raise NonFiniteError("NaN or inf in a message")
 
@@ -90,15 +91,13 @@ def check_finite(values: Iterable[float]) -> None:
 def texts(values: Sequence[float]) -> tuple[str, ...]:
     """The JSON texts of finite Python floats: ``tuple(map(float.__repr__, values))``; NonFiniteError if one
     is NaN or infinite."""
-    if not all(map(math.isfinite, values)):
-        raise NonFiniteError("NaN or inf in a message")
+    check_finite(values)
     return tuple(map(float.__repr__, values))
 
 
 def numbers(values: Sequence[float]) -> str:
     """A JSON array of finite Python floats; NonFiniteError if one is NaN or infinite."""
-    if not all(map(math.isfinite, values)):
-        raise NonFiniteError("NaN or inf in a message")
+    check_finite(values)
     return "[" + ",".join(map(float.__repr__, values)) + "]"
 
 

@@ -130,3 +130,33 @@ def test_analyse_bounds_are_consistent() -> None:
     assert bound.work_s / 2 <= bound.two_core_bound_s <= bound.two_core_greedy_s[0.0] + 1e-12
     assert bound.critical_path_s <= bound.work_s
     assert sum(bound.path_share.values()) == pytest.approx(bound.critical_path_s)
+
+
+def test_an_offloaded_step_is_read_at_its_delivery():
+    """A 10 Hz planner offloaded with 250 ms of latency, read by a 10 Hz path: its step at 0 is recorded
+    with its outputs at 250 ms, so the path's step at 300 ms (the first tick after the delivery) waits for
+    it, the one at 200 ms does not."""
+    ms = 1_000_000
+    system = System()
+    system.add(
+        FunctionComponent(
+            "planner",
+            lambda t, i: {"plan": t},
+            rate_hz=10,
+            outputs=("plan",),
+            latency_ns=250 * ms,
+            offload="thread",
+        )
+    )
+    system.add(FunctionComponent("path", lambda t, i: {}, rate_hz=10, inputs={"plan": None}))
+    system.connect("planner.plan", "path.plan")
+    with recording(system) as records:
+        Scheduler(system, workers=False).run(NS_PER_S // 2)
+    assert "work" not in vars(system.components["planner"])  # the wrapper is removed
+    planned = [r for r in records if r.name == "planner"]
+    assert [(r.t_ns, r.emitted_ns, r.ports) for r in planned][0] == (0, 250 * ms, frozenset({"plan"}))
+    preds = predecessors(system, records)
+    where = {(r.name, r.t_ns): n for n, r in enumerate(records)}
+    first = where[("planner", 0)]
+    assert first in preds[where[("path", 300 * ms)]]
+    assert first not in preds[where[("path", 200 * ms)]]
