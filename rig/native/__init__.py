@@ -144,11 +144,16 @@ CORE_FLAGS = ("-O2", "-ffp-contract=off")
 
 
 def compile_shared(stem: str, sources: Sequence[Path], flags: Sequence[str], digest: str) -> Path:
-    """The shared library ``build_dir()/<stem>-<digest>.so`` of C99 ``sources``, compiled first with ``$CC``
-    (default gcc), ``flags``, -fPIC -Wall -Wextra and libm if there is none for this digest (the caller's
-    digest of what the library is made of). Compiled in a temporary file and renamed: a concurrent process
-    never loads a half-written library. Raises BadInputError without a compiler or when compiling fails."""
-    library = build_dir() / f"{stem}-{digest}.so"
+    """The shared library ``build_dir()/<stem>-<id>.so`` of C99 ``sources``, compiled first with ``$CC``
+    (default gcc), ``flags``, -fPIC -Wall -Wextra and libm if there is none for this id: the caller's
+    ``digest`` of what the library is made of, with this builder's own file and ``flags`` added here (a
+    change of the command rebuilds every library, whoever calls). Compiled in a temporary file and renamed:
+    a concurrent process never loads a half-written library. Raises BadInputError without a compiler or
+    when compiling fails."""
+    build = hashlib.sha256(digest.encode())
+    build.update(Path(__file__).read_bytes())
+    build.update("\0".join(flags).encode())
+    library = build_dir() / f"{stem}-{build.hexdigest()[:12]}.so"
     if library.is_file():
         return library
     cc = os.environ.get("CC", "gcc")

@@ -126,12 +126,18 @@ def test_a_missing_compiler_is_one_clear_error(monkeypatch, tmp_path):
 
 
 def test_the_library_is_built_into_the_cache_named_by_its_source_digest(monkeypatch, tmp_path):
-    """A fresh cache gets core-<digest>.so compiled with gcc; a second call reuses it."""
+    """A fresh cache gets core-<id>.so compiled with gcc; a second call reuses it. The id is the sources'
+    digest with the build command's flags: other flags (or another digest) are another library."""
     monkeypatch.setenv(native.NATIVE_DIR_ENV, str(tmp_path))
     path = native.ensure_built()
-    assert path == tmp_path / f"core-{native.source_digest()}.so" and path.is_file()
+    assert path.parent == tmp_path and path.name.startswith("core-") and path.is_file()
     mtime = path.stat().st_mtime_ns
     assert native.ensure_built() == path and path.stat().st_mtime_ns == mtime
+    digest = native.source_digest()
+    assert native.compile_shared("core", native.SOURCES, native.CORE_FLAGS, digest) == path
+    other_flags = native.compile_shared("core", native.SOURCES, ("-O1", "-ffp-contract=off"), digest)
+    other_digest = native.compile_shared("core", native.SOURCES, native.CORE_FLAGS, "0" * 12)
+    assert len({path, other_flags, other_digest}) == 3 and other_flags.is_file() and other_digest.is_file()
 
 
 def test_the_core_state_is_not_copyable():
