@@ -228,8 +228,8 @@ def local_cluster(workers: int) -> Any:
     import dask
     from distributed import LocalCluster
 
-    # the scheduler and the nannies (in this process) read their settings when they are made, here; a worker
-    # process gets them from its nanny's ``config``
+    # the scheduler and the nannies (in this process) read their settings when they are made, here, and a
+    # nanny hands them on to its worker process (Nanny merges dask.config.config into the worker's config)
     with dask.config.set(CLUSTER_CONFIG):
         return LocalCluster(
             n_workers=workers,
@@ -239,7 +239,6 @@ def local_cluster(workers: int) -> Any:
             dashboard_address=None,
             scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
             silence_logs=logging.ERROR,
-            config=CLUSTER_CONFIG,
         )
 
 

@@ -61,6 +61,8 @@ def _steady_state(q: float, sigma: float, frame_dt: float) -> tuple[np.ndarray, 
     K = P @ H.T / (H @ P @ H.T + r)[0, 0]
     A = (np.eye(2) - K @ H) @ F
     S = solve_discrete_lyapunov(A, r * (K @ K.T))
+    for shared in (A, K, S):  # the cache hands the same arrays to every caller: none may change them
+        shared.setflags(write=False)
     return A, K, S
 
 

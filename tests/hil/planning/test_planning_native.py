@@ -97,12 +97,14 @@ def test_numpy_only_problem_and_pickling(problems):
     assert _same_bits(clone.evaluate(offsets).o_points, numpy_only.evaluate(offsets).o_points)
 
 
-def test_without_the_library_the_problem_runs_numpy(problems, monkeypatch):
-    """No compiler (the library cannot be built): the problem keeps the numpy path, and its results."""
+def test_without_the_library_the_problem_runs_numpy(problems, monkeypatch, recwarn):
+    """No compiler (the library cannot be built): the problem keeps the numpy path, and its results, with
+    no warning (there is nothing wrong to say, unlike a kernel that disagrees)."""
     monkeypatch.setattr("hil.planning.native.library", lambda: None)
     task, problem = valve_task(), problems["valve"]
     fallback = BasePlacementProblem(task, problem.q_contact, DEFAULT_TOOL.tcp, problem.q_min, problem.q_max)
     assert not fallback.native
+    assert not [w for w in recwarn if issubclass(w.category, RuntimeWarning)]
     offsets = np.random.default_rng(5).uniform(-0.15, 0.15, (30, 3))
     assert _same_bits(fallback.evaluate(offsets).o_points, problem.evaluate(offsets).o_points)
     assert _same_bits(fallback.feasible(offsets), problem.feasible(offsets))
@@ -147,11 +149,3 @@ def test_a_kernel_that_disagrees_is_not_used_and_says_so(problems, monkeypatch):
             task, problem.q_contact, DEFAULT_TOOL.tcp, problem.q_min, problem.q_max
         )
     assert not fallback.native
-
-
-@needs_compiler
-def test_no_warning_without_a_compiler(problems, monkeypatch, recwarn):
-    monkeypatch.setattr("hil.planning.native.library", lambda: None)
-    task, problem = valve_task(), problems["valve"]
-    BasePlacementProblem(task, problem.q_contact, DEFAULT_TOOL.tcp, problem.q_min, problem.q_max)
-    assert not [w for w in recwarn if issubclass(w.category, RuntimeWarning)]
