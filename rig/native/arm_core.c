@@ -336,12 +336,8 @@ static inline __attribute__((always_inline)) void cholesky_substitute1(int n, co
 }
 
 /* Solve L L^T x = b in place with a factor of cholesky_factor; b has m columns (n x m row-major), each solved
- * with the same operations in the same order as a single one. */
+ * with the same operations in the same order as a single one (one column: cholesky_substitute1). */
 void cholesky_substitute(int n, const double *L, double *b, int m) {
-    if (m == 1) { /* one column: the same operations without the column loops */
-        cholesky_substitute1(n, L, b);
-        return;
-    }
     for (int i = 0; i < n; ++i) { /* L y = b */
         double *bi = b + i * m;
         for (int k = 0; k < i; ++k)
