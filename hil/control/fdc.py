@@ -269,7 +269,7 @@ class ForwardDynamicsController:
     def frame_pose(self, q: Vec) -> tuple[Vec, Vec]:
         """The controlled frame's (position, rotation) in arm_base at q, from the nominal model (the arm's
         kinematics). The core keeps q and these kinematics for the cycle at the same q (`step_unchecked`,
-        `step_at_frame_pose`, `step_twist`), so that a caller who needs the pose too (the ArmController) pays
+        `step_twist`), so that a caller who needs the pose too (the ArmController) pays
         for one kinematics pass a tick. The arrays are the core's, rewritten by the next call: do not modify
         them."""
         self._q[:] = q
@@ -278,8 +278,8 @@ class ForwardDynamicsController:
 
     @property
     def target_buffer(self) -> Vec:
-        """The core's target array (12,), position then rotation row-major, which `step_at_frame_pose` reads:
-        a caller may write the target into it in place (one struct.pack_into) instead of passing arrays."""
+        """The core's target array (12,), position then rotation row-major: the target the cycle steps
+        towards (`step_unchecked` writes it; `step_twist` leaves the moved target there)."""
         return self._core.target
 
     def step_unchecked(self, q_meas: Vec, p_t: Vec, R_t: Vec, dt: float) -> tuple[Vec, Vec]:
@@ -291,10 +291,9 @@ class ForwardDynamicsController:
         self._q[:] = q_meas
         self._target_p[:] = p_t
         self._target_R[:] = R_t
-        command = self.step_at_frame_pose(dt)
-        if command is None:
+        if not self._step(dt):  # the core checks the command's finiteness
             return np.full(self.nq, np.nan), np.full(self.nq, np.nan)
-        return command
+        return self._q_cmd.copy(), self._qd_cmd.copy()
 
     @property
     def twist_buffer(self) -> Vec:
@@ -303,21 +302,13 @@ class ForwardDynamicsController:
         return self._twist_in
 
     def step_twist(self, dt: float, max_lead: float) -> tuple[Vec, Vec] | None:
-        """`step_at_frame_pose` towards the target of `twist_buffer` moved by its twist (rig/native/
-        fdc_core.c's fdc_step_twist; the ArmController's tick): the twist in base axes, R v and R w (R, p the
-        frame's pose at the last `frame_pose`), moves the target over dt, to p_t + dt R v, pulled back to
-        ``max_lead`` from p when it leads it by more (the target's anti-windup: a blocked or speed-limited
-        arm does not leave it running away), and exp(dt R w) R_t. The moved target is in `target_buffer`
-        afterwards (also when the command is refused)."""
+        """The cycle of `step_unchecked` at the q of the last `frame_pose`, towards the target of
+        `twist_buffer` moved by its twist (rig/native/fdc_core.c's fdc_step_twist; the ArmController's tick):
+        the twist in base axes, R v and R w (R, p the frame's pose at the last `frame_pose`), moves the
+        target over dt, to p_t + dt R v, pulled back to ``max_lead`` from p when it leads it by more (the
+        target's anti-windup: a blocked or speed-limited arm does not leave it running away), and
+        exp(dt R w) R_t. The moved target is in `target_buffer` afterwards (also when the command is
+        refused). New arrays (q_cmd, qd_cmd), or None where the core finds the command not finite."""
         if not self._step_twist(dt, max_lead):
-            return None
-        return self._q_cmd.copy(), self._qd_cmd.copy()
-
-    def step_at_frame_pose(self, dt: float) -> tuple[Vec, Vec] | None:
-        """`step_unchecked` at the q of the last `frame_pose`, towards the target already written into
-        `target_buffer` (the ArmController's tick: the kinematics pass, q and the target each set once).
-        New arrays (q_cmd, qd_cmd), or None where `step_unchecked` returns NaN ones (the core checks the
-        command's finiteness)."""
-        if not self._step(dt):
             return None
         return self._q_cmd.copy(), self._qd_cmd.copy()
